@@ -1,0 +1,220 @@
+"""Sparse mesh Laplacians, built with vectorised scipy code.
+
+Sign convention: every operator returned here is positive semi-definite
+(``L = D - W``), so its eigenvalues are ``0 = λ_1 <= λ_2 <= ...`` and the
+chapter's Laplacian vector is ``δ = -D⁻¹ L X``.
+
+Operators
+---------
+kirchhoff_laplacian
+    ``K = D - W`` with the 0/1 adjacency ``W`` (graph Laplacian). Depends on
+    connectivity only, so a decoder can rebuild it.
+tutte_laplacian
+    ``T = I - D⁻¹ W`` (eq. 10 of the reference chapter), the random-walk
+    normalisation of ``K``; also connectivity only.
+cotangent_laplacian
+    ``L = D_cot - W_cot`` with ``w_ij = ½(cot α_ij + cot β_ij)``; needs geometry.
+mass_matrix
+    Lumped (barycentric) vertex areas, for the generalised problem ``L e = λ M e``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+
+def edges(faces, n_vertices=None):
+    """Unique undirected edges of a triangle mesh.
+
+    Parameters
+    ----------
+    faces : (m, 3) int array
+    n_vertices : int, optional
+        Unused except for validation symmetry with the other functions.
+
+    Returns
+    -------
+    (e, 2) int64 array
+        Each edge once, as ``(i, j)`` with ``i < j``, sorted lexicographically.
+        Degenerate face sides (``i == j``) are left out.
+
+    Examples
+    --------
+    >>> edges(np.array([[0, 1, 2]])).tolist()
+    [[0, 1], [0, 2], [1, 2]]
+    """
+    F = np.asarray(faces, dtype=np.int64)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    E = np.sort(E, axis=1)
+    E = E[E[:, 0] != E[:, 1]]
+    return np.unique(E, axis=0)
+
+
+def adjacency_matrix(faces, n_vertices):
+    """Symmetric 0/1 vertex adjacency matrix ``W`` (CSR, float64).
+
+    Parameters
+    ----------
+    faces : (m, 3) int array
+    n_vertices : int
+
+    Returns
+    -------
+    (n, n) scipy.sparse.csr_matrix
+    """
+    E = edges(faces)
+    i = np.concatenate([E[:, 0], E[:, 1]])
+    j = np.concatenate([E[:, 1], E[:, 0]])
+    W = sp.csr_matrix((np.ones(i.size), (i, j)), shape=(n_vertices, n_vertices))
+    W.sum_duplicates()
+    return W
+
+
+def kirchhoff_laplacian(faces, n_vertices):
+    """Graph (Kirchhoff) Laplacian ``K = D - W``.
+
+    Parameters
+    ----------
+    faces : (m, 3) int array
+    n_vertices : int
+
+    Returns
+    -------
+    (n, n) scipy.sparse.csr_matrix
+        Symmetric positive semi-definite; its null space is spanned by the
+        indicator vectors of the connected components.
+
+    Examples
+    --------
+    >>> K = kirchhoff_laplacian(np.array([[0, 1, 2]]), 3)
+    >>> K.toarray().tolist()
+    [[2.0, -1.0, -1.0], [-1.0, 2.0, -1.0], [-1.0, -1.0, 2.0]]
+    """
+    W = adjacency_matrix(faces, n_vertices)
+    return (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
+
+
+def degrees(faces, n_vertices):
+    """Number of distinct neighbours of each vertex, as float64."""
+    return np.asarray(adjacency_matrix(faces, n_vertices).sum(axis=1)).ravel()
+
+
+def tutte_laplacian(faces, n_vertices):
+    """Random-walk (Tutte) Laplacian ``T = I - D⁻¹W`` of eq. (10).
+
+    Isolated vertices (degree 0) get a zero row, so they do not move under
+    smoothing.
+
+    Parameters
+    ----------
+    faces : (m, 3) int array
+    n_vertices : int
+
+    Returns
+    -------
+    (n, n) scipy.sparse.csr_matrix
+        Not symmetric; ``T = D⁻¹K``. Its eigenvectors are those of the
+        generalised symmetric problem ``K e = λ D e``.
+
+    Examples
+    --------
+    >>> T = tutte_laplacian(np.array([[0, 1, 2]]), 3)
+    >>> T.toarray()[0].tolist()
+    [1.0, -0.5, -0.5]
+    """
+    W = adjacency_matrix(faces, n_vertices)
+    d = np.asarray(W.sum(axis=1)).ravel()
+    inv = np.divide(1.0, d, out=np.zeros_like(d), where=d > 0)
+    return (sp.diags((d > 0).astype(float)) - sp.diags(inv) @ W).tocsr()
+
+
+def cotangent_weights(vertices, faces):
+    """Per-face-corner cotangents, ``cot`` of the angle at each corner.
+
+    Returns
+    -------
+    (m, 3) float array
+        Entry ``[f, k]`` is the cotangent of the angle at corner ``k`` of face
+        ``f``, i.e. opposite the edge ``(F[f, k+1], F[f, k+2])``. Degenerate
+        (zero-area) faces contribute 0.
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    cots = np.zeros(F.shape)
+    for k in range(3):
+        a = V[F[:, (k + 1) % 3]] - V[F[:, k]]
+        b = V[F[:, (k + 2) % 3]] - V[F[:, k]]
+        dot = np.einsum("ij,ij->i", a, b)
+        cross = np.linalg.norm(np.cross(a, b), axis=1)
+        np.divide(dot, cross, out=cots[:, k], where=cross > 1e-300)
+    return cots
+
+
+def cotangent_laplacian(vertices, faces):
+    """Cotangent Laplacian ``L = D_cot - W_cot`` (Pinkall & Polthier 1993).
+
+    ``w_ij = ½(cot α_ij + cot β_ij)``, with the single opposite angle on
+    boundary edges.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+
+    Returns
+    -------
+    (n, n) scipy.sparse.csr_matrix
+        Symmetric; positive semi-definite on Delaunay meshes.
+
+    Examples
+    --------
+    >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+    >>> L = cotangent_laplacian(V, np.array([[0, 1, 2]]))
+    >>> np.allclose(L.toarray() @ np.ones(3), 0)
+    True
+    """
+    n = len(vertices)
+    F = np.asarray(faces, dtype=np.int64)
+    cots = cotangent_weights(vertices, F)
+    i = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
+    j = np.concatenate([F[:, 2], F[:, 0], F[:, 1]])
+    w = 0.5 * np.concatenate([cots[:, 0], cots[:, 1], cots[:, 2]])
+    W = sp.csr_matrix((np.concatenate([w, w]), (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(n, n))
+    W.sum_duplicates()
+    W.setdiag(0)
+    W.eliminate_zeros()
+    return (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
+
+
+def mass_matrix(vertices, faces):
+    """Lumped barycentric mass matrix: a third of the adjacent faces' area per vertex.
+
+    Isolated vertices get a tiny positive mass so that ``M`` stays invertible.
+
+    Returns
+    -------
+    (n, n) scipy.sparse.dia_matrix
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    m = np.bincount(F.ravel(), weights=np.repeat(area / 3.0, 3), minlength=len(V))
+    floor = max(m.max(), 1.0) * 1e-12 if m.size else 1e-12
+    return sp.diags(np.maximum(m, floor))
+
+
+def laplacian(kind, faces, n_vertices, vertices=None):
+    """Build the named operator: ``"kirchhoff"``, ``"tutte"`` or ``"cotangent"``.
+
+    ``"cotangent"`` needs ``vertices``.
+    """
+    if kind == "kirchhoff":
+        return kirchhoff_laplacian(faces, n_vertices)
+    if kind == "tutte":
+        return tutte_laplacian(faces, n_vertices)
+    if kind == "cotangent":
+        if vertices is None:
+            raise ValueError("the cotangent Laplacian needs vertex positions")
+        return cotangent_laplacian(vertices, faces)
+    raise ValueError(f"unknown Laplacian {kind!r}")
