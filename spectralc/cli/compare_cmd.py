@@ -1,0 +1,80 @@
+"""``spectralc compare``: the surface error between two meshes."""
+
+from __future__ import annotations
+
+import click
+
+from .. import metrics
+from .common import emit_json, format_option, guarded, json_option, read_mesh
+
+HELP = """Print the surface distance between mesh A (the reference) and mesh B.
+
+\b
+The metric is the one every spectralc figure uses: pymeshlab's Hausdorff
+distance in both directions, RMS and mean over area-uniform face samples,
+max over vertex, edge and face samples, relative figures divided by A's
+bounding-box diagonal.
+
+\b
+The table (or the JSON object with --json) is this command's data, so it
+goes to stdout, like diff's output; messages go to stderr.
+
+\b
+Example:
+  spectralc decode bunny.spc -o bunny-decoded.ply
+  spectralc compare bunny.obj bunny-decoded.ply
+  spectralc compare bunny.obj bunny-decoded.ply --json | jq .rms
+"""
+
+
+def format_table(error: dict) -> str:
+    """Render :func:`spectralc.metrics.surface_error`'s result as a small text table.
+
+    Parameters
+    ----------
+    error : dict
+        As returned by :func:`spectralc.metrics.surface_error`.
+
+    Returns
+    -------
+    str
+        Lines without a trailing newline.
+
+    Examples
+    --------
+    >>> print(format_table(err))  # doctest: +SKIP
+                  relative      absolute
+    rms         1.2345e-04    1.2345e-05
+    ...
+    """
+    diag = error["diag"]
+    rows = [("rms", error["rms_abs"]), ("mean", error["mean_abs"]), ("max", error["max_abs"])]
+    for direction, label in (("ref_to_test", "A->B"), ("test_to_ref", "B->A")):
+        rows += [(f"{name} {label}", error[direction][name]) for name in ("rms", "mean", "max")]
+    lines = [f"{'':<12}{'relative':>12}{'absolute':>14}"]
+    lines += [f"{name:<12}{value / diag:>12.4e}{value:>14.4e}" for name, value in rows]
+    lines.append(f"{'bbox diag':<12}{'':>12}{diag:>14.6g}")
+    if error["vertex_rms"] is not None:
+        lines.append(f"{'vertex rms':<12}{error['vertex_rms']:>12.4e}"
+                     f"{error['vertex_rms'] * diag:>14.4e}  (per-vertex displacement)")
+    lines.append(f"{'samples':<12}{error['samples']:>12d}  (face samples per direction)")
+    return "\n".join(lines)
+
+
+@click.command("compare", help=HELP, short_help="Surface error between two meshes.")
+@click.argument("mesh_a", metavar="A")
+@click.argument("mesh_b", metavar="B")
+@click.option("--samples", type=click.IntRange(min=1), default=None,
+              help="Face samples per direction [default: max(60000, vertex count)].")
+@format_option
+@json_option
+@guarded
+def command(mesh_a, mesh_b, samples, input_format, as_json):
+    reference = read_mesh(mesh_a, input_format)
+    test = read_mesh(mesh_b, input_format)
+    error = metrics.surface_error(reference.vertices, reference.faces,
+                                  test.vertices, test.faces, samplenum=samples)
+    if as_json:
+        emit_json(error)
+    else:
+        click.echo(format_table(error))

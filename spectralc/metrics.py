@@ -1,0 +1,244 @@
+"""The surface error metric every figure of the project is quoted in.
+
+Distances are measured by pymeshlab's ``get_hausdorff_distance`` filter
+(closest point on the other surface), in both directions, and reported
+relative to the reference's bounding-box diagonal:
+
+* RMS and mean over area-uniform face samples (``sampleface``), the two
+  directions combined as ``sqrt((RMS_r->t**2 + RMS_t->r**2) / 2)``;
+* max over vertex, edge and face samples in both directions.
+
+The samples are drawn here, with a fixed seed, and handed to the filter as a
+point cloud that it samples vertex by vertex. pymeshlab's own Monte Carlo
+sampler draws from one process-wide generator that cannot be seeded, so its
+result would depend on how many distances were computed before; ours gives
+the same number for the same meshes every time. The sample distributions are
+the filter's: faces picked with probability proportional to their area and a
+uniform point inside, edges sampled at even arc-length spacing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ParameterError
+from .mesh_io import validate
+from .quiet import native_stdout_to_stderr
+
+MIN_SAMPLES = 60000
+SAMPLING_SEED = 0
+
+
+def bbox_diagonal(vertices):
+    """Length of the axis-aligned bounding box diagonal of a point set.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> bbox_diagonal(np.array([[0., 0, 0], [3, 4, 0]]))
+    5.0
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+
+
+def face_samples(vertices, faces, count, seed=SAMPLING_SEED):
+    """Points drawn uniformly by area on a triangle mesh.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    count : int
+        Number of points.
+    seed : int
+        Seed of the generator; the same seed gives the same points.
+
+    Returns
+    -------
+    (count, 3) float array
+
+    Examples
+    --------
+    >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+    >>> P = face_samples(V, np.array([[0, 1, 2]]), 100)
+    >>> bool(np.all(P[:, 0] + P[:, 1] <= 1 + 1e-12))
+    True
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    T = V[np.asarray(faces)]
+    areas = 0.5 * np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    rng = np.random.default_rng(seed)
+    cumulative = np.cumsum(areas)
+    picked = np.searchsorted(cumulative, rng.random(count) * cumulative[-1], side="right")
+    picked = np.minimum(picked, len(T) - 1)
+    # Square-root warping of two uniforms gives uniform barycentric coordinates.
+    r1 = np.sqrt(rng.random(count))[:, None]
+    r2 = rng.random(count)[:, None]
+    A, B, C = T[picked, 0], T[picked, 1], T[picked, 2]
+    return (1.0 - r1) * A + r1 * (1.0 - r2) * B + r1 * r2 * C
+
+
+def edge_samples(vertices, faces, count):
+    """About ``count`` points evenly spaced by arc length along the mesh's edges.
+
+    Each undirected edge gets ``round(length / spacing)`` points at the
+    midpoints of equal sub-segments, so short edges may get none (their end
+    points are covered by vertex samples).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    count : int
+        Target number of points over all edges.
+
+    Returns
+    -------
+    (k, 3) float array, k close to ``count``
+
+    Examples
+    --------
+    >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+    >>> edge_samples(V, np.array([[0, 1, 2]]), 30).shape[0] in range(27, 34)
+    True
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces)
+    E = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    E = np.unique(E, axis=0)
+    lengths = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+    total = lengths.sum()
+    if total == 0.0 or count <= 0:
+        return np.empty((0, 3))
+    per_edge = np.rint(lengths * (count / total)).astype(np.int64)
+    edge_of_sample = np.repeat(np.arange(len(E)), per_edge)
+    # Position of each sample within its edge: 0, 1, ..., per_edge - 1.
+    starts = np.cumsum(per_edge) - per_edge
+    rank = np.arange(len(edge_of_sample)) - np.repeat(starts, per_edge)
+    t = ((rank + 0.5) / per_edge[edge_of_sample])[:, None]
+    a, b = V[E[edge_of_sample, 0]], V[E[edge_of_sample, 1]]
+    return (1.0 - t) * a + t * b
+
+
+def _distance_stats(meshset, points, target_id, maxdist):
+    """RMS, mean and max distance from ``points`` to mesh ``target_id`` of ``meshset``."""
+    import pymeshlab
+
+    meshset.add_mesh(pymeshlab.Mesh(vertex_matrix=points))
+    sampled_id = meshset.current_mesh_id()
+    result = meshset.get_hausdorff_distance(
+        sampledmesh=sampled_id,
+        targetmesh=target_id,
+        samplevert=True,
+        sampleedge=False,
+        sampleface=False,
+        samplenum=len(points),
+        maxdist=pymeshlab.PureValue(maxdist),
+    )
+    meshset.set_current_mesh(sampled_id)
+    meshset.delete_current_mesh()
+    return {"rms": float(result["RMS"]), "mean": float(result["mean"]), "max": float(result["max"])}
+
+
+def _one_direction(meshset, sampled, target_id, samplenum, maxdist, with_max, seed):
+    """Distances from the surface ``sampled = (V, F)`` to mesh ``target_id``."""
+    V, F = sampled
+    stats = _distance_stats(meshset, face_samples(V, F, samplenum, seed), target_id, maxdist)
+    if with_max:
+        corners = np.concatenate([V[np.unique(F)], edge_samples(V, F, samplenum)])
+        stats["max"] = max(stats["max"], _distance_stats(meshset, corners, target_id, maxdist)["max"])
+    return stats
+
+
+def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
+                  seed=SAMPLING_SEED):
+    """Two-sided surface distance between a reference and a test mesh.
+
+    Parameters
+    ----------
+    V_ref, F_ref : (n, 3) float array, (m, 3) int array
+        The reference (e.g. the original mesh); its bounding-box diagonal
+        normalises every relative figure.
+    V_test, F_test : (k, 3) float array, (l, 3) int array
+        The mesh compared with it (e.g. the decoded mesh). Vertex order and
+        count need not match.
+    samplenum : int, optional
+        Face samples per direction (and target edge samples per direction);
+        default ``max(60000, n, k)``, the project's standard.
+    with_max : bool
+        Also sample vertices and edges for the maximum (doubles the cost);
+        when False, ``max`` is over the face samples only.
+    seed : int
+        Seed of the face sampling.
+
+    Returns
+    -------
+    dict
+        ``rms``, ``mean``, ``max``: relative to ``diag``; ``rms_abs``,
+        ``mean_abs``, ``max_abs``: in the meshes' units; ``ref_to_test`` and
+        ``test_to_ref``: absolute ``rms``, ``mean``, ``max`` of each direction;
+        ``diag``: the reference's bounding-box diagonal; ``samples``: face
+        samples per direction; ``vertex_rms``: RMS of the per-vertex
+        displacement over ``diag`` when both meshes have the same faces
+        (same vertex correspondence), else None. Per-vertex displacement is
+        not the surface error (it also counts motion along the surface).
+
+    Examples
+    --------
+    >>> err = surface_error(V, F, V + [0, 0, 1e-3], F)  # doctest: +SKIP
+    >>> err["rms"] <= 1e-3 / err["diag"]                # doctest: +SKIP
+    True
+    """
+    import pymeshlab
+
+    V_ref, F_ref = validate(V_ref, F_ref)
+    V_test, F_test = validate(V_test, F_test)
+    if samplenum is None:
+        samplenum = max(MIN_SAMPLES, len(V_ref), len(V_test))
+    if int(samplenum) < 1:
+        raise ParameterError(f"samplenum must be positive, got {samplenum}")
+    samplenum = int(samplenum)
+    diag = bbox_diagonal(V_ref)
+    # Samples farther than maxdist are dropped by the filter; one diagonal
+    # keeps every sample of any sensible comparison.
+    maxdist = max(diag, bbox_diagonal(V_test), np.finfo(float).tiny)
+
+    with native_stdout_to_stderr():
+        meshset = pymeshlab.MeshSet(verbose=False)
+        meshset.add_mesh(pymeshlab.Mesh(V_ref, F_ref))
+        ref_id = meshset.current_mesh_id()
+        meshset.add_mesh(pymeshlab.Mesh(V_test, F_test))
+        test_id = meshset.current_mesh_id()
+        forward = _one_direction(meshset, (V_ref, F_ref), test_id, samplenum, maxdist, with_max, seed)
+        backward = _one_direction(meshset, (V_test, F_test), ref_id, samplenum, maxdist, with_max, seed)
+
+    rms_abs = float(np.sqrt((forward["rms"] ** 2 + backward["rms"] ** 2) / 2.0))
+    mean_abs = (forward["mean"] + backward["mean"]) / 2.0
+    max_abs = max(forward["max"], backward["max"])
+    scale = 1.0 / diag if diag > 0 else float("nan")
+    same_correspondence = V_ref.shape == V_test.shape and np.array_equal(F_ref, F_test)
+    vertex_rms = (
+        float(np.sqrt(np.mean(np.sum((V_test - V_ref) ** 2, axis=1)))) * scale
+        if same_correspondence else None
+    )
+    return {
+        "rms": rms_abs * scale,
+        "mean": mean_abs * scale,
+        "max": max_abs * scale,
+        "rms_abs": rms_abs,
+        "mean_abs": mean_abs,
+        "max_abs": max_abs,
+        "ref_to_test": forward,
+        "test_to_ref": backward,
+        "diag": diag,
+        "samples": samplenum,
+        "vertex_rms": vertex_rms,
+    }
