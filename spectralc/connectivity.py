@@ -1,38 +1,592 @@
 """Connectivity stage: lossless coding of the triangle list.
 
-PLACEHOLDER simple coding (to be replaced by a real connectivity coder):
-int32 faces compressed with lzma; vertex order unchanged.
+Triangles are coded with Edgebreaker (CLERS symbols on a corner table,
+:mod:`spectralc._connectivity_edgebreaker`) followed by an adaptive binary
+range coder whose contexts are the previous symbol and how many decoded
+triangles already surround each end of the gate. Boundaries are closed
+with one dummy vertex per hole before coding and removed after decoding.
+Vertices where several fans meet (non-manifold "bowties") come out of the
+decoder split and are merged back from a short list of splits.
+
+Whatever Edgebreaker cannot take (degenerate or duplicate triangles,
+non-manifold edges, inconsistent winding, components the traversal does
+not reproduce) is coded per component by the simple fallback: delta coded
+indices compressed with lzma. The decoded vertex order is the Edgebreaker
+order, then vertices only used by fallback triangles, then unreferenced
+vertices; the geometry coder works in that order so no permutation is
+stored unless ``preserve_order`` is asked for.
+
+Payload layout (all integers are LEB128 varints)::
+
+    b"SCEB" version flags
+    n_vertices n_faces
+    n_eb_components n_eb_triangles n_fallback_components
+    skipped pops, handle gluings, dummy vertices, vertex splits  (counted lists)
+    range-coded CLERS symbols                                    (counted bytes)
+    fallback faces (lzma)                                        (count, bytes)
+    permutation (lzma, only with preserve_order)                 (bytes)
 """
 
 from __future__ import annotations
 
 import lzma
-import struct
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
-from .errors import ContainerError
+from . import _connectivity_edgebreaker as eb
+from ._connectivity_rangecoder import new_probs
+from .errors import ContainerError, MeshError
+
+_MAGIC = b"SCEB"
+_VERSION = 1
+_FLAG_PRESERVE_ORDER = 1
+# The adaptive coder spends at least ~0.011 bit on a symbol, so a valid
+# stream never holds more than ~730 triangles per byte.
+_MAX_TRIS_PER_BYTE = 1024
+# lzma cannot expand by more than this (it is ~7000 in practice).
+_MAX_LZMA_EXPANSION = 1 << 14
+_MAX_COUNT = (1 << 31) - 1
+_FALLBACK_RETRIES = 4
 
 
-def encode(faces, n_vertices):
-    """Code ``faces``; return ``(payload, order)`` where ``order[k]`` is the input index of decoded vertex ``k``."""
-    F = np.ascontiguousarray(faces, dtype="<i4")
-    payload = struct.pack("<II", int(n_vertices), len(F)) + lzma.compress(F.tobytes())
-    return payload, np.arange(n_vertices, dtype=np.int64)
+# --------------------------------------------------------------------------
+# public API
+
+
+def encode(faces, n_vertices, preserve_order=False):
+    """Code a triangle list.
+
+    Parameters
+    ----------
+    faces : (m, 3) int array
+        Triangles, indices in ``0 .. n_vertices - 1``; degenerate and
+        duplicate triangles are allowed.
+    n_vertices : int
+        Number of vertices (unreferenced ones included).
+    preserve_order : bool
+        Keep the input vertex order (``order`` is the identity) at the cost
+        of storing the permutation.
+
+    Returns
+    -------
+    payload : bytes
+    order : (n_vertices,) int64 array
+        ``order[k]`` is the input index of decoded vertex ``k``.
+
+    Example
+    -------
+    >>> F = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])
+    >>> payload, order = encode(F, 4)
+    >>> G, n = decode(payload)
+    >>> sorted(map(tuple, np.sort(order[G], axis=1).tolist())) == sorted(
+    ...     map(tuple, np.sort(F, axis=1).tolist()))
+    True
+    """
+    F = _check_faces(faces, n_vertices)
+    n = int(n_vertices)
+    eb_faces_mask = _edgebreaker_candidates(F, n)
+    for _ in range(_FALLBACK_RETRIES):
+        coded = _encode_edgebreaker(F[eb_faces_mask], n)
+        if coded["failed_faces"] is None:
+            break
+        # Drop the components the decoder would not reproduce and retry.
+        idx = np.flatnonzero(eb_faces_mask)
+        eb_faces_mask[idx[coded["failed_faces"]]] = False
+    else:
+        eb_faces_mask[:] = False
+        coded = _encode_edgebreaker(F[:0], n)
+    eb_order = coded["order"]
+    fallback = F[~eb_faces_mask]
+    order, fallback_local = _complete_order(eb_order, fallback, n)
+    fallback_blob = _lzma_pack(np.diff(fallback_local.ravel(), prepend=0))
+    header = {
+        "n_vertices": n,
+        "n_faces": len(F),
+        "n_eb_components": coded["n_components"],
+        "n_eb_triangles": coded["n_triangles"],
+        "n_fallback_components": _count_components(fallback, n),
+    }
+    parts = [
+        _MAGIC,
+        bytes([_VERSION, _FLAG_PRESERVE_ORDER if preserve_order else 0]),
+        _varints(list(header.values())),
+        _counted_list(coded["skipped_pops"]),
+        _counted_list(coded["handle_pairs"].ravel()),
+        _counted_list(np.diff(coded["dummies"], prepend=0)),
+        _counted_list(coded["splits"].ravel()),
+        _counted_bytes(coded["symbols"]),
+        _varints([len(fallback)]),
+        _counted_bytes(fallback_blob),
+    ]
+    if preserve_order:
+        parts.append(_lzma_pack(np.diff(order, prepend=0)))
+        order = np.arange(n, dtype=np.int64)
+    return b"".join(parts), order
 
 
 def decode(payload):
-    """Inverse of :func:`encode`: return ``(faces, n_vertices)``."""
-    if len(payload) < 8:
-        raise ContainerError("connectivity section is truncated")
-    n, m = struct.unpack_from("<II", payload)
+    """Decode a payload written by :func:`encode`.
+
+    Parameters
+    ----------
+    payload : bytes
+
+    Returns
+    -------
+    faces : (m, 3) int64 array
+        Triangles in decoded vertex numbering, same orientation as encoded.
+    n_vertices : int
+
+    Raises
+    ------
+    ContainerError
+        If the payload is truncated, corrupted or not a connectivity payload.
+
+    Example
+    -------
+    >>> F = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])
+    >>> decode(encode(F, 4)[0])[0].shape
+    (4, 3)
+    """
+    reader = _Reader(payload)
+    header, lists, symbols, n_fallback, fallback_blob, flags = _read_sections(reader)
+    n = header["n_vertices"]
+    eb_faces, n_eb_vertices = _decode_edgebreaker(header, lists, symbols)
+    if n_eb_vertices > n:
+        raise ContainerError("connectivity section is corrupted (vertex count)")
+    fallback = _lzma_unpack(fallback_blob, 3 * n_fallback).reshape(-1, 3)
+    fallback = np.cumsum(fallback.ravel()).reshape(-1, 3) if fallback.size else fallback
+    if fallback.size and (fallback.min() < 0 or fallback.max() >= n):
+        raise ContainerError("connectivity section is corrupted (fallback indices)")
+    faces = np.concatenate([eb_faces, fallback]).astype(np.int64)
+    if len(faces) != header["n_faces"]:
+        raise ContainerError("connectivity section is corrupted (face count)")
+    if flags & _FLAG_PRESERVE_ORDER:
+        if n > _MAX_LZMA_EXPANSION * max(len(payload), 1):
+            raise ContainerError("connectivity section is corrupted (vertex count)")
+        perm = np.cumsum(_lzma_unpack(reader.rest(), n))
+        if perm.size != n or np.any(np.bincount(perm.clip(0, n), minlength=n + 1)[:n] != 1):
+            raise ContainerError("connectivity section is corrupted (permutation)")
+        faces = perm[faces] if faces.size else faces
+    return faces, n
+
+
+def describe(payload):
+    """Summarise how a payload coded its triangles.
+
+    Parameters
+    ----------
+    payload : bytes
+
+    Returns
+    -------
+    dict
+        ``edgebreaker_components``, ``edgebreaker_triangles`` (dummy hole
+        fans included), ``fallback_components``, ``fallback_faces``,
+        ``holes``, ``handles``, ``split_vertices``, ``preserve_order`` and
+        ``symbol_bytes``.
+
+    Example
+    -------
+    >>> F = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])
+    >>> describe(encode(F, 4)[0])["edgebreaker_components"]
+    1
+    """
+    header, lists, symbols, n_fallback, _, flags = _read_sections(_Reader(payload))
+    return {
+        "edgebreaker_components": header["n_eb_components"],
+        "edgebreaker_triangles": header["n_eb_triangles"],
+        "fallback_components": header["n_fallback_components"],
+        "fallback_faces": n_fallback,
+        "holes": len(lists["dummies"]),
+        "handles": len(lists["handle_pairs"]) // 2,
+        "split_vertices": len(lists["splits"]) // 2,
+        "preserve_order": bool(flags & _FLAG_PRESERVE_ORDER),
+        "symbol_bytes": len(symbols),
+    }
+
+
+# --------------------------------------------------------------------------
+# encoder
+
+
+def _check_faces(faces, n_vertices):
+    F = np.asarray(faces)
+    if F.size == 0:
+        F = F.reshape(0, 3)
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise MeshError(f"faces must be an (m, 3) array, got shape {F.shape}")
+    F = F.astype(np.int64)
+    if not 0 <= int(n_vertices) <= _MAX_COUNT:
+        raise MeshError(f"vertex count {n_vertices} is out of range")
+    if F.size and (F.min() < 0 or F.max() >= n_vertices):
+        raise MeshError("faces index vertices outside the vertex range")
+    return F
+
+
+def _halfedge_keys(F, n):
+    """Directed edge keys ``a * n + b`` of each face's edges, (m, 3)."""
+    return F * n + np.roll(F, -1, axis=1)
+
+
+def _face_components(F, n):
+    """Label faces connected through shared (undirected) edges."""
+    m = len(F)
+    if m == 0:
+        return np.zeros(0, dtype=np.int64), 0
+    a, b = F, np.roll(F, -1, axis=1)
+    undirected = (np.minimum(a, b) * n + np.maximum(a, b)).ravel()
+    face = np.repeat(np.arange(m), 3)
+    srt = np.argsort(undirected, kind="stable")
+    same = undirected[srt][1:] == undirected[srt][:-1]
+    rows, cols = face[srt][1:][same], face[srt][:-1][same]
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(m, m))
+    k, labels = connected_components(graph, directed=False)
+    return labels, k
+
+
+def _count_components(F, n):
+    return int(_face_components(F, n)[1])
+
+
+def _bad_halfedges(keys, n):
+    """Mask of directed edges that are duplicated or whose edge has > 2 faces."""
+    flat = keys.ravel()
+    a, b = flat // max(n, 1), flat % max(n, 1)
+    undirected = np.minimum(a, b) * n + np.maximum(a, b)
+    _, inv_d, cnt_d = np.unique(flat, return_inverse=True, return_counts=True)
+    _, inv_u, cnt_u = np.unique(undirected, return_inverse=True, return_counts=True)
+    return ((cnt_d[inv_d] > 1) | (cnt_u[inv_u] > 2)).reshape(keys.shape)
+
+
+def _edgebreaker_candidates(F, n):
+    """Faces Edgebreaker may take: non-degenerate, in edge-manifold oriented components."""
+    ok = (F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return ok
+    sub = F[idx]
+    bad_face = _bad_halfedges(_halfedge_keys(sub, n), n).any(axis=1)
+    labels, k = _face_components(sub, n)
+    bad_comp = np.zeros(k, dtype=bool)
+    bad_comp[labels[bad_face]] = True
+    ok[idx[bad_comp[labels]]] = False
+    return ok
+
+
+def _fill_holes(F, n):
+    """Close every boundary loop with a fan around a new dummy vertex.
+
+    Returns the closed faces (input faces first) and the total vertex count.
+    """
+    keys = _halfedge_keys(F, n).ravel()
+    a, b = keys // max(n, 1), keys % max(n, 1)
+    rkeys = b * n + a
+    srt = np.sort(keys)
+    pos = np.searchsorted(srt, rkeys).clip(0, max(len(srt) - 1, 0))
+    boundary = srt[pos] != rkeys if len(srt) else np.zeros(0, dtype=bool)
+    start, end = a[boundary], b[boundary]
+    loop, n_loops = eb.boundary_loop_ids(start, end, n)
+    fans = np.stack([end, start, n + loop], axis=1)
+    return np.concatenate([F, fans]), n + n_loops
+
+
+def _corner_table(F, n):
+    """Vertex and opposite corner tables of a closed oriented manifold, or None."""
+    V = F.ravel()
+    corners = np.arange(len(V))
+    nxt = corners - corners % 3 + (corners + 1) % 3
+    prv = corners - corners % 3 + (corners + 2) % 3
+    key = V[nxt] * n + V[prv]
+    rkey = V[prv] * n + V[nxt]
+    srt = np.argsort(key, kind="stable")
+    pos = np.searchsorted(key[srt], rkey).clip(0, len(V) - 1)
+    O = srt[pos]
+    matched = key[O] == rkey
+    return V, O, matched
+
+
+def _encode_edgebreaker(F, n):
+    """Edgebreaker-code faces that passed :func:`_edgebreaker_candidates`.
+
+    Returns a dict; ``failed_faces`` lists (local) faces whose component the
+    decoder would not reproduce, or is None on success.
+    """
+    empty = np.zeros(0, dtype=np.int64)
+    result = {
+        "n_components": 0, "n_triangles": 0, "skipped_pops": empty,
+        "handle_pairs": empty.reshape(0, 2), "dummies": empty,
+        "splits": empty.reshape(0, 2), "symbols": b"", "order": empty,
+        "failed_faces": None,
+    }
+    if len(F) == 0:
+        return result
+    m = len(F)
+    closed, n_total = _fill_holes(F, n)
+    V, O, matched = _corner_table(closed, n_total)
+    if not matched.all() or _bad_halfedges(_halfedge_keys(closed, n_total), n_total).any():
+        # Non-simple hole loops make the filled surface non-manifold.
+        bad = ~matched.reshape(-1, 3).all(axis=1)
+        bad |= _bad_halfedges(_halfedge_keys(closed, n_total), n_total).any(axis=1)
+        result["failed_faces"] = _faces_of_bad_components(closed, n_total, bad, m)
+        return result
+    symbols, tips, n_comp, skipped = eb.traverse(V, O, n_total)
+    n_tris = len(tips)
+    buf = np.zeros(4 * len(symbols) + 64, dtype=np.uint8)
+    status, O_dec, n_dec, n_bytes = eb.replay(
+        False, symbols, n_comp, n_tris, skipped, buf, new_probs(eb.N_CONTEXTS)
+    )
+    # Decoded corner 3i + k corresponds to input corner tips[i] rotated by k.
+    base = tips - tips % 3
+    orig = (base[:, None] + (tips[:, None] % 3 + np.arange(3)) % 3).ravel()
+    dec_of_orig = np.empty_like(orig)
+    dec_of_orig[orig] = np.arange(len(orig))
+    glued = O_dec >= 0
+    wrong = np.zeros(len(orig), dtype=bool)
+    wrong[glued] = orig[O_dec[glued]] != O[orig[glued]]
+    open_corners = np.flatnonzero(~glued)
+    partner = dec_of_orig[O[orig[open_corners]]]
+    wrong[open_corners[glued[partner]]] = True
+    if status != eb.STATUS_OK or n_dec != n_tris or wrong.any():
+        bad = np.zeros(n_tris, dtype=bool)
+        bad[orig[wrong] // 3] = True
+        if status != eb.STATUS_OK or not bad.any():
+            bad[:] = True
+        result["failed_faces"] = _faces_of_bad_components(closed, n_total, bad, m)
+        return result
+    # Edges the zipping could not close (handles) are glued explicitly.
+    pairs = np.stack([open_corners, partner], axis=1)
+    pairs = pairs[pairs[:, 0] < pairs[:, 1]]
+    O_dec[pairs[:, 0]] = pairs[:, 1]
+    O_dec[pairs[:, 1]] = pairs[:, 0]
+    vid, n_dec_vertices = eb.vertex_orbits(O_dec)
+    vertex_of_dec = np.empty(n_dec_vertices, dtype=np.int64)
+    vertex_of_dec[vid] = V[orig]
+    dummies = np.flatnonzero(vertex_of_dec >= n)
+    real = np.flatnonzero(vertex_of_dec < n)
+    first_dec = np.full(n, -1, dtype=np.int64)
+    first_dec[vertex_of_dec[real][::-1]] = real[::-1]
+    is_split = first_dec[vertex_of_dec[real]] != real
+    splits = np.stack([real[is_split], first_dec[vertex_of_dec[real[is_split]]]], axis=1)
+    result.update(
+        n_components=int(n_comp), n_triangles=int(n_tris), skipped_pops=skipped,
+        handle_pairs=pairs, dummies=dummies, splits=splits,
+        symbols=buf[:n_bytes].tobytes(), order=vertex_of_dec[real[~is_split]],
+    )
+    return result
+
+
+def _faces_of_bad_components(closed, n_total, bad_closed_face, m):
+    labels, k = _face_components(closed, n_total)
+    bad_comp = np.zeros(k, dtype=bool)
+    bad_comp[labels[bad_closed_face]] = True
+    return np.flatnonzero(bad_comp[labels[:m]])
+
+
+def _complete_order(eb_order, fallback, n):
+    """Append fallback-only vertices (first use order) and unreferenced ones.
+
+    Returns the full ``order`` and the fallback faces in decoded numbering.
+    """
+    new_id = np.full(n, -1, dtype=np.int64)
+    new_id[eb_order] = np.arange(len(eb_order))
+    flat = fallback.ravel()
+    unseen = flat[new_id[flat] < 0]
+    _, first = np.unique(unseen, return_index=True)
+    fallback_only = unseen[np.sort(first)]
+    new_id[fallback_only] = len(eb_order) + np.arange(len(fallback_only))
+    rest = np.flatnonzero(new_id < 0)
+    new_id[rest] = len(eb_order) + len(fallback_only) + np.arange(len(rest))
+    order = np.empty(n, dtype=np.int64)
+    order[new_id] = np.arange(n)
+    return order, new_id[fallback] if fallback.size else fallback.reshape(0, 3)
+
+
+# --------------------------------------------------------------------------
+# decoder
+
+
+def _decode_edgebreaker(header, lists, symbols):
+    n_comp, n_tris = header["n_eb_components"], header["n_eb_triangles"]
+    if n_tris == 0:
+        if n_comp or any(len(v) for v in lists.values()):
+            raise ContainerError("connectivity section is corrupted (empty Edgebreaker part)")
+        return np.zeros((0, 3), dtype=np.int64), 0
+    if n_comp < 1 or n_tris < 2 * n_comp or n_tris > _MAX_TRIS_PER_BYTE * len(symbols) + 16:
+        raise ContainerError("connectivity section is corrupted (triangle count)")
+    skipped = lists["skipped_pops"]
+    if skipped.size and np.any(np.diff(skipped) <= 0):
+        raise ContainerError("connectivity section is corrupted (handle list)")
+    data = np.frombuffer(symbols, dtype=np.uint8).copy()
+    status, O, n_dec, _ = eb.replay(
+        True, np.zeros(0, dtype=np.int8), n_comp, n_tris, skipped, data, new_probs(eb.N_CONTEXTS)
+    )
+    if status != eb.STATUS_OK or n_dec != n_tris:
+        raise ContainerError("connectivity section is corrupted (symbol stream)")
+    pairs = lists["handle_pairs"].reshape(-1, 2)
+    if pairs.size:
+        if pairs.max() >= len(O) or np.any(O[pairs.ravel()] >= 0):
+            raise ContainerError("connectivity section is corrupted (handle gluing)")
+        O[pairs[:, 0]] = pairs[:, 1]
+        O[pairs[:, 1]] = pairs[:, 0]
+    if not eb.is_complete_involution(O):
+        raise ContainerError("connectivity section is corrupted (open surface)")
+    vid, n_dec_vertices = eb.vertex_orbits(O)
+    new_id = _compaction(lists["dummies"], lists["splits"].reshape(-1, 2), n_dec_vertices)
+    faces = new_id[vid].reshape(-1, 3)
+    faces = faces[(faces >= 0).all(axis=1)]
+    return faces, int(new_id.max()) + 1 if new_id.size else 0
+
+
+def _compaction(dummies, splits, n_dec_vertices):
+    """Map decoded orbit ids to final ids: dummies to -1, splits to their target."""
+    dummy_ids = np.cumsum(dummies)
+    if dummy_ids.size and (dummy_ids.max() >= n_dec_vertices or np.any(dummies[1:] <= 0)):
+        raise ContainerError("connectivity section is corrupted (dummy vertices)")
+    keep = np.ones(n_dec_vertices, dtype=bool)
+    keep[dummy_ids] = False
+    if splits.size:
+        dup, target = splits[:, 0], splits[:, 1]
+        if dup.max() >= n_dec_vertices or np.any(target >= dup) or not keep[dup].all():
+            raise ContainerError("connectivity section is corrupted (vertex splits)")
+        keep[dup] = False
+        if not keep[target].all():
+            raise ContainerError("connectivity section is corrupted (vertex splits)")
+    new_id = np.full(n_dec_vertices, -1, dtype=np.int64)
+    new_id[keep] = np.arange(int(keep.sum()))
+    if splits.size:
+        new_id[splits[:, 0]] = new_id[splits[:, 1]]
+    return new_id
+
+
+# --------------------------------------------------------------------------
+# byte-level helpers
+
+
+def _varints(values):
+    out = bytearray()
+    for v in values:
+        v = int(v)
+        if v < 0:
+            raise ValueError("varints are unsigned")
+        while True:
+            byte = v & 0x7F
+            v >>= 7
+            out.append(byte | (0x80 if v else 0))
+            if not v:
+                break
+    return bytes(out)
+
+
+def _counted_list(values):
+    values = np.asarray(values, dtype=np.int64).ravel()
+    return _varints([len(values)]) + _varints(values.tolist())
+
+
+def _counted_bytes(blob):
+    return _varints([len(blob)]) + bytes(blob)
+
+
+def _zigzag(x):
+    x = np.asarray(x, dtype=np.int64)
+    return np.where(x < 0, -2 * x - 1, 2 * x)
+
+
+def _unzigzag(z):
+    return np.where(z & 1, -((z + 1) >> 1), z >> 1)
+
+
+def _lzma_pack(values):
+    """Zigzag int32 little-endian values, byte planes split, lzma compressed."""
+    z = _zigzag(values).astype("<u4")
+    planes = z.view(np.uint8).reshape(-1, 4).T.copy()
+    return lzma.compress(planes.tobytes(), preset=9 | lzma.PRESET_EXTREME)
+
+
+def _lzma_unpack(blob, count):
+    """Inverse of :func:`_lzma_pack` for exactly ``count`` values (bounded)."""
+    if count == 0 and not blob:
+        return np.zeros(0, dtype=np.int64)
     try:
-        raw = lzma.decompress(payload[8:])
+        dec = lzma.LZMADecompressor()
+        raw = dec.decompress(bytes(blob), max_length=4 * count + 1)
     except lzma.LZMAError:
-        raise ContainerError("connectivity section is corrupted") from None
-    if len(raw) != 12 * m:
-        raise ContainerError("connectivity section is corrupted")
-    F = np.frombuffer(raw, dtype="<i4").reshape(m, 3).astype(np.int64)
-    if m and (F.min() < 0 or F.max() >= n):
-        raise ContainerError("connectivity section is corrupted")
-    return F, n
+        raise ContainerError("connectivity section is corrupted (lzma)") from None
+    if len(raw) != 4 * count or not dec.eof:
+        raise ContainerError("connectivity section is corrupted (lzma length)")
+    planes = np.frombuffer(raw, dtype=np.uint8).reshape(4, count)
+    z = planes.T.copy().view("<u4").ravel().astype(np.int64)
+    return _unzigzag(z)
+
+
+class _Reader:
+    """Bounds-checked cursor over a payload."""
+
+    def __init__(self, payload):
+        if not isinstance(payload, (bytes, bytearray, memoryview)):
+            raise ContainerError("connectivity section is not bytes")
+        self.data = bytes(payload)
+        self.pos = 0
+
+    def take(self, k):
+        if k < 0 or self.pos + k > len(self.data):
+            raise ContainerError("connectivity section is truncated")
+        out = self.data[self.pos : self.pos + k]
+        self.pos += k
+        return out
+
+    def varint(self):
+        value, shift = 0, 0
+        while True:
+            byte = self.take(1)[0]
+            value |= (byte & 0x7F) << shift
+            if not byte & 0x80:
+                break
+            shift += 7
+            if shift > 63:
+                raise ContainerError("connectivity section is corrupted (varint)")
+        if value > _MAX_COUNT:
+            raise ContainerError("connectivity section is corrupted (count too large)")
+        return value
+
+    def counted_list(self):
+        k = self.varint()
+        if k > len(self.data) - self.pos:
+            raise ContainerError("connectivity section is truncated")
+        return np.array([self.varint() for _ in range(k)], dtype=np.int64)
+
+    def counted_bytes(self):
+        return self.take(self.varint())
+
+    def rest(self):
+        out = self.data[self.pos :]
+        self.pos = len(self.data)
+        return out
+
+
+def _read_sections(reader):
+    if reader.take(4) != _MAGIC:
+        raise ContainerError("connectivity section has an unknown format")
+    version, flags = reader.take(2)
+    if version != _VERSION:
+        raise ContainerError(f"connectivity section version {version} is not supported")
+    if flags & ~_FLAG_PRESERVE_ORDER:
+        raise ContainerError("connectivity section has unknown flags")
+    names = ("n_vertices", "n_faces", "n_eb_components", "n_eb_triangles", "n_fallback_components")
+    header = {name: reader.varint() for name in names}
+    lists = {
+        name: reader.counted_list()
+        for name in ("skipped_pops", "handle_pairs", "dummies", "splits")
+    }
+    if len(lists["handle_pairs"]) % 2 or len(lists["splits"]) % 2:
+        raise ContainerError("connectivity section is corrupted (odd pair list)")
+    symbols = reader.counted_bytes()
+    n_fallback = reader.varint()
+    if n_fallback > header["n_faces"] or n_fallback > _MAX_LZMA_EXPANSION * (len(reader.data) + 1):
+        raise ContainerError("connectivity section is corrupted (fallback count)")
+    fallback_blob = reader.counted_bytes()
+    if not flags & _FLAG_PRESERVE_ORDER and reader.pos != len(reader.data):
+        raise ContainerError("connectivity section has trailing bytes")
+    return header, lists, symbols, n_fallback, fallback_blob, flags

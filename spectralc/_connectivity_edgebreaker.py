@@ -1,0 +1,414 @@
+"""Edgebreaker kernels on a corner table (numba).
+
+Conventions follow Rossignac, Safonova & Szymczak, "3D compression made
+simple: Edgebreaker on a corner-table" (2001): corner ``c`` lies in
+triangle ``c // 3``; ``nxt(c)`` and ``prv(c)`` are the next and previous
+corners of that triangle; ``O[c]`` is the corner opposite ``c`` across the
+edge ``(V[nxt(c)], V[prv(c)])``; the right and left neighbours of the
+triangle entered through the edge opposite ``c`` are ``O[nxt(c)]`` and
+``O[prv(c)]``.
+
+The compressor (:func:`traverse`) walks a closed, oriented, edge-manifold
+corner table and emits one CLERS symbol per triangle after the first of each
+component. The decompressor (:func:`replay`) rebuilds the opposite table
+from the symbols alone by attaching triangles to the gate and "zipping"
+the edges that L, R and E declare glued; vertices are the corner orbits of
+the finished table (:func:`vertex_orbits`). The same :func:`replay` runs in
+the encoder (with known symbols, to code them with the decoder's contexts
+and to check the reconstruction) and in the decoder, so both sides always
+see identical contexts.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ._connectivity_rangecoder import (
+    decode_bit,
+    decoder_state,
+    encode_bit,
+    encoder_finish,
+    encoder_state,
+)
+
+SYM_C, SYM_L, SYM_R, SYM_E, SYM_S = 0, 1, 2, 3, 4
+
+# Opposite-table markers used while decoding (all negative):
+_FREE = -1  # boundary edge waiting for a partner
+_GLUE = -2  # edge known to be glued, partner not found yet
+_GATE = -3  # edge not processed yet (a pending gate)
+
+_SWING_CAP = 7  # contexts distinguish 1..7 triangles around a gate vertex
+_N_NODES = 4  # binary decisions per CLERS symbol
+N_CONTEXTS = 5 * _SWING_CAP * _SWING_CAP * _N_NODES
+
+STATUS_OK = 0
+STATUS_CORRUPT = 1
+STATUS_BUDGET = 2
+
+
+@numba.njit(cache=True, inline="always")
+def nxt(c):
+    return c - 2 if c % 3 == 2 else c + 1
+
+
+@numba.njit(cache=True, inline="always")
+def prv(c):
+    return c + 2 if c % 3 == 0 else c - 1
+
+
+@numba.njit(cache=True)
+def traverse(V, O, n_vertices):
+    """Edgebreaker compression of a closed oriented edge-manifold corner table.
+
+    Parameters
+    ----------
+    V : (3t,) int64 array
+        Vertex of each corner.
+    O : (3t,) int64 array
+        Opposite corner of each corner (an involution without fixed points).
+    n_vertices : int
+        Number of vertices referenced by ``V``.
+
+    Returns
+    -------
+    symbols : (t - k,) int8 array
+        CLERS symbols, one per triangle but the first of each component.
+    tips : (t,) int64 array
+        For decoded triangle ``i``, the input corner that decoded corner
+        ``3 i`` corresponds to (``3 i + 1`` is its ``nxt``, ``3 i + 2`` its
+        ``prv``).
+    n_components : int
+    skipped_pops : (h,) int64 array
+        Ordinals of stack pops whose gate triangle was already reached
+        through a handle; the decoder skips these pops.
+    """
+    n_tris = V.shape[0] // 3
+    visited_tri = np.zeros(n_tris, dtype=np.bool_)
+    visited_vtx = np.zeros(n_vertices, dtype=np.bool_)
+    symbols = np.empty(n_tris, dtype=np.int8)
+    tips = np.empty(n_tris, dtype=np.int64)
+    stack = np.empty(n_tris + 1, dtype=np.int64)
+    skipped = np.empty(n_tris + 1, dtype=np.int64)
+    n_sym = 0
+    n_dec = 0
+    n_comp = 0
+    n_pops = 0
+    n_skipped = 0
+    for t0 in range(n_tris):
+        if visited_tri[t0]:
+            continue
+        n_comp += 1
+        s = 3 * t0
+        visited_tri[t0] = True
+        visited_vtx[V[s]] = True
+        visited_vtx[V[s + 1]] = True
+        visited_vtx[V[s + 2]] = True
+        tips[n_dec] = s
+        n_dec += 1
+        c = O[s + 1]
+        sp = 0
+        while True:
+            visited_tri[c // 3] = True
+            tips[n_dec] = c
+            n_dec += 1
+            right = O[nxt(c)]
+            left = O[prv(c)]
+            if not visited_vtx[V[c]]:
+                visited_vtx[V[c]] = True
+                symbols[n_sym] = SYM_C
+                c = right
+            elif visited_tri[right // 3]:
+                if visited_tri[left // 3]:
+                    symbols[n_sym] = SYM_E
+                    n_sym += 1
+                    # Resume the most recent S branch whose left triangle is
+                    # still unvisited; on a handle it was reached already.
+                    c = -1
+                    while sp > 0:
+                        sp -= 1
+                        n_pops += 1
+                        if visited_tri[stack[sp] // 3]:
+                            skipped[n_skipped] = n_pops - 1
+                            n_skipped += 1
+                        else:
+                            c = stack[sp]
+                            break
+                    if c < 0:
+                        break
+                    continue
+                symbols[n_sym] = SYM_R
+                c = left
+            elif visited_tri[left // 3]:
+                symbols[n_sym] = SYM_L
+                c = right
+            else:
+                symbols[n_sym] = SYM_S
+                stack[sp] = left
+                sp += 1
+                c = right
+            n_sym += 1
+    return symbols[:n_sym], tips[:n_dec], n_comp, skipped[:n_skipped]
+
+
+@numba.njit(cache=True)
+def _zip(O, c, budget):
+    """Glue the edge opposite ``c`` (marked _GLUE) and every edge it closes."""
+    while True:
+        b = nxt(c)
+        while O[b] >= 0:
+            b = nxt(O[b])
+            budget[0] -= 1
+            if budget[0] < 0:
+                return
+        if O[b] != _FREE:
+            return
+        O[c] = b
+        O[b] = c
+        c = prv(c)
+        while O[c] >= 0 and c != b:
+            c = prv(O[c])
+            budget[0] -= 1
+            if budget[0] < 0:
+                return
+        if O[c] != _GLUE:
+            return
+
+
+@numba.njit(cache=True, inline="always")
+def _swing_count(O, c, forward):
+    """Triangles met swinging from corner ``c`` across glued edges (capped)."""
+    count = 0
+    b = c
+    while count < _SWING_CAP:
+        o = O[b]
+        if o < 0:
+            break
+        b = nxt(o) if forward else prv(o)
+        count += 1
+    return count
+
+
+@numba.njit(cache=True)
+def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs):
+    """Rebuild the opposite table from CLERS symbols, coding them on the way.
+
+    Parameters
+    ----------
+    decoding : bool
+        True: read the symbols from the range-coded ``data``. False: take them
+        from ``symbols`` and range-code them.
+    symbols : (s,) int8 array
+        Symbols to code (ignored when decoding).
+    n_components : int
+    max_tris : int
+        Upper bound on the number of triangles (allocation size).
+    skipped_pops : (h,) int64 array
+        Sorted pop ordinals to skip (see :func:`traverse`).
+    data : uint8 array
+        Range-coded input when decoding; output buffer when encoding (must
+        hold at least ``4 * len(symbols) + 16`` bytes).
+    probs : (N_CONTEXTS,) int64 array
+        Fresh bit models.
+
+    Returns
+    -------
+    status : int
+        STATUS_OK, STATUS_CORRUPT or STATUS_BUDGET.
+    O : (3 t,) int64 array
+        Rebuilt opposite table (negative where no partner was found).
+    n_tris : int
+    n_bytes : int
+        Bytes written (encoding) or consumed (decoding).
+    """
+    O = np.full(3 * max_tris, _GATE, dtype=np.int64)
+    stack = np.empty(max_tris + 1, dtype=np.int64)
+    budget = np.array([64 * 3 * max_tris + 4096], dtype=np.int64)
+    if decoding:
+        dec = decoder_state(data)
+        enc = np.zeros(5, dtype=np.int64)
+    else:
+        enc = encoder_state()
+        dec = np.zeros(4, dtype=np.int64)
+    n_tris = 0
+    n_sym = 0
+    n_pops = 0
+    next_skip = 0
+    status = STATUS_OK
+    for _ in range(n_components):
+        if n_tris >= max_tris:
+            status = STATUS_CORRUPT
+            break
+        t0 = n_tris
+        n_tris += 1
+        O[3 * t0] = _FREE
+        O[3 * t0 + 2] = _FREE
+        gate = 3 * t0 + 1
+        sp = 0
+        prev = SYM_E
+        while True:
+            if n_tris >= max_tris:
+                status = STATUS_CORRUPT
+                break
+            t = n_tris
+            n_tris += 1
+            c = 3 * t
+            O[gate] = c
+            O[c] = gate
+            left_count = _swing_count(O, c, True) - 1
+            right_count = _swing_count(O, c, False) - 1
+            ctx = ((prev * _SWING_CAP + left_count) * _SWING_CAP + right_count) * _N_NODES
+            if decoding:
+                if decode_bit(dec, data, probs, ctx) == 0:
+                    sym = SYM_C
+                elif decode_bit(dec, data, probs, ctx + 1) == 0:
+                    sym = SYM_R
+                elif decode_bit(dec, data, probs, ctx + 2) == 0:
+                    sym = SYM_L
+                elif decode_bit(dec, data, probs, ctx + 3) == 0:
+                    sym = SYM_E
+                else:
+                    sym = SYM_S
+                if dec[3] > 8:
+                    status = STATUS_CORRUPT
+                    break
+            else:
+                if n_sym >= symbols.shape[0]:
+                    status = STATUS_CORRUPT
+                    break
+                sym = symbols[n_sym]
+                encode_bit(enc, data, probs, ctx, 0 if sym == SYM_C else 1)
+                if sym != SYM_C:
+                    encode_bit(enc, data, probs, ctx + 1, 0 if sym == SYM_R else 1)
+                    if sym != SYM_R:
+                        encode_bit(enc, data, probs, ctx + 2, 0 if sym == SYM_L else 1)
+                        if sym != SYM_L:
+                            encode_bit(enc, data, probs, ctx + 3, 0 if sym == SYM_E else 1)
+            n_sym += 1
+            prev = sym
+            if sym == SYM_C:
+                O[c + 2] = _FREE
+                gate = c + 1
+            elif sym == SYM_L:
+                O[c + 2] = _GLUE
+                _zip(O, c + 2, budget)
+                gate = c + 1
+            elif sym == SYM_R:
+                O[c + 1] = _GLUE
+                gate = c + 2
+            elif sym == SYM_S:
+                stack[sp] = c + 2
+                sp += 1
+                gate = c + 1
+            else:
+                O[c + 1] = _GLUE
+                O[c + 2] = _GLUE
+                _zip(O, c + 2, budget)
+                gate = -1
+                while sp > 0:
+                    sp -= 1
+                    n_pops += 1
+                    if next_skip < skipped_pops.shape[0] and skipped_pops[next_skip] == n_pops - 1:
+                        next_skip += 1
+                        O[stack[sp]] = _FREE
+                    else:
+                        gate = stack[sp]
+                        break
+                if gate < 0:
+                    break
+            if budget[0] < 0:
+                status = STATUS_BUDGET
+                break
+        if status != STATUS_OK:
+            break
+    if decoding:
+        n_bytes = min(dec[2], data.shape[0])
+    else:
+        n_bytes = encoder_finish(enc, data)
+        if n_sym != symbols.shape[0]:
+            status = STATUS_CORRUPT
+    return status, O[: 3 * n_tris], n_tris, n_bytes
+
+
+@numba.njit(cache=True)
+def is_complete_involution(O):
+    """True if every corner has a partner and ``O`` is a fixed-point-free involution."""
+    n = O.shape[0]
+    for c in range(n):
+        o = O[c]
+        if o < 0 or o >= n or o == c or O[o] != c or o // 3 == c // 3:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def vertex_orbits(O):
+    """Number the vertices of a complete corner table by first corner.
+
+    Parameters
+    ----------
+    O : (3t,) int64 array
+        Complete opposite table (see :func:`is_complete_involution`).
+
+    Returns
+    -------
+    vertex_of_corner : (3t,) int64 array
+    n_vertices : int
+    """
+    n = O.shape[0]
+    vid = np.full(n, -1, dtype=np.int64)
+    nv = 0
+    for c in range(n):
+        if vid[c] >= 0:
+            continue
+        d = c
+        while True:
+            vid[d] = nv
+            d = nxt(O[nxt(d)])
+            if d == c:
+                break
+        nv += 1
+    return vid, nv
+
+
+@numba.njit(cache=True)
+def boundary_loop_ids(start, end, n_vertices):
+    """Chain boundary half-edges ``start[i] -> end[i]`` into loops.
+
+    Parameters
+    ----------
+    start, end : (b,) int64 arrays
+    n_vertices : int
+
+    Returns
+    -------
+    loop_of_edge : (b,) int64 array
+    n_loops : int
+    """
+    nb = start.shape[0]
+    order = np.argsort(start, kind="mergesort")
+    first = np.zeros(n_vertices + 1, dtype=np.int64)
+    for i in range(nb):
+        first[start[i] + 1] += 1
+    for v in range(n_vertices):
+        first[v + 1] += first[v]
+    cursor = first[:-1].copy()
+    loop = np.full(nb, -1, dtype=np.int64)
+    n_loops = 0
+    for h0 in order:
+        if loop[h0] >= 0:
+            continue
+        h = h0
+        while h >= 0 and loop[h] < 0:
+            loop[h] = n_loops
+            v = end[h]
+            h = -1
+            while cursor[v] < first[v + 1]:
+                cand = order[cursor[v]]
+                cursor[v] += 1
+                if loop[cand] < 0:
+                    h = cand
+                    break
+        n_loops += 1
+    return loop, n_loops

@@ -1,0 +1,139 @@
+"""Adaptive binary range coder (LZMA style) for the connectivity symbols.
+
+Numba kernels only. The coder state lives in small int64 arrays so that one
+compiled traversal can drive either the encoder or the decoder:
+
+* encoder state ``enc = [low, range, cache, cache_size, out_pos]`` writing
+  into a preallocated ``uint8`` buffer;
+* decoder state ``dec = [code, range, in_pos, overrun]`` reading from a
+  ``uint8`` buffer; reading past the end yields zero bytes and counts the
+  overrun, so a truncated stream can never read out of bounds.
+
+Probabilities are 12-bit estimates of "bit is 0", adapted with shift 5
+after every coded bit, as in LZMA.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+PROB_BITS = 12
+PROB_ONE = 1 << PROB_BITS
+PROB_INIT = PROB_ONE // 2
+ADAPT_SHIFT = 5
+_TOP = 1 << 24
+_MASK32 = 0xFFFFFFFF
+
+
+def new_probs(n):
+    """Return ``n`` fresh bit models (all at probability 1/2).
+
+    Parameters
+    ----------
+    n : int
+        Number of binary contexts.
+
+    Returns
+    -------
+    (n,) int64 array
+
+    Example
+    -------
+    >>> new_probs(3).tolist()
+    [2048, 2048, 2048]
+    """
+    return np.full(n, PROB_INIT, dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def encoder_state():
+    """Fresh encoder state ``[low, range, cache, cache_size, out_pos]``."""
+    s = np.zeros(5, dtype=np.int64)
+    s[1] = _MASK32
+    s[3] = 1
+    return s
+
+
+@numba.njit(cache=True)
+def _shift_low(s, out):
+    low = s[0]
+    if low < 0xFF000000 or low > _MASK32:
+        carry = low >> 32
+        temp = s[2]
+        while True:
+            out[s[4]] = (temp + carry) & 0xFF
+            s[4] += 1
+            temp = 0xFF
+            s[3] -= 1
+            if s[3] == 0:
+                break
+        s[2] = (low >> 24) & 0xFF
+    s[3] += 1
+    s[0] = (low & 0x00FFFFFF) << 8
+
+
+@numba.njit(cache=True)
+def encode_bit(s, out, probs, ctx, bit):
+    """Code one ``bit`` with the adaptive model ``probs[ctx]``."""
+    p = probs[ctx]
+    bound = (s[1] >> PROB_BITS) * p
+    if bit == 0:
+        s[1] = bound
+        probs[ctx] = p + ((PROB_ONE - p) >> ADAPT_SHIFT)
+    else:
+        s[0] += bound
+        s[1] -= bound
+        probs[ctx] = p - (p >> ADAPT_SHIFT)
+    while s[1] < _TOP:
+        s[1] = (s[1] << 8) & _MASK32
+        _shift_low(s, out)
+
+
+@numba.njit(cache=True)
+def encoder_finish(s, out):
+    """Flush the encoder; return the number of bytes written."""
+    for _ in range(5):
+        _shift_low(s, out)
+    return s[4]
+
+
+@numba.njit(cache=True)
+def _next_byte(s, data):
+    if s[2] < data.shape[0]:
+        b = np.int64(data[s[2]])
+    else:
+        b = np.int64(0)
+        s[3] += 1
+    s[2] += 1
+    return b
+
+
+@numba.njit(cache=True)
+def decoder_state(data):
+    """Decoder state ``[code, range, in_pos, overrun]`` primed from ``data``."""
+    s = np.zeros(4, dtype=np.int64)
+    s[1] = _MASK32
+    for _ in range(5):
+        s[0] = ((s[0] << 8) | _next_byte(s, data)) & _MASK32
+    return s
+
+
+@numba.njit(cache=True)
+def decode_bit(s, data, probs, ctx):
+    """Decode one bit with the adaptive model ``probs[ctx]``."""
+    p = probs[ctx]
+    bound = (s[1] >> PROB_BITS) * p
+    if s[0] < bound:
+        s[1] = bound
+        probs[ctx] = p + ((PROB_ONE - p) >> ADAPT_SHIFT)
+        bit = 0
+    else:
+        s[0] -= bound
+        s[1] -= bound
+        probs[ctx] = p - (p >> ADAPT_SHIFT)
+        bit = 1
+    while s[1] < _TOP:
+        s[1] = (s[1] << 8) & _MASK32
+        s[0] = ((s[0] << 8) | _next_byte(s, data)) & _MASK32
+    return bit
