@@ -22,7 +22,7 @@ from .errors import SpectralcError
 CLUSTER_RTOL = 1e-7
 # A probe projection smaller than this (relative) could change sign under
 # round-off (~1e-13 here); the encoder then stores which probe set to use.
-SAFE_MARGIN = 1e-4
+SAFE_MARGIN = 1e-6
 
 
 def dense_eigenpairs(L, M=None, k=None):
@@ -93,3 +93,156 @@ def sparse_lowest_eigenpairs(L, k, M=None, sigma=None):
     lam, E = spla.eigsh(L.tocsc(), k=int(k), M=None if M is None else M.tocsc(), sigma=sigma, which="LM")
     order = np.argsort(lam)
     return lam[order], E[:, order]
+
+
+def _splitmix64(x):
+    """SplitMix64 finaliser on uint64 arrays: a fixed, platform-independent hash."""
+    x = (x + np.uint64(0x9E3779B97F4A7C15)).astype(np.uint64)
+    x = ((x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)).astype(np.uint64)
+    x = ((x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)).astype(np.uint64)
+    return x ^ (x >> np.uint64(31))
+
+
+def probe_vectors(n, m, seed=0):
+    """``m`` fixed pseudo-random probe vectors of length ``n`` with entries in [-1, 1).
+
+    They depend only on ``(n, m, seed)`` through integer hashing, so encoder
+    and decoder (any machine, any numpy) get bit-identical probes.
+
+    Returns
+    -------
+    (n, m) float64 array
+    """
+    with np.errstate(over="ignore"):
+        j = np.arange(n, dtype=np.uint64)[:, None]
+        c = np.arange(m, dtype=np.uint64)[None, :]
+        key = j * np.uint64(0x100000001B3) + c * np.uint64(0x1000193) + np.uint64(seed) * np.uint64(0x5851F42D4C957F2D)
+        h = _splitmix64(key)
+    return (h >> np.uint64(11)).astype(np.float64) * (2.0 / 2.0**53) - 1.0
+
+
+def eigenvalue_clusters(lam, scale, rtol=CLUSTER_RTOL):
+    """Split ascending eigenvalues into runs whose consecutive gaps are below ``rtol·scale``.
+
+    ``scale`` must be a bound on the spectrum known to encoder and decoder
+    alike (e.g. twice the maximum degree for a Kirchhoff Laplacian), not the
+    largest *computed* eigenvalue, which depends on how many were computed.
+
+    Returns
+    -------
+    (c + 1,) int array
+        Cluster boundaries: cluster ``i`` is ``lam[b[i]:b[i+1]]``.
+
+    Examples
+    --------
+    >>> eigenvalue_clusters(np.array([0.0, 1.0, 1.0, 2.0]), 2.0).tolist()
+    [0, 1, 3, 4]
+    """
+    lam = np.asarray(lam, dtype=np.float64)
+    if lam.size == 0:
+        return np.zeros(1, dtype=np.int64)
+    tol = rtol * scale
+    cuts = np.flatnonzero(np.diff(lam) > tol) + 1
+    return np.concatenate([[0], cuts, [lam.size]]).astype(np.int64)
+
+
+def canonical_basis(lam, E, k, scale, seeds=None, M=None):
+    """Canonical eigenbasis of the lowest ``k`` eigenpairs, independent of the solver's choices.
+
+    Inside each cluster of (nearly) equal eigenvalues the basis is the
+    Gram–Schmidt orthonormalisation of fixed probe vectors projected on the
+    cluster's eigenspace: that projection depends on the subspace only, not
+    on the basis the solver returned, and a positive diagonal in the QR
+    factor fixes every sign. A simple eigenvector is signed so that its
+    product with the first probe is positive.
+
+    Parameters
+    ----------
+    lam : (n_computed,) float array, ascending
+        Must extend past ``k`` far enough to see whether ``k`` cuts a cluster
+        (pass all computed eigenvalues).
+    E : (n, n_computed) float array
+        Eigenvectors, orthonormal (``M``-orthonormal when ``M`` is given).
+    k : int
+        Number of basis vectors wanted; must sit on a cluster boundary (see
+        :func:`cluster_aligned_count`).
+    scale : float
+        Spectrum bound for :func:`eigenvalue_clusters`.
+    seeds : dict {cluster_start: seed}, optional
+        Probe-set overrides recorded by an encoder for low-margin clusters.
+    M : (n, n) sparse or dense matrix, optional
+        Mass matrix of a generalised problem.
+
+    Returns
+    -------
+    B : (n, k) float array
+        The canonical basis.
+    margins : (n_clusters,) float array
+        Per cluster (within the first ``k``), the smallest normalised pivot;
+        below :data:`SAFE_MARGIN` round-off might change the result.
+    starts : (n_clusters,) int array
+        First index of each cluster.
+
+    Examples
+    --------
+    >>> from spectralc.laplacian import kirchhoff_laplacian
+    >>> lam, E = dense_eigenpairs(kirchhoff_laplacian(np.array([[0, 1, 2]]), 3))
+    >>> B, margins, starts = canonical_basis(lam, E, 3, scale=4.0)
+    >>> starts.tolist(), bool(np.allclose(B.T @ B, np.eye(3)))
+    ([0, 1], True)
+    """
+    seeds = seeds or {}
+    n = E.shape[0]
+    bounds = eigenvalue_clusters(lam, scale)
+    bounds = bounds[bounds <= k]
+    if bounds[-1] != k:
+        raise SpectralcError("internal: basis size cuts an eigenvalue cluster")
+    starts, sizes = bounds[:-1], np.diff(bounds)
+    B = np.array(E[:, :k], dtype=np.float64, copy=True)
+    margins = np.ones(len(starts))
+    inner = (lambda A: M @ A) if M is not None else (lambda A: A)
+
+    # Simple eigenvectors with the default probe: one matrix product for all.
+    simple = np.flatnonzero((sizes == 1) & ~np.isin(starts, list(seeds)))
+    if simple.size:
+        g = probe_vectors(n, 1, 0)
+        cols = starts[simple]
+        dots = (inner(B[:, cols]).T @ g).ravel() / np.linalg.norm(g)
+        B[:, cols] *= np.where(dots < 0, -1.0, 1.0)
+        margins[simple] = np.abs(dots)
+
+    for c in np.flatnonzero((sizes > 1) | np.isin(starts, list(seeds))):
+        a, m = starts[c], sizes[c]
+        G = probe_vectors(n, m, seeds.get(int(a), 0))
+        Ec = E[:, a : a + m]
+        P = Ec @ (inner(Ec).T @ G)  # probes projected on the eigenspace
+        Q, R = _gram_schmidt(P, M)
+        B[:, a : a + m] = Q
+        margins[c] = np.min(np.abs(np.diag(R)) / np.linalg.norm(G, axis=0))
+    return B, margins, starts
+
+
+def _gram_schmidt(P, M=None):
+    """QR factorisation ``P = QR`` with positive ``diag(R)``, ``Q`` orthonormal in the ``M`` product."""
+    if M is None:
+        Q, R = np.linalg.qr(P)
+    else:
+        # Cholesky-QR in the M inner product; P has few columns, so this is cheap and stable enough.
+        G = P.T @ (M @ P)
+        Lc = np.linalg.cholesky(G)
+        R = Lc.T
+        Q = np.linalg.solve(Lc, P.T).T
+    s = np.where(np.diag(R) < 0, -1.0, 1.0)
+    return Q * s, R * s[:, None]
+
+
+def cluster_aligned_count(lam, k, scale):
+    """Smallest count ``>= k`` that does not split a cluster of near-equal eigenvalues.
+
+    Examples
+    --------
+    >>> cluster_aligned_count(np.array([0.0, 1.0, 1.0, 2.0]), 2, 2.0)
+    3
+    """
+    bounds = eigenvalue_clusters(lam, scale)
+    return int(bounds[np.searchsorted(bounds, k)])

@@ -1,0 +1,473 @@
+"""The codec pipeline: connectivity → partition → transform → quantization → entropy → container.
+
+``encode``/``decode`` are the public API; ``analyse`` + ``encode_analysis``
+split encoding so that rate control can try many settings on one
+eigendecomposition.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import connectivity, container, entropy, partition, quantization, transform
+from .errors import ContainerError, ParameterError
+from .mesh_io import validate
+
+DEFAULT_PATCH_SIZE = 600
+DEFAULT_KEEP = 0.5
+DEFAULT_STEP = 1.0e-4  # relative to the bounding-box diagonal
+MAX_VERTICES = 200_000_000
+MAX_FACES = 400_000_000
+CHECKSUM_PROBES = 2
+_CHECKSUM_SEED = 0x5EC7
+# Decoded positions whose checksum is off by more than this (× diagonal × √(3n))
+# come from a different basis than the encoder's; round-off is ~1e-15.
+CHECKSUM_RTOL = 1e-10
+
+_PARAMS = struct.Struct("<IIIIBBxxd3dd")
+_LAPLACIAN_CODES = {name: i for i, name in enumerate(transform.LAPLACIANS)}
+
+
+@dataclass
+class Analysis:
+    """A mesh in the decoder's vertex order, partitioned and spectrally analysed.
+
+    Everything :func:`encode_analysis` needs to write a container for any
+    ``keep`` and ``step`` without another eigendecomposition.
+    """
+
+    vertices: np.ndarray  # decoder order, not centred
+    faces: np.ndarray  # decoder order
+    connectivity: bytes
+    origin: np.ndarray
+    diagonal: float
+    patch_size: int
+    laplacian: str
+    members: list
+    patches: list  # of transform.PatchAnalysis
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def n_vertices(self):
+        return len(self.vertices)
+
+
+def bounding_box_diagonal(vertices):
+    """Length of the axis-aligned bounding box's diagonal (1.0 for a degenerate box)."""
+    if len(vertices) == 0:
+        return 1.0
+    d = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    return d if d > 0 else 1.0
+
+
+def _checksum_probes(n):
+    from .eigenbasis import probe_vectors
+
+    return probe_vectors(n, 3 * CHECKSUM_PROBES, _CHECKSUM_SEED)
+
+
+def _jobs_for_patches(faces, n_vertices, patch_size):
+    ids = partition.partition(faces, n_vertices, patch_size)
+    members = partition.patch_members(ids)
+    return members, transform.patch_edges(faces, ids, members)
+
+
+def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff", workers=None):
+    """Run the encoder's expensive stages once: connectivity, partition, eigenbases, projection.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    patch_size : int
+        Target vertices per patch (cost grows as its square per vertex).
+    laplacian : {"kirchhoff", "tutte"}
+    workers : int, optional
+        Processes for the per-patch eigendecompositions (default: all CPUs).
+
+    Returns
+    -------
+    Analysis
+    """
+    V, F = validate(vertices, faces)
+    if laplacian not in transform.LAPLACIANS:
+        raise ParameterError(f"unknown Laplacian {laplacian!r} (use {', '.join(transform.LAPLACIANS)})")
+    if not 2 <= int(patch_size) <= 20000:
+        raise ParameterError(f"patch size must be between 2 and 20000, got {patch_size}")
+    if len(V) > MAX_VERTICES or len(F) > MAX_FACES:
+        raise ParameterError("mesh too large for the container format")
+    timings = {}
+    t = time.perf_counter()
+    conn, order = connectivity.encode(F, len(V))
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(len(order))
+    V, F = V[order], inverse[F]
+    timings["connectivity"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    members, local_edges = _jobs_for_patches(F, len(V), patch_size)
+    timings["partition"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    origin = (lo + hi) / 2.0
+    X = V - origin
+    R = _checksum_probes(len(V))
+    jobs = [(laplacian, e, X[idx], R[idx]) for idx, e in zip(members, local_edges)]
+    patches = transform.run_patches(transform.analyse_patch, jobs, workers)
+    timings["transform"] = time.perf_counter() - t
+    return Analysis(V, F, conn, origin, bounding_box_diagonal(V), int(patch_size), laplacian,
+                    members, patches, timings)
+
+
+def kept_counts(analysis, keep):
+    """Coefficients kept per patch for ``keep`` (fraction in (0, 1] or count ≥ 1), cluster-aligned."""
+    counts = []
+    for p in analysis.patches:
+        n = len(p.eigenvalues)
+        target = _target_count(keep, n)
+        bounds = p.cluster_bounds
+        counts.append(int(bounds[np.searchsorted(bounds, target)]))
+    return np.array(counts, dtype=np.int64)
+
+
+def _target_count(keep, n):
+    if isinstance(keep, (int, np.integer)) or (isinstance(keep, float) and keep > 1):
+        return int(min(max(int(keep), 1), n))
+    return int(min(max(int(np.ceil(float(keep) * n)), 1), n))
+
+
+def _parse_keep(keep):
+    try:
+        value = float(keep)
+    except (TypeError, ValueError):
+        raise ParameterError(f"--keep must be a fraction in (0, 1] or a count, got {keep!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise ParameterError(f"--keep must be positive, got {keep}")
+    if value > 1:
+        if value != int(value):
+            raise ParameterError(f"--keep above 1 is a count and must be whole, got {keep}")
+        return int(value)
+    return value
+
+
+def encode_analysis(analysis, keep=DEFAULT_KEEP, step=DEFAULT_STEP, counts=None):
+    """Quantize, entropy-code and pack an :class:`Analysis` into container bytes.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    keep : float or int
+        Fraction of each patch's coefficients to keep (``0 < keep <= 1``) or
+        a count per patch (an integer > 1). Rounded up to whole eigenvalue clusters.
+    step : float
+        Quantization step relative to the bounding-box diagonal.
+    counts : (n_patches,) int array, optional
+        Explicit per-patch counts (must be cluster-aligned), overriding ``keep``.
+
+    Returns
+    -------
+    bytes
+    """
+    keep = _parse_keep(keep)
+    if not (np.isfinite(step) and step > 0):
+        raise ParameterError(f"quantization step must be positive, got {step}")
+    abs_step = float(step) * analysis.diagonal
+    counts = kept_counts(analysis, keep) if counts is None else np.asarray(counts, dtype=np.int64)
+    levels = [quantization.quantize(p.coefficients[:k], abs_step) for p, k in zip(analysis.patches, counts)]
+    checksum = _probe_sums(analysis, counts, levels, abs_step)
+    sizes = np.array([len(m) for m in analysis.members], dtype=np.int64)
+    targets = np.array([_target_count(keep, n) for n in sizes], dtype=np.int64)
+    contexts, n_contexts = coefficient_contexts(sizes, counts)
+    values = np.concatenate([q.ravel() for q in levels]) if levels else np.zeros(0, np.int64)
+    sections = {
+        "PARM": _pack_params(analysis, keep, step),
+        "CONN": analysis.connectivity,
+        "KEEP": _pack_counts(counts - targets),
+        "SEED": _pack_seeds([p.seeds for p in analysis.patches]),
+        "GEOM": entropy.encode_integers(values, contexts, n_contexts),
+        "CHCK": np.asarray(checksum, dtype="<f8").tobytes(),
+    }
+    return container.pack(sections)
+
+
+def _probe_sums(analysis, counts, levels, abs_step):
+    """Checksum probes applied to the centred reconstruction, computed in coefficient space.
+
+    ``probe_projection[:, 3j + a] = Bᵀ R[:, 3j + a]``, so
+    ``Σ R[:, 3j + a] · X_a = Σ_a (Bᵀ R_a)ᵀ c_a`` with no basis in memory.
+    """
+    sums = np.zeros(CHECKSUM_PROBES)
+    for p, k, q in zip(analysis.patches, counts, levels):
+        P = p.probe_projection[:k].reshape(k, CHECKSUM_PROBES, 3)
+        sums += np.einsum("kja,ka->j", P, q * abs_step)
+    return sums
+
+
+def encode(vertices, faces, keep=DEFAULT_KEEP, step=DEFAULT_STEP, patch_size=DEFAULT_PATCH_SIZE,
+           laplacian="kirchhoff", workers=None):
+    """Compress a triangle mesh into ``.spc`` container bytes.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    keep : float or int
+        Fraction of each patch's spectral coefficients kept, or a count per patch.
+    step : float
+        Quantization step relative to the bounding-box diagonal.
+    patch_size : int
+        Target vertices per patch.
+    laplacian : {"kirchhoff", "tutte"}
+    workers : int, optional
+        Processes for the eigendecompositions (default: all CPUs).
+
+    Returns
+    -------
+    bytes
+
+    Examples
+    --------
+    >>> import spectralc, trimesh
+    >>> s = trimesh.creation.icosphere(3)
+    >>> blob = spectralc.encode(s.vertices, s.faces)
+    >>> V, F = spectralc.decode(blob)
+    >>> V.shape, F.shape
+    ((642, 3), (1280, 3))
+    """
+    return encode_analysis(analyse(vertices, faces, patch_size, laplacian, workers), keep, step)
+
+
+def decode(data, workers=None, timings=None):
+    """Decompress ``.spc`` container bytes into ``(vertices, faces)``.
+
+    The vertex order is the connectivity coder's (triangles are the input's,
+    renumbered); decoding is deterministic.
+
+    Parameters
+    ----------
+    data : bytes
+    workers : int, optional
+    timings : dict, optional
+        Filled with seconds per stage.
+
+    Returns
+    -------
+    vertices : (n, 3) float64 array
+    faces : (m, 3) int64 array
+
+    Raises
+    ------
+    ContainerError
+        On any corrupted, truncated or foreign input, and when the rebuilt
+        basis does not reproduce the encoder's checksum.
+    """
+    timings = {} if timings is None else timings
+    t = time.perf_counter()
+    sections = container.unpack(data)
+    for tag in ("PARM", "CONN", "KEEP", "SEED", "GEOM", "CHCK"):
+        if tag not in sections:
+            raise ContainerError(f"missing section {tag}")
+    params = _unpack_params(sections["PARM"])
+    n, m = params["n_vertices"], params["n_faces"]
+    faces, n_conn = connectivity.decode(sections["CONN"])
+    if n_conn != n or len(faces) != m:
+        raise ContainerError("connectivity does not match the header's vertex/face counts")
+    timings["connectivity"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    members, local_edges = _jobs_for_patches(faces, n, params["patch_size"])
+    timings["partition"] = time.perf_counter() - t
+    if len(members) != params["n_patches"]:
+        raise ContainerError(
+            f"patch count mismatch ({len(members)} vs {params['n_patches']}): "
+            f"the file was written with pymetis {params['metis']}, this is {partition.metis_version()}"
+        )
+    sizes = np.array([len(idx) for idx in members], dtype=np.int64)
+    targets = np.array([_target_count(params["keep"], s) for s in sizes], dtype=np.int64)
+    counts = targets + _unpack_counts(sections["KEEP"], len(members))
+    if np.any(counts < 1) or np.any(counts > sizes):
+        raise ContainerError("kept-coefficient table is corrupted")
+    seeds = _unpack_seeds(sections["SEED"], len(members))
+
+    t = time.perf_counter()
+    abs_step = params["step"] * params["diagonal"]
+    contexts, n_contexts = coefficient_contexts(sizes, counts)
+    values = entropy.decode_integers(sections["GEOM"], contexts, n_contexts)
+    if len(values) != 3 * int(counts.sum()):
+        raise ContainerError("geometry section has the wrong number of coefficients")
+    timings["entropy"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    splits = np.cumsum(3 * counts)[:-1]
+    coeffs = [q.reshape(-1, 3) * abs_step for q in np.split(values, splits)]
+    jobs = [(params["laplacian"], e, len(idx), c, s) for idx, e, c, s in zip(members, local_edges, coeffs, seeds)]
+    results = transform.run_patches(transform.synthesise_patch, jobs, workers)
+    X = np.empty((n, 3))
+    for idx, (Xp, _) in zip(members, results):
+        X[idx] = Xp
+    timings["transform"] = time.perf_counter() - t
+
+    R = _checksum_probes(n).reshape(n, CHECKSUM_PROBES, 3)
+    got = np.einsum("nja,na->j", R, X)
+    expected = np.frombuffer(sections["CHCK"], dtype="<f8")
+    tol = CHECKSUM_RTOL * params["diagonal"] * np.sqrt(3 * n + 1)
+    if expected.size != CHECKSUM_PROBES or np.any(np.abs(got - expected) > tol):
+        raise ContainerError(
+            "decoded geometry fails its checksum: this machine rebuilt a different spectral basis "
+            f"(file written with pymetis {params['metis']})"
+        )
+    return X + params["origin"], faces
+
+
+N_BANDS = 26
+
+
+def coefficient_contexts(sizes, counts):
+    """Entropy-coder context of every coefficient: frequency band × axis.
+
+    The band is a log scale of ``i / n`` (index in the patch spectrum over
+    patch size), which tracks the eigenvalue (Weyl's law: λ_i grows like
+    i/n on a surface patch) while being exact integer arithmetic, so encoder
+    and decoder cannot disagree on it the way they could on a bin of a
+    floating-point eigenvalue. Band 0 is the patch mean (λ = 0).
+
+    Parameters
+    ----------
+    sizes : (p,) int array
+        Vertices per patch.
+    counts : (p,) int array
+        Coefficients kept per patch.
+
+    Returns
+    -------
+    contexts : (3 · Σ counts,) int array
+        In the order the levels are coded: patch, then index, then axis.
+    n_contexts : int
+    """
+    sizes = np.asarray(sizes, dtype=np.int64)
+    counts = np.asarray(counts, dtype=np.int64)
+    total = int(counts.sum())
+    patch = np.repeat(np.arange(len(counts)), counts)
+    index = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    rel = index / sizes[patch]
+    band = np.where(index == 0, 0, 1 + np.minimum(N_BANDS - 2, np.floor(3 * np.log2(1 + 256 * rel)).astype(np.int64)))
+    contexts = (3 * band[:, None] + np.arange(3)[None, :]).ravel()
+    return contexts, 3 * N_BANDS
+
+
+def _pack_params(analysis, keep, step):
+    keep_code = float(keep) if isinstance(keep, float) else -float(keep)
+    metis = partition.metis_version().encode("ascii")
+    head = _PARAMS.pack(analysis.n_vertices, len(analysis.faces), len(analysis.patches), analysis.patch_size,
+                        _LAPLACIAN_CODES[analysis.laplacian], 0, float(step), *analysis.origin, analysis.diagonal)
+    return head + struct.pack("<d", keep_code) + bytes([len(metis)]) + metis
+
+
+def _unpack_params(payload):
+    if len(payload) < _PARAMS.size + 9:
+        raise ContainerError("parameter section is truncated")
+    n, m, n_patches, patch_size, lap, _flags, step, ox, oy, oz, diag = _PARAMS.unpack_from(payload)
+    (keep_code,) = struct.unpack_from("<d", payload, _PARAMS.size)
+    mlen = payload[_PARAMS.size + 8]
+    metis = payload[_PARAMS.size + 9 : _PARAMS.size + 9 + mlen].decode("ascii", "replace")
+    if n > MAX_VERTICES or m > MAX_FACES or n_patches > n or not 2 <= patch_size <= 20000:
+        raise ContainerError("header counts are out of range (corrupted?)")
+    if lap >= len(transform.LAPLACIANS):
+        raise ContainerError(f"unknown Laplacian code {lap}")
+    values = np.array([step, ox, oy, oz, diag, keep_code])
+    if not np.all(np.isfinite(values)) or step <= 0 or diag <= 0 or keep_code == 0 or keep_code > 1:
+        raise ContainerError("header parameters are out of range (corrupted?)")
+    keep = keep_code if keep_code > 0 else int(-keep_code)
+    return {"n_vertices": n, "n_faces": m, "n_patches": n_patches, "patch_size": patch_size,
+            "laplacian": transform.LAPLACIANS[lap], "step": step, "origin": np.array([ox, oy, oz]),
+            "diagonal": diag, "keep": keep, "metis": metis}
+
+
+def read_params(data):
+    """The parameter section of a container, as a dict (for ``spectralc info``)."""
+    return _unpack_params(container.unpack(data)["PARM"])
+
+
+def _zigzag(x):
+    x = np.asarray(x, dtype=np.int64)
+    return ((x << 1) ^ (x >> 63)).astype(np.uint64)
+
+
+def _pack_counts(deltas):
+    """Per-patch deviations of the kept count from the target, as zigzag LEB128 varints."""
+    out = bytearray()
+    for v in _zigzag(deltas).tolist():
+        while True:
+            byte = v & 0x7F
+            v >>= 7
+            out.append(byte | (0x80 if v else 0))
+            if not v:
+                break
+    return bytes(out)
+
+
+def _unpack_counts(payload, n):
+    values, v, shift = [], 0, 0
+    for byte in payload:
+        v |= (byte & 0x7F) << shift
+        shift += 7
+        if shift > 63:
+            raise ContainerError("kept-coefficient table is corrupted")
+        if not byte & 0x80:
+            values.append((v >> 1) ^ -(v & 1))
+            v, shift = 0, 0
+    if len(values) != n or shift:
+        raise ContainerError("kept-coefficient table is corrupted")
+    return np.array(values, dtype=np.int64)
+
+
+_SEED = struct.Struct("<IIB")
+
+
+def _pack_seeds(seed_dicts):
+    rows = [(p, a, s) for p, d in enumerate(seed_dicts) for a, s in sorted(d.items())]
+    return struct.pack("<I", len(rows)) + b"".join(_SEED.pack(*r) for r in rows)
+
+
+def _unpack_seeds(payload, n_patches):
+    if len(payload) < 4:
+        raise ContainerError("seed table is truncated")
+    (count,) = struct.unpack_from("<I", payload)
+    if len(payload) != 4 + count * _SEED.size:
+        raise ContainerError("seed table is corrupted")
+    seeds = [dict() for _ in range(n_patches)]
+    for p, a, s in _SEED.iter_unpack(payload[4:]):
+        if p >= n_patches:
+            raise ContainerError("seed table is corrupted")
+        seeds[p][a] = s
+    return seeds
+
+
+def describe(data):
+    """Header, parameters and section sizes of a container, as a JSON-ready dict.
+
+    ``geometry_bytes`` counts everything but the connectivity section
+    (container header, parameters, patch table, coefficients, checksum).
+    """
+    sections = container.unpack(data)
+    params = _unpack_params(sections.get("PARM", b""))
+    sizes = {tag: len(p) + container.SECTION_HEADER_SIZE for tag, p in sections.items()}
+    n = max(params["n_vertices"], 1)
+    conn = sizes.get("CONN", 0)
+    info = {
+        "format_version": container.FORMAT_VERSION,
+        "bytes": len(data),
+        "sections": sizes,
+        "connectivity_bytes": conn,
+        "geometry_bytes": len(data) - conn,
+        "bpv": 8 * len(data) / n,
+        "geometry_bpv": 8 * (len(data) - conn) / n,
+        "connectivity_bpv": 8 * conn / n,
+    }
+    info.update({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in params.items()})
+    return info

@@ -1,0 +1,110 @@
+"""Partition stage: cut the vertex graph into connected patches of about P vertices.
+
+Dense eigendecomposition costs O(n³), so a mesh is coded patch by patch
+(Karni & Gotsman 2000). The decoder recomputes the very same partition from
+the decoded connectivity, so no patch membership is stored: METIS is
+deterministic for a given graph, options and version, and the version is
+pinned (``pyproject.toml``) and recorded in the container.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
+
+from .laplacian import edges
+
+METIS_SEED = 20001
+
+
+def metis_version() -> str:
+    """Version string of the installed pymetis (recorded in containers)."""
+    try:
+        return importlib.metadata.version("pymetis")
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover
+        return "unknown"
+
+
+def _metis_labels(E, n_vertices, n_parts):
+    import pymetis
+
+    i = np.concatenate([E[:, 0], E[:, 1]])
+    j = np.concatenate([E[:, 1], E[:, 0]])
+    order = np.lexsort((j, i))
+    adjncy = j[order].astype(np.int32)
+    xadj = np.zeros(n_vertices + 1, dtype=np.int32)
+    np.cumsum(np.bincount(i, minlength=n_vertices), out=xadj[1:])
+    options = pymetis.Options(seed=METIS_SEED)
+    graph = pymetis.CSRAdjacency(adj_starts=xadj, adjacent=adjncy)
+    _, labels = pymetis.part_graph(n_parts, adjacency=graph, options=options)
+    return np.asarray(labels, dtype=np.int64)
+
+
+def connected_patches(labels, E, n_vertices):
+    """Split each labelled part into its connected components.
+
+    Parameters
+    ----------
+    labels : (n,) int array
+        A part id per vertex.
+    E : (e, 2) int array
+        Undirected edges.
+    n_vertices : int
+
+    Returns
+    -------
+    (n,) int64 array
+        Patch id per vertex, numbered in order of each patch's lowest vertex,
+        so the numbering depends on the graph only.
+    """
+    intra = E[labels[E[:, 0]] == labels[E[:, 1]]]
+    A = sp.coo_matrix((np.ones(len(intra)), (intra[:, 0], intra[:, 1])), shape=(n_vertices, n_vertices))
+    _, comp = csgraph.connected_components(A, directed=False)
+    # Renumber components by their smallest vertex index (a canonical order).
+    first = np.full(comp.max() + 1 if comp.size else 0, n_vertices, dtype=np.int64)
+    np.minimum.at(first, comp, np.arange(n_vertices))
+    rank = np.empty_like(first)
+    rank[np.argsort(first, kind="stable")] = np.arange(first.size)
+    return rank[comp]
+
+
+def partition(faces, n_vertices, patch_size):
+    """Patch id of every vertex: METIS parts of about ``patch_size``, split into connected pieces.
+
+    Parameters
+    ----------
+    faces : (m, 3) int array
+    n_vertices : int
+    patch_size : int
+        Target vertices per patch.
+
+    Returns
+    -------
+    (n,) int64 array
+        Patch ids ``0 .. n_patches-1``; every patch is connected in the
+        vertex graph (isolated vertices are patches of their own).
+
+    Examples
+    --------
+    >>> from spectralc.laplacian import edges
+    >>> F = np.array([[0, 1, 2], [3, 4, 5]])
+    >>> partition(F, 6, 1000).tolist()
+    [0, 0, 0, 1, 1, 1]
+    """
+    E = edges(faces)
+    n_parts = int(np.ceil(n_vertices / max(int(patch_size), 1)))
+    if n_parts <= 1 or len(E) == 0:
+        labels = np.zeros(n_vertices, dtype=np.int64)
+    else:
+        labels = _metis_labels(E, n_vertices, n_parts)
+    return connected_patches(labels, E, n_vertices)
+
+
+def patch_members(patch_ids):
+    """Vertex indices of each patch, ascending, as a list of arrays."""
+    order = np.argsort(patch_ids, kind="stable")
+    counts = np.bincount(patch_ids)
+    return np.split(order, np.cumsum(counts)[:-1])

@@ -1,0 +1,223 @@
+"""Geometry transform stage: per-patch spectral analysis and synthesis.
+
+Each patch gets a Laplacian of its own connectivity (no geometry: the decoder
+must rebuild it), a dense eigendecomposition and the canonical basis of
+:mod:`spectralc.eigenbasis`. Analysis projects the patch's coordinates on the
+whole basis once (rate control reuses it for any truncation and step);
+synthesis rebuilds positions from the kept coefficients.
+
+Patches are independent, so both run in a process pool (LAPACK holds the GIL
+in scipy's wrappers, threads do not help).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from . import eigenbasis
+from .errors import ContainerError
+from .laplacian import edges
+
+LAPLACIANS = ("kirchhoff", "tutte")
+# Seeds tried for a cluster whose default probes have a thin margin.
+MAX_PROBE_SEED = 15
+# A solve of all eigenpairs (divide and conquer) beats the subset driver
+# unless only a small fraction is wanted.
+SUBSET_FRACTION = 0.25
+
+
+@dataclass
+class PatchAnalysis:
+    """What the encoder learns about one patch.
+
+    Attributes
+    ----------
+    eigenvalues : (n,) float array
+    coefficients : (n, 3) float array
+        Coordinates projected on the canonical basis, all of it.
+    probe_projection : (n, q) float array
+        ``Bᵀ R`` for the checksum probes ``R`` restricted to the patch, so a
+        checksum of any truncated reconstruction is a dot product.
+    seeds : dict {cluster start: probe seed}
+        Overrides for clusters whose default probe margin was thin.
+    cluster_bounds : (c + 1,) int array
+        Where a truncation may cut (see :func:`eigenbasis.eigenvalue_clusters`).
+    """
+
+    eigenvalues: np.ndarray
+    coefficients: np.ndarray
+    probe_projection: np.ndarray
+    seeds: dict
+    cluster_bounds: np.ndarray
+
+
+def patch_edges(faces, patch_ids, members):
+    """Local edge lists of every patch: edges with both ends in the patch, in local indices.
+
+    Parameters
+    ----------
+    faces : (m, 3) int array
+    patch_ids : (n,) int array
+    members : list of (n_p,) int arrays, ascending (from :func:`partition.patch_members`)
+
+    Returns
+    -------
+    list of (e_p, 2) int arrays
+    """
+    E = edges(faces)
+    local = np.empty(len(patch_ids), dtype=np.int64)
+    for idx in members:
+        local[idx] = np.arange(len(idx))
+    E = E[patch_ids[E[:, 0]] == patch_ids[E[:, 1]]]
+    owner = patch_ids[E[:, 0]]
+    order = np.argsort(owner, kind="stable")
+    E, owner = E[order], owner[order]
+    cuts = np.searchsorted(owner, np.arange(len(members) + 1))
+    return [local[E[cuts[p] : cuts[p + 1]]] for p in range(len(members))]
+
+
+def patch_operator(kind, local_edges, n):
+    """Dense ``(K, M)`` of a patch: Kirchhoff ``K = D − W`` (``M = None``) or Tutte (``M = D``).
+
+    The Tutte operator ``I − D⁻¹W`` is solved as ``K e = λ D e``, which has its
+    eigenvalues and a D-orthonormal eigenbasis with a constant first vector.
+
+    Returns
+    -------
+    K : (n, n) float array
+    M : (n, n) float array or None
+    scale : float
+        A bound on the spectrum, known to both encoder and decoder.
+    """
+    K = np.zeros((n, n))
+    if len(local_edges):
+        i, j = local_edges[:, 0], local_edges[:, 1]
+        K[i, j] = -1.0
+        K[j, i] = -1.0
+    d = -K.sum(axis=1)
+    K[np.diag_indices(n)] = d
+    if kind == "kirchhoff":
+        return K, None, 2.0 * max(d.max(initial=0.0), 1.0)
+    if kind == "tutte":
+        return K, np.diag(np.maximum(d, 1.0)), 2.0
+    raise ValueError(f"unknown patch Laplacian {kind!r}")
+
+
+def _eigh(K, M, k=None):
+    n = K.shape[0]
+    if k is None or k >= SUBSET_FRACTION * n:
+        return sla.eigh(K, M, driver="evd" if M is None else "gvd", check_finite=False)
+    return sla.eigh(K, M, subset_by_index=[0, k], check_finite=False)
+
+
+def _probe_seeds(lam, E, scale, M):
+    """Canonical basis plus seed overrides for clusters whose margin is thin."""
+    n = len(lam)
+    B, margins, starts = eigenbasis.canonical_basis(lam, E, n, scale, M=M)
+    seeds = {}
+    for c in np.flatnonzero(margins < eigenbasis.SAFE_MARGIN):
+        a = int(starts[c])
+        best = max(
+            range(1, MAX_PROBE_SEED + 1),
+            key=lambda s: eigenbasis.canonical_basis(lam, E, n, scale, seeds={a: s}, M=M)[1][c],
+        )
+        seeds[a] = best
+    if seeds:
+        B, _, _ = eigenbasis.canonical_basis(lam, E, n, scale, seeds=seeds, M=M)
+    return B, seeds
+
+
+def analyse_patch(kind, local_edges, X, R):
+    """Spectral analysis of one patch (encoder side).
+
+    Parameters
+    ----------
+    kind : {"kirchhoff", "tutte"}
+    local_edges : (e, 2) int array
+    X : (n, 3) float array
+        Patch coordinates (already centred).
+    R : (n, q) float array
+        Checksum probes on the patch's vertices.
+
+    Returns
+    -------
+    PatchAnalysis
+    """
+    n = len(X)
+    K, M, scale = patch_operator(kind, local_edges, n)
+    lam, E = _eigh(K, M)
+    B, seeds = _probe_seeds(lam, E, scale, M)
+    BtM = (B.T @ M) if M is not None else B.T
+    return PatchAnalysis(
+        eigenvalues=lam,
+        coefficients=BtM @ X,
+        probe_projection=B.T @ R,
+        seeds=seeds,
+        cluster_bounds=eigenbasis.eigenvalue_clusters(lam, scale),
+    )
+
+
+def synthesise_patch(kind, local_edges, n, coefficients, seeds):
+    """Rebuild a patch's coordinates from its kept coefficients (decoder side).
+
+    Parameters
+    ----------
+    kind : {"kirchhoff", "tutte"}
+    local_edges : (e, 2) int array
+    n : int
+        Patch vertex count.
+    coefficients : (k, 3) float array
+        Dequantized coefficients of the lowest ``k`` canonical basis vectors.
+    seeds : dict {cluster start: probe seed}
+
+    Returns
+    -------
+    X : (n, 3) float array
+    eigenvalues : (k,) float array
+    """
+    k = len(coefficients)
+    K, M, scale = patch_operator(kind, local_edges, n)
+    lam, E = _eigh(K, M, k if k < n else None)
+    # With k+1 eigenvalues the gap after the k-th is visible: the encoder
+    # only cuts at cluster boundaries, so k must be one here too.
+    if k < n and k not in eigenbasis.eigenvalue_clusters(lam, scale):
+        raise ContainerError("basis mismatch: a kept coefficient count cuts an eigenvalue cluster")
+    B, _, _ = eigenbasis.canonical_basis(lam, E, k, scale, seeds=seeds, M=M)
+    return B @ coefficients, lam[:k]
+
+
+def _limit_blas_threads():
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
+def default_workers():
+    """Worker processes to use: the CPUs this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover
+        return max(1, os.cpu_count() or 1)
+
+
+def run_patches(func, jobs, workers=None):
+    """Apply ``func(*job)`` to every job, in a process pool when there is enough work.
+
+    The order of results matches ``jobs``. Every patch is solved with a
+    single BLAS thread wherever it runs, so results are bit-identical for any
+    number of workers (a multithreaded BLAS rounds differently).
+    """
+    from threadpoolctl import threadpool_limits
+
+    jobs = list(jobs)
+    workers = default_workers() if workers is None else max(1, int(workers))
+    if workers == 1 or len(jobs) < 2:
+        with threadpool_limits(1):
+            return [func(*job) for job in jobs]
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_limit_blas_threads) as pool:
+        return list(pool.map(func, *zip(*jobs), chunksize=1))
