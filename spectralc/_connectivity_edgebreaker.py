@@ -80,9 +80,10 @@ def traverse(V, O, n_vertices):
         ``3 i`` corresponds to (``3 i + 1`` is its ``nxt``, ``3 i + 2`` its
         ``prv``).
     n_components : int
-    skipped_pops : (h,) int64 array
-        Ordinals of stack pops whose gate triangle was already reached
-        through a handle; the decoder skips these pops.
+    skipped_pops : (h, 2) int64 array
+        Stack pops whose gate triangle was already reached through a handle:
+        pop ordinal and the input corner across the gate (the decoder skips
+        these pops and glues the gate to that corner's decoded twin).
     """
     n_tris = V.shape[0] // 3
     visited_tri = np.zeros(n_tris, dtype=np.bool_)
@@ -90,7 +91,7 @@ def traverse(V, O, n_vertices):
     symbols = np.empty(n_tris, dtype=np.int8)
     tips = np.empty(n_tris, dtype=np.int64)
     stack = np.empty(n_tris + 1, dtype=np.int64)
-    skipped = np.empty(n_tris + 1, dtype=np.int64)
+    skipped = np.empty((n_tris + 1, 2), dtype=np.int64)
     n_sym = 0
     n_dec = 0
     n_comp = 0
@@ -130,7 +131,8 @@ def traverse(V, O, n_vertices):
                         sp -= 1
                         n_pops += 1
                         if visited_tri[stack[sp] // 3]:
-                            skipped[n_skipped] = n_pops - 1
+                            skipped[n_skipped, 0] = n_pops - 1
+                            skipped[n_skipped, 1] = stack[sp]
                             n_skipped += 1
                         else:
                             c = stack[sp]
@@ -176,6 +178,23 @@ def _zip(O, c, budget):
             return
 
 
+@numba.njit(cache=True)
+def _glue(O, a, b, budget):
+    """Glue the edges opposite ``a`` and ``b`` (a handle), then zip on from both."""
+    O[a] = b
+    O[b] = a
+    for x in (a, b):
+        start = prv(x)
+        c = start
+        while O[c] >= 0:
+            c = prv(O[c])
+            budget[0] -= 1
+            if budget[0] < 0 or c == start:
+                break
+        if O[c] == _GLUE:
+            _zip(O, c, budget)
+
+
 @numba.njit(cache=True, inline="always")
 def _swing_count(O, c, forward):
     """Triangles met swinging from corner ``c`` across glued edges (capped)."""
@@ -204,8 +223,9 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
     n_components : int
     max_tris : int
         Upper bound on the number of triangles (allocation size).
-    skipped_pops : (h,) int64 array
-        Sorted pop ordinals to skip (see :func:`traverse`).
+    skipped_pops : (h, 2) int64 array
+        Pop ordinals to skip (increasing) and the decoded corner to glue
+        each skipped gate to (see :func:`traverse`).
     data : uint8 array
         Range-coded input when decoding; output buffer when encoding (must
         hold at least ``4 * len(symbols) + 16`` bytes).
@@ -309,9 +329,13 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
                 while sp > 0:
                     sp -= 1
                     n_pops += 1
-                    if next_skip < skipped_pops.shape[0] and skipped_pops[next_skip] == n_pops - 1:
+                    if next_skip < skipped_pops.shape[0] and skipped_pops[next_skip, 0] == n_pops - 1:
+                        partner = skipped_pops[next_skip, 1]
                         next_skip += 1
-                        O[stack[sp]] = _FREE
+                        if partner < 0 or partner >= 3 * n_tris or O[partner] == _GATE or O[partner] >= 0:
+                            status = STATUS_CORRUPT
+                            break
+                        _glue(O, stack[sp], partner, budget)
                     else:
                         gate = stack[sp]
                         break

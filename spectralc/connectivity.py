@@ -112,7 +112,7 @@ def encode(faces, n_vertices, preserve_order=False):
         _MAGIC,
         bytes([_VERSION, _FLAG_PRESERVE_ORDER if preserve_order else 0]),
         _varints(list(header.values())),
-        _counted_list(coded["skipped_pops"]),
+        _counted_list(coded["skipped_pops"].ravel()),
         _counted_list(coded["handle_pairs"].ravel()),
         _counted_list(np.diff(coded["dummies"], prepend=0)),
         _counted_list(coded["splits"].ravel()),
@@ -201,7 +201,8 @@ def describe(payload):
         "fallback_components": header["n_fallback_components"],
         "fallback_faces": n_fallback,
         "holes": len(lists["dummies"]),
-        "handles": len(lists["handle_pairs"]) // 2,
+        "handles": len(lists["skipped_pops"]) // 2,
+        "handle_gluings": len(lists["handle_pairs"]) // 2,
         "split_vertices": len(lists["splits"]) // 2,
         "preserve_order": bool(flags & _FLAG_PRESERVE_ORDER),
         "symbol_bytes": len(symbols),
@@ -316,7 +317,7 @@ def _encode_edgebreaker(F, n):
     """
     empty = np.zeros(0, dtype=np.int64)
     result = {
-        "n_components": 0, "n_triangles": 0, "skipped_pops": empty,
+        "n_components": 0, "n_triangles": 0, "skipped_pops": empty.reshape(0, 2),
         "handle_pairs": empty.reshape(0, 2), "dummies": empty,
         "splits": empty.reshape(0, 2), "symbols": b"", "order": empty,
         "failed_faces": None,
@@ -334,26 +335,28 @@ def _encode_edgebreaker(F, n):
         return result
     symbols, tips, n_comp, skipped = eb.traverse(V, O, n_total)
     n_tris = len(tips)
-    buf = np.zeros(4 * len(symbols) + 64, dtype=np.uint8)
-    status, O_dec, n_dec, n_bytes = eb.replay(
-        False, symbols, n_comp, n_tris, skipped, buf, new_probs(eb.N_CONTEXTS)
-    )
     # Decoded corner 3i + k corresponds to input corner tips[i] rotated by k.
     base = tips - tips % 3
     orig = (base[:, None] + (tips[:, None] % 3 + np.arange(3)) % 3).ravel()
     dec_of_orig = np.empty_like(orig)
     dec_of_orig[orig] = np.arange(len(orig))
+    skipped[:, 1] = dec_of_orig[skipped[:, 1]]
+    buf = np.zeros(4 * len(symbols) + 64, dtype=np.uint8)
+    status, O_dec, n_dec, n_bytes = eb.replay(
+        False, symbols, n_comp, n_tris, skipped, buf, new_probs(eb.N_CONTEXTS)
+    )
+    if status != eb.STATUS_OK or n_dec != n_tris:
+        result["failed_faces"] = np.arange(m)
+        return result
     glued = O_dec >= 0
     wrong = np.zeros(len(orig), dtype=bool)
     wrong[glued] = orig[O_dec[glued]] != O[orig[glued]]
     open_corners = np.flatnonzero(~glued)
     partner = dec_of_orig[O[orig[open_corners]]]
     wrong[open_corners[glued[partner]]] = True
-    if status != eb.STATUS_OK or n_dec != n_tris or wrong.any():
+    if wrong.any():
         bad = np.zeros(n_tris, dtype=bool)
         bad[orig[wrong] // 3] = True
-        if status != eb.STATUS_OK or not bad.any():
-            bad[:] = True
         result["failed_faces"] = _faces_of_bad_components(closed, n_total, bad, m)
         return result
     # Edges the zipping could not close (handles) are glued explicitly.
@@ -416,8 +419,8 @@ def _decode_edgebreaker(header, lists, symbols):
         return np.zeros((0, 3), dtype=np.int64), 0
     if n_comp < 1 or n_tris < 2 * n_comp or n_tris > _MAX_TRIS_PER_BYTE * len(symbols) + 16:
         raise ContainerError("connectivity section is corrupted (triangle count)")
-    skipped = lists["skipped_pops"]
-    if skipped.size and np.any(np.diff(skipped) <= 0):
+    skipped = lists["skipped_pops"].reshape(-1, 2)
+    if skipped.size and np.any(np.diff(skipped[:, 0]) <= 0):
         raise ContainerError("connectivity section is corrupted (handle list)")
     data = np.frombuffer(symbols, dtype=np.uint8).copy()
     status, O, n_dec, _ = eb.replay(
@@ -580,7 +583,7 @@ def _read_sections(reader):
         name: reader.counted_list()
         for name in ("skipped_pops", "handle_pairs", "dummies", "splits")
     }
-    if len(lists["handle_pairs"]) % 2 or len(lists["splits"]) % 2:
+    if any(len(lists[k]) % 2 for k in ("skipped_pops", "handle_pairs", "splits")):
         raise ContainerError("connectivity section is corrupted (odd pair list)")
     symbols = reader.counted_bytes()
     n_fallback = reader.varint()
