@@ -87,45 +87,45 @@ def face_samples(vertices, faces, count, seed=SAMPLING_SEED):
 
 
 def edge_samples(vertices, faces, count):
-    """About ``count`` points evenly spaced by arc length along the mesh's edges.
+    """``count`` points evenly spaced by arc length along the mesh's edges.
 
-    Each undirected edge gets ``round(length / spacing)`` points at the
-    midpoints of equal sub-segments, so short edges may get none (their end
-    points are covered by vertex samples).
+    The undirected edges are laid end to end and sampled every
+    ``total length / count``, so long edges get several points and short ones
+    may get none (their end points are covered by vertex samples).
 
     Parameters
     ----------
     vertices : (n, 3) float array
     faces : (m, 3) int array
     count : int
-        Target number of points over all edges.
+        Number of points over all edges.
 
     Returns
     -------
-    (k, 3) float array, k close to ``count``
+    (count, 3) float array (empty if every edge has zero length)
 
     Examples
     --------
-    >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
-    >>> edge_samples(V, np.array([[0, 1, 2]]), 30).shape[0] in range(27, 34)
-    True
+    >>> V = np.array([[0., 0, 0], [2, 0, 0], [0, 1, 0]])
+    >>> P = edge_samples(V, np.array([[0, 1, 2]]), 30)
+    >>> int(np.count_nonzero(P[:, 1] == 0))  # the edge of length 2 holds 2/(3+sqrt 5)
+    11
     """
     V = np.asarray(vertices, dtype=np.float64)
     F = np.asarray(faces)
     E = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    E = np.unique(E, axis=0)
+    # Unique over one int64 key per edge: far faster than np.unique(axis=0).
+    keys = np.unique(E[:, 0] * np.int64(len(V)) + E[:, 1])
+    E = np.stack([keys // len(V), keys % len(V)], axis=1)
     lengths = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
-    total = lengths.sum()
-    if total == 0.0 or count <= 0:
+    ends = np.cumsum(lengths)
+    if count <= 0 or ends[-1] == 0.0:
         return np.empty((0, 3))
-    per_edge = np.rint(lengths * (count / total)).astype(np.int64)
-    edge_of_sample = np.repeat(np.arange(len(E)), per_edge)
-    # Position of each sample within its edge: 0, 1, ..., per_edge - 1.
-    starts = np.cumsum(per_edge) - per_edge
-    rank = np.arange(len(edge_of_sample)) - np.repeat(starts, per_edge)
-    t = ((rank + 0.5) / per_edge[edge_of_sample])[:, None]
-    a, b = V[E[edge_of_sample, 0]], V[E[edge_of_sample, 1]]
-    return (1.0 - t) * a + t * b
+    arc = (np.arange(count) + 0.5) * (ends[-1] / count)
+    edge = np.minimum(np.searchsorted(ends, arc, side="right"), len(E) - 1)
+    t = np.clip((arc - (ends[edge] - lengths[edge])) / np.where(lengths[edge] > 0, lengths[edge], 1.0),
+                0.0, 1.0)[:, None]
+    return (1.0 - t) * V[E[edge, 0]] + t * V[E[edge, 1]]
 
 
 def _distance_stats(meshset, points, target_id, maxdist):

@@ -113,7 +113,10 @@ def test_face_samples_are_area_uniform():
 def test_edge_samples_lie_on_edges_evenly():
     V = np.array([[0., 0, 0], [2, 0, 0], [0, 1, 0]])
     P = metrics.edge_samples(V, np.array([[0, 1, 2]]), 100)
-    assert abs(len(P) - 100) <= 3
+    assert len(P) == 100
+    # Every sample lies on one of the three edges (x = 0, y = 0 or x/2 + y = 1).
+    on_an_edge = np.isclose(P[:, 0], 0) | np.isclose(P[:, 1], 0) | np.isclose(P[:, 0] / 2 + P[:, 1], 1)
+    assert on_an_edge.all()
     on_x = P[np.isclose(P[:, 1], 0.0)]
     # The edge of length 2 gets twice the samples of the edge of length 1.
     on_y = P[np.isclose(P[:, 0], 0.0)]
