@@ -1,0 +1,305 @@
+"""Laplacian, Taubin and implicit smoothing of triangle meshes.
+
+All explicit methods iterate ``X ← X − λ·U X`` with the *umbrella operator*
+``U = D⁻¹L`` (row sums zero), so that ``−U X`` is the chapter's Laplacian
+vector ``δ(v_i) = Σ_j w_ij v_j / Σ_j w_ij − v_i`` (eqs. 1, 2, 11). With
+uniform weights ``U`` is the Tutte Laplacian ``T = I − D⁻¹W`` whose spectrum
+lies in ``[0, 2]``; that is what makes ``0 < λ ≤ 1`` the stable range and
+``m`` steps with ``λ = ½`` the spectral filter ``(1 − μ/2)^m`` (see
+:mod:`spectralc.filtering`).
+
+Implicit fairing (Desbrun et al. 1999) solves ``(M + t·L) X' = M X`` with the
+cotangent Laplacian ``L`` (positive semi-definite here, hence the ``+``) and
+the lumped mass matrix ``M``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import laplacian as lap
+from .errors import ParameterError
+from .mesh_io import validate
+
+METHODS = ("laplacian", "taubin", "implicit")
+WEIGHTS = ("uniform", "cotangent")
+
+
+def boundary_vertices(faces, n_vertices):
+    """Mask of the vertices on a boundary edge (an edge used by exactly one face).
+
+    Parameters
+    ----------
+    faces : (m, 3) int array
+    n_vertices : int
+
+    Returns
+    -------
+    (n,) bool array
+
+    Examples
+    --------
+    >>> boundary_vertices(np.array([[0, 1, 2], [0, 2, 3]]), 5).tolist()
+    [True, True, True, True, False]
+    """
+    F = np.asarray(faces, dtype=np.int64)
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    # One int64 key per undirected edge: a 1-D unique is much faster than unique(axis=0).
+    keys, counts = np.unique(E[:, 0] * np.int64(n_vertices) + E[:, 1], return_counts=True)
+    lone = keys[counts == 1]
+    mask = np.zeros(n_vertices, dtype=bool)
+    mask[lone // n_vertices] = True
+    mask[lone % n_vertices] = True
+    return mask
+
+
+def umbrella_operator(vertices, faces, weights="uniform", fixed=None):
+    """Normalised Laplacian ``U = D⁻¹L`` with ``−U X = δ(X)``, the Laplacian vectors.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    weights : {"uniform", "cotangent"}
+        ``"uniform"`` gives the Tutte Laplacian ``T = I − D⁻¹W`` (eq. 10);
+        ``"cotangent"`` normalises ``w_ij = ½(cot α_ij + cot β_ij)`` by their
+        row sum.
+    fixed : (n,) bool array, optional
+        Vertices whose rows are zeroed, so that smoothing never moves them.
+
+    Returns
+    -------
+    (n, n) scipy.sparse.csr_matrix
+
+    Examples
+    --------
+    >>> U = umbrella_operator(np.eye(3), np.array([[0, 1, 2]]))
+    >>> U.toarray()[0].tolist()
+    [1.0, -0.5, -0.5]
+    """
+    n = len(vertices)
+    if weights == "uniform":
+        U = lap.tutte_laplacian(faces, n)
+    elif weights == "cotangent":
+        L = lap.cotangent_laplacian(vertices, faces)
+        d = L.diagonal()
+        # A non-positive weight sum (degenerate fan) has no meaningful average: leave the vertex alone.
+        inv = np.divide(1.0, d, out=np.zeros_like(d), where=d > 0)
+        U = (sp.diags(inv) @ L).tocsr()
+    else:
+        raise ParameterError(f"unknown weights {weights!r} (use {' or '.join(WEIGHTS)})")
+    if fixed is not None and np.any(fixed):
+        U = (sp.diags((~np.asarray(fixed)).astype(np.float64)) @ U).tocsr()
+    return U
+
+
+def _check_iterations(iterations):
+    if int(iterations) != iterations or iterations < 0:
+        raise ParameterError(f"iterations must be a non-negative integer, got {iterations}")
+    return int(iterations)
+
+
+def _check_step(lam, n):
+    step = np.asarray(lam, dtype=np.float64)
+    if step.ndim not in (0, 1) or (step.ndim == 1 and step.size != n):
+        raise ParameterError(f"lambda must be a number or one per vertex ({n}), got shape {step.shape}")
+    if not np.all(np.isfinite(step)) or np.any(step <= 0) or np.any(step > 1):
+        raise ParameterError(
+            f"lambda must be in (0, 1] for stable explicit steps (the umbrella operator's "
+            f"spectrum is [0, 2]), got {lam if step.ndim == 0 else 'values outside it'}"
+        )
+    # A per-vertex step scales the rows of the update: shape (n, 1) broadcasts over x, y, z.
+    return float(step) if step.ndim == 0 else step[:, None]
+
+
+def _fixed_mask(faces, n, fix_boundary):
+    return boundary_vertices(faces, n) if fix_boundary else None
+
+
+def laplacian_smooth(vertices, faces, iterations=10, lam=0.5, weights="uniform", fix_boundary=False):
+    """Explicit Laplacian smoothing, ``v_i ← v_i + λ·δ(v_i)`` repeated ``iterations`` times.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    iterations : int, >= 0
+    lam : float or (n,) float array
+        Step in ``(0, 1]``; ``½`` is the chapter's step (two midpoint
+        smoothings). A per-vertex array allows e.g. MeshLab's convention.
+    weights : {"uniform", "cotangent"}
+    fix_boundary : bool
+        Keep the vertices on boundary edges in place.
+
+    Returns
+    -------
+    (n, 3) float array
+        New vertex positions (the input is not modified).
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> s = trimesh.creation.icosphere(2)
+    >>> V = laplacian_smooth(s.vertices, s.faces, iterations=5)
+    >>> bool(np.linalg.norm(V, axis=1).max() < 1)
+    True
+    """
+    V, F = validate(vertices, faces)
+    iterations = _check_iterations(iterations)
+    step = _check_step(lam, len(V))
+    U = umbrella_operator(V, F, weights, _fixed_mask(F, len(V), fix_boundary))
+    X = V.copy()
+    for _ in range(iterations):
+        X -= step * (U @ X)
+    return X
+
+
+def _check_taubin(lam, mu):
+    lam, mu = float(lam), float(mu)
+    # For an operator with spectrum [0, 2] one λ|μ pair multiplies frequency k by
+    # (1 − λk)(1 − μk); past its pass-band bump it is largest in magnitude at k = 2.
+    if not (lam > 0 > mu) or abs((1 - 2 * lam) * (1 - 2 * mu)) > 1:
+        raise ParameterError(
+            f"Taubin smoothing needs lambda > 0 > mu with |(1 - 2 lambda)(1 - 2 mu)| <= 1 "
+            f"(stable on the spectrum [0, 2]), got lambda={lam}, mu={mu}"
+        )
+    return lam, mu
+
+
+def taubin_smooth(vertices, faces, iterations=10, lam=0.5, mu=-0.53, weights="uniform", fix_boundary=False):
+    """Taubin's shrink-free λ|μ smoothing: each iteration is a λ step then a μ step.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    iterations : int, >= 0
+        Number of λ|μ *pairs* (MeshLab's convention; trimesh's ``filter_taubin``
+        counts single steps, so its ``iterations`` is twice ours).
+    lam, mu : float
+        ``lam > 0 > mu``; the defaults give Taubin's pass-band
+        ``1/λ + 1/μ ≈ 0.11``.
+    weights : {"uniform", "cotangent"}
+    fix_boundary : bool
+
+    Returns
+    -------
+    (n, 3) float array
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> s = trimesh.creation.icosphere(2)
+    >>> V = taubin_smooth(s.vertices, s.faces, iterations=5)
+    >>> bool(abs(np.linalg.norm(V, axis=1).mean() - 1) < 1e-2)
+    True
+    """
+    V, F = validate(vertices, faces)
+    iterations = _check_iterations(iterations)
+    lam, mu = _check_taubin(lam, mu)
+    U = umbrella_operator(V, F, weights, _fixed_mask(F, len(V), fix_boundary))
+    X = V.copy()
+    for _ in range(iterations):
+        X -= lam * (U @ X)
+        X -= mu * (U @ X)
+    return X
+
+
+def default_fairing_time(vertices):
+    """``10⁻³ ×`` the squared bounding-box diagonal: a visible but mild smoothing."""
+    V = np.asarray(vertices, dtype=np.float64)
+    return 1e-3 * float(np.sum((V.max(axis=0) - V.min(axis=0)) ** 2))
+
+
+def implicit_fairing(vertices, faces, time=None, iterations=1, fix_boundary=False, rebuild=False):
+    """Implicit fairing: ``iterations`` backward-Euler steps of ``(M + t·L) X' = M X``.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    time : float, optional
+        Time step ``t`` in squared length units (``L`` is scale-free, ``M``
+        is an area); default :func:`default_fairing_time`.
+    iterations : int, >= 0
+        Number of steps, one sparse factorisation-and-solve each.
+    fix_boundary : bool
+        Keep boundary vertices in place (Dirichlet condition).
+    rebuild : bool
+        Recompute ``L`` and ``M`` on the current shape before each step
+        (mean-curvature flow, as Desbrun et al.). By default the input's
+        operators are kept, which makes the method a linear spectral filter
+        ``(1 + tλ)^-m`` in the manifold-harmonic basis.
+
+    Returns
+    -------
+    (n, 3) float array
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> s = trimesh.creation.icosphere(2)
+    >>> V = implicit_fairing(s.vertices, s.faces, time=1e-3)
+    >>> V.shape
+    (162, 3)
+    """
+    V, F = validate(vertices, faces)
+    iterations = _check_iterations(iterations)
+    t = default_fairing_time(V) if time is None else float(time)
+    if not np.isfinite(t) or t < 0:
+        raise ParameterError(f"time must be a non-negative number, got {time}")
+    free = ~boundary_vertices(F, len(V)) if fix_boundary else np.ones(len(V), dtype=bool)
+    X = V.copy()
+    solve = None
+    for _ in range(iterations):
+        if solve is None or rebuild:
+            L = lap.cotangent_laplacian(X, F)
+            M = lap.mass_matrix(X, F).tocsr()
+            A = (M + t * L).tocsc()
+            solve = spla.factorized(A[free][:, free].tocsc())
+        # Fixed vertices move to the right-hand side: A_ff X_f = (M X)_f − A_fb X_b.
+        rhs = (M @ X)[free] - A[free][:, ~free] @ X[~free]
+        X[free] = np.column_stack([solve(np.ascontiguousarray(rhs[:, c])) for c in range(3)])
+    return X
+
+
+def smooth(vertices, faces, method="laplacian", iterations=10, lam=0.5, mu=-0.53, weights="uniform",
+           time=None, fix_boundary=False):
+    """Smooth a mesh with the named method; returns new vertex positions.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    method : {"laplacian", "taubin", "implicit"}
+        See :func:`laplacian_smooth`, :func:`taubin_smooth`, :func:`implicit_fairing`.
+    iterations : int
+        Steps (λ|μ pairs for Taubin, implicit solves for ``"implicit"``).
+    lam, mu : float
+        Step sizes of the explicit methods (``mu`` for Taubin only).
+    weights : {"uniform", "cotangent"}
+        Explicit methods only; implicit fairing always uses cotangent weights.
+    time : float, optional
+        Implicit time step.
+    fix_boundary : bool
+
+    Returns
+    -------
+    (n, 3) float array
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> s = trimesh.creation.icosphere(2)
+    >>> smooth(s.vertices, s.faces, method="taubin").shape
+    (162, 3)
+    """
+    if method == "laplacian":
+        return laplacian_smooth(vertices, faces, iterations, lam, weights, fix_boundary)
+    if method == "taubin":
+        return taubin_smooth(vertices, faces, iterations, lam, mu, weights, fix_boundary)
+    if method == "implicit":
+        return implicit_fairing(vertices, faces, time, iterations, fix_boundary)
+    raise ParameterError(f"unknown smoothing method {method!r} (use {', '.join(METHODS)})")
