@@ -204,7 +204,7 @@ def _probe_sums(analysis, counts, levels, abs_step):
     sums = np.zeros(CHECKSUM_PROBES)
     for p, k, q in zip(analysis.patches, counts, levels):
         P = p.probe_projection[:k].reshape(k, CHECKSUM_PROBES, 3)
-        sums += np.einsum("kja,ka->j", P, q * abs_step)
+        sums += np.einsum("kja,ka->j", P, quantization.dequantize(q, abs_step))
     return sums
 
 
@@ -304,7 +304,7 @@ def decode(data, workers=None, timings=None):
 
     t = time.perf_counter()
     splits = np.cumsum(3 * counts)[:-1]
-    coeffs = [q.reshape(-1, 3) * abs_step for q in np.split(values, splits)]
+    coeffs = [quantization.dequantize(q.reshape(-1, 3), abs_step) for q in np.split(values, splits)]
     jobs = [(params["laplacian"], e, len(idx), c, s) for idx, e, c, s in zip(members, local_edges, coeffs, seeds)]
     results = transform.run_patches(transform.synthesise_patch, jobs, workers)
     X = np.empty((n, 3))

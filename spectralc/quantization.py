@@ -1,6 +1,14 @@
 """Quantization stage: spectral coefficients to integers and back.
 
-One uniform step for all coefficients. Because each patch basis is
+One uniform step for all coefficients, with a dead zone: a coefficient is
+rounded down unless its fractional part exceeds ``1 - ROUNDING_OFFSET``.
+Spectral coefficients are Laplace-distributed and mostly small, so pulling
+the marginal ones to zero saves far more bits than the error it adds
+(measured on stanford-bunny, P = 600, at equal surface error: offset 0.25
+gave 0.61 geometry bpv at 1e-3 where plain rounding (0.5) needed 0.74; 0.1
+and 0.0 were worse again). The decoder just multiplies by the step.
+
+Because each patch basis is
 orthonormal, a coefficient error is a position error of the same size
 (Parseval), so step ``s`` gives a per-coordinate RMS error of ``s/√12``, the
 same as a vertex quantizer with that step; ``step_from_bits`` uses that to
@@ -40,22 +48,39 @@ def step_from_bits(bits, vertices):
     return (extent if extent > 0 else 1.0) / (2 ** int(bits) - 1)
 
 
-def quantize(coefficients, step):
-    """Round ``coefficients / step`` to the nearest integers (int64).
+ROUNDING_OFFSET = 0.25
+
+
+def quantize(coefficients, step, rounding_offset=ROUNDING_OFFSET):
+    """Dead-zone quantization: ``sign(c) · floor(|c| / step + rounding_offset)`` as int64.
+
+    Parameters
+    ----------
+    coefficients : array of float
+    step : float
+    rounding_offset : float in [0, 0.5]
+        0.5 is rounding to nearest; smaller values widen the zero bin.
+
+    Returns
+    -------
+    array of int64
 
     Examples
     --------
-    >>> quantize(np.array([0.26, -0.74, 1.0]), 0.5).tolist()
-    [1, -1, 2]
+    >>> quantize(np.array([0.26, -0.74, 1.0, 0.6]), 0.5).tolist()
+    [0, -1, 2, 1]
+    >>> quantize(np.array([0.26, -0.74]), 0.5, rounding_offset=0.5).tolist()
+    [1, -1]
     """
     if not np.isfinite(step) or step <= 0:
         raise ParameterError(f"quantization step must be positive, got {step}")
-    levels = np.rint(np.asarray(coefficients, dtype=np.float64) / step)
+    c = np.asarray(coefficients, dtype=np.float64) / step
+    levels = np.sign(c) * np.floor(np.abs(c) + rounding_offset)
     if levels.size and np.abs(levels).max() > MAX_ABS_LEVEL:
         raise ParameterError("quantization step too small for the coordinates' range")
     return levels.astype(np.int64)
 
 
 def dequantize(levels, step):
-    """Inverse of :func:`quantize` (up to the rounding): ``levels * step``."""
+    """Inverse of :func:`quantize` up to its error (at most ``(1 - rounding_offset) · step``): ``levels · step``."""
     return np.asarray(levels, dtype=np.float64) * step

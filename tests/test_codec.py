@@ -76,9 +76,11 @@ def test_keep_all_reconstructs_within_quantization_error(spot):
     step = 1e-5
     a, blob, Vd, Fd = roundtrip(V, F, keep=1.0, step=step)
     err = Vd - a.vertices
-    # Orthonormal bases: per-axis RMS error equals the coefficients' RMS error, at most step/2.
+    # Orthonormal bases: per-axis RMS error equals the coefficients' RMS error,
+    # which the dead-zone quantizer bounds by (1 - offset) · step.
     per_axis_rms = np.sqrt(np.mean(err**2, axis=0))
-    assert np.all(per_axis_rms <= step * a.diagonal / 2)
+    bound = (1 - spectralc.quantization.ROUNDING_OFFSET) * step * a.diagonal
+    assert np.all(per_axis_rms <= bound)
     assert np.all(per_axis_rms > step * a.diagonal / 20)  # it did quantize
 
 
