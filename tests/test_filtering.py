@@ -264,3 +264,64 @@ def test_filter_spectrum_returns_the_basis_coefficients(sphere_tutte):
     assert np.allclose(lam, basis.eigenvalues[:25], atol=1e-12)
     assert np.array_equal(gains, np.ones(25))
     assert np.isclose((coefficients ** 2).sum(), (basis.coefficients(V)[:25] ** 2).sum(), rtol=1e-10)
+
+
+# --- command line -------------------------------------------------------------------
+
+@pytest.fixture()
+def run():
+    from click.testing import CliRunner
+
+    from spectralc.cli import main
+
+    def invoke(*args):
+        return CliRunner().invoke(main, [str(a) for a in args])
+
+    return invoke
+
+
+@pytest.fixture()
+def sphere_file(tmp_path):
+    V, F = noisy_sphere(2)
+    path = tmp_path / "sphere.off"
+    mesh_io.write(path, V, F)
+    return path, V, F
+
+
+def test_cli_filter_smooth_steps_equals_cli_smooth(run, sphere_file, tmp_path):
+    path, V, F = sphere_file
+    assert run("smooth", path, "-o", tmp_path / "s.ply", "--iterations", 10, "-q").exit_code == 0
+    result = run("filter", path, "-o", tmp_path / "f.ply", "--smooth-steps", 10, "--laplacian", "tutte")
+    assert result.exit_code == 0, result.output
+    assert "dense LAPACK" in result.stderr and f"{len(V)} of {len(V)} eigenpairs" in result.stderr
+    smoothed = mesh_io.read(tmp_path / "s.ply", merge=False).vertices
+    assert relative(mesh_io.read(tmp_path / "f.ply", merge=False).vertices, smoothed) < 1e-9
+
+
+def test_cli_filter_plot_and_json(run, sphere_file, tmp_path):
+    path, V, F = sphere_file
+    png = tmp_path / "spectrum.png"
+    result = run("filter", path, "-o", tmp_path / "f.obj", "--enhance", 2, "--band", "10:40", "--plot", png, "--json")
+    assert result.exit_code == 0, result.output
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert '"solver": "dense"' in result.stdout
+    out = mesh_io.read(tmp_path / "f.obj", merge=False).vertices
+    assert relative(out, spectral_filter(V, F, enhance_response(2, (10, 40)))) < 1e-9
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--lowpass", "5000"], "5000 coefficients but the mesh has 162"),
+    (["--lowpass", "abc"], "count"),
+    (["--response", "exp(-lam"], "cannot parse"),
+    (["--response", "os.system('true')"], "cannot use"),
+    (["--enhance", "2"], "go together"),
+    (["--heat", "1", "--lowpass", "10"], "exactly one"),
+    ([], "exactly one"),
+    (["--smooth-steps", "-1"], "non-negative"),
+])
+def test_cli_filter_bad_parameters_are_one_line_errors(run, sphere_file, tmp_path, args, message):
+    result = run("filter", sphere_file[0], "-o", tmp_path / "o.obj", *args)
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("spectralc: error:") and message in lines[0]
+    assert not (tmp_path / "o.obj").exists()

@@ -242,3 +242,65 @@ def test_pymeshlab_differs_only_at_the_boundary_of_an_open_mesh(open_mesh):
     gap = np.linalg.norm(ours - peer, axis=1)
     assert gap[~border].max() < 1e-12 * diagonal(V)
     assert np.median(gap[border]) > 1e-6 * diagonal(V)
+
+
+# --- command line -------------------------------------------------------------------
+
+@pytest.fixture()
+def run():
+    from click.testing import CliRunner
+
+    from spectralc.cli import main
+
+    def invoke(*args, stdin=None):
+        return CliRunner().invoke(main, [str(a) for a in args], input=stdin)
+
+    return invoke
+
+
+@pytest.fixture()
+def off_file(tmp_path, closed):
+    path = tmp_path / "in.off"
+    mesh_io.write(path, *closed)
+    return path
+
+
+def test_cli_smooth_writes_what_the_api_returns(run, off_file, tmp_path, closed):
+    out = tmp_path / "out.ply"
+    result = run("smooth", off_file, "-o", out, "--method", "taubin", "--iterations", 7, "--json")
+    assert result.exit_code == 0, result.output
+    assert '"method": "taubin"' in result.stdout
+    assert "taubin, 7 iterations" in result.stderr
+    written = mesh_io.read(out, merge=False)
+    assert np.array_equal(written.vertices, taubin_smooth(*closed, iterations=7))
+    assert np.array_equal(written.faces, closed[1])
+
+
+def test_cli_smooth_stdin_to_stdout(run, off_file, closed):
+    result = run("smooth", "-", "--format", "off", "-o", "-", "--output-format", "obj", "-q",
+                 stdin=off_file.read_bytes())
+    assert result.exit_code == 0 and result.stderr == ""
+    mesh = mesh_io.read(result.stdout_bytes, file_type="obj", merge=False)
+    assert np.abs(mesh.vertices - laplacian_smooth(*closed)).max() < 1e-15
+
+
+def test_cli_smooth_refuses_to_overwrite_without_force(run, off_file, tmp_path):
+    out = tmp_path / "out.obj"
+    out.write_text("keep me")
+    assert run("smooth", off_file, "-o", out).exit_code == 2
+    assert out.read_text() == "keep me"
+    assert run("smooth", off_file, "-o", out, "--force").exit_code == 0
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--iterations", "-3"], "non-negative"),
+    (["--lambda", "1.5"], "stable"),
+    (["--method", "taubin", "--mu", "0.3"], "lambda > 0 > mu"),
+    (["--method", "implicit", "--time", "-1"], "time"),
+])
+def test_cli_smooth_bad_parameters_are_one_line_errors(run, off_file, tmp_path, args, message):
+    result = run("smooth", off_file, "-o", tmp_path / "o.obj", *args)
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("spectralc: error:") and message in lines[0]
+    assert not (tmp_path / "o.obj").exists()

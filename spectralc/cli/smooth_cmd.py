@@ -1,0 +1,82 @@
+"""``spectralc smooth``: Laplacian, Taubin or implicit smoothing of a mesh."""
+
+from __future__ import annotations
+
+import time
+
+import click
+
+from .. import mesh_io
+from ..errors import SpectralcError
+from ..smoothing import METHODS, WEIGHTS, default_fairing_time, smooth
+from . import common
+
+EXAMPLE = """\b
+Examples:
+  spectralc smooth bunny.obj -o smooth.obj --iterations 10 --lambda 0.5
+  spectralc smooth scan.ply -o clean.ply --method taubin --iterations 20
+  spectralc smooth horse.ply -o faired.ply --method implicit --time 1e-4
+  cat in.off | spectralc smooth - --format off -o - --output-format obj > out.obj
+"""
+
+
+@click.command("smooth", epilog=EXAMPLE)
+@click.argument("input_path", metavar="IN")
+@click.option("-o", "--output", "output_path", required=True, metavar="OUT", help="Output mesh ('-' for stdout).")
+@click.option("--method", type=click.Choice(METHODS), default="laplacian", show_default=True,
+              help="laplacian: v += lambda*delta(v); taubin: lambda|mu pairs (no shrinking); "
+                   "implicit: (M + t L) V' = M V with cotangent weights.")
+@click.option("--iterations", "-m", type=int, default=10, show_default=True,
+              help="Steps (lambda|mu pairs for taubin, linear solves for implicit).")
+@click.option("--lambda", "lam", type=float, default=0.5, show_default=True,
+              help="Explicit step size, in (0, 1]; 0.5 is the chapter's step.")
+@click.option("--mu", type=float, default=-0.53, show_default=True, help="Taubin's negative (inflating) step.")
+@click.option("--weights", type=click.Choice(WEIGHTS), default="uniform", show_default=True,
+              help="Neighbour weights of the explicit methods (cotangent: 1/2(cot a + cot b), normalised).")
+@click.option("--time", "time_step", type=float, default=None,
+              help="Implicit time step t, in squared length units [default: 1e-3 * bbox diagonal^2].")
+@click.option("--fix-boundary", is_flag=True, help="Keep boundary vertices in place.")
+@common.format_option
+@common.output_format_option
+@common.force_option
+@common.json_option
+@common.quiet_option
+@common.guarded
+def command(input_path, output_path, method, iterations, lam, mu, weights, time_step, fix_boundary,
+            input_format, output_format, force, as_json, quiet):
+    """Smooth the mesh IN and write it to OUT (positions change, triangles do not)."""
+    if as_json and output_path == "-":
+        raise SpectralcError("--json and -o - would both write to stdout; write the mesh to a file")
+    fmt = common.output_format(output_path, output_format)
+    common.check_writable(output_path, force)
+    mesh = common.read_mesh(input_path, input_format)
+    if not quiet:
+        common.report_dropped(mesh, input_path)
+    if method == "implicit" and time_step is None:
+        time_step = default_fairing_time(mesh.vertices)
+    start = time.perf_counter()
+    V = smooth(mesh.vertices, mesh.faces, method=method, iterations=iterations, lam=lam, mu=mu,
+               weights=weights, time=time_step, fix_boundary=fix_boundary)
+    seconds = time.perf_counter() - start
+    common.write_atomic(output_path, mesh_io.to_bytes(V, mesh.faces, fmt), force)
+
+    report = {
+        "input": input_path, "output": output_path, "method": method, "iterations": iterations,
+        "vertices": len(V), "faces": len(mesh.faces), "fix_boundary": fix_boundary, "seconds": round(seconds, 4),
+    }
+    if method == "implicit":
+        report["time"] = time_step
+        detail = f"t={time_step:.3g}, cotangent weights"
+    else:
+        report.update({"lambda": lam, "weights": weights})
+        detail = f"lambda={lam:g}" + (f", mu={mu:g}" if method == "taubin" else "") + f", {weights} weights"
+        if method == "taubin":
+            report["mu"] = mu
+    if as_json:
+        common.emit_json(report)
+    if not quiet:
+        click.echo(
+            f"smooth: {input_path} -> {output_path}: {method}, {iterations} iterations ({detail})"
+            f"{', boundary fixed' if fix_boundary else ''}, {len(V):,} vertices, {seconds:.3f} s",
+            err=True,
+        )
