@@ -33,7 +33,8 @@ import numpy as np
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 RESULTS_JSON = RESULTS_DIR / "draco.json"
 RESULTS_MD = RESULTS_DIR / "draco.md"
-MESH_DIR = Path("/work/shared/meshes")
+# ../shared/meshes beside the clone, as in CI.
+MESH_DIR = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 MESHES = ("stanford-bunny.obj", "horse.ply", "fandisk.obj", "spot.obj", "cheburashka.obj")
 BITS = tuple(range(6, 15))
 # 7 is draco_encoder's default level, 10 its strongest (the fairest rival).
