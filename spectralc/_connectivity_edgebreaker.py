@@ -39,9 +39,12 @@ _FREE = -1  # boundary edge waiting for a partner
 _GLUE = -2  # edge known to be glued, partner not found yet
 _GATE = -3  # edge not processed yet (a pending gate)
 
-_SWING_CAP = 7  # contexts distinguish 1..7 triangles around a gate vertex
+# Contexts: previous symbol and the number of decoded triangles around each
+# end of the gate (known exactly once the zips identified the vertex), capped.
+_COUNT_CAP = 12
 _N_NODES = 4  # binary decisions per CLERS symbol
-N_CONTEXTS = 5 * _SWING_CAP * _SWING_CAP * _N_NODES
+_SWING_LIMIT = 40  # longest walk around a vertex when guessing twins
+N_CONTEXTS = 5 * _COUNT_CAP * _COUNT_CAP * _N_NODES
 
 STATUS_OK = 0
 STATUS_CORRUPT = 1
@@ -154,8 +157,38 @@ def traverse(V, O, n_vertices):
     return symbols[:n_sym], tips[:n_dec], n_comp, skipped[:n_skipped]
 
 
+@numba.njit(cache=True, inline="always")
+def _find(parent, x):
+    """Union-find root with path halving."""
+    while parent[x] != x:
+        parent[x] = parent[parent[x]]
+        x = parent[x]
+    return x
+
+
+@numba.njit(cache=True, inline="always")
+def _union(parent, count, x, y):
+    """Merge the vertex classes of labels ``x`` and ``y``, adding their counts."""
+    rx = _find(parent, x)
+    ry = _find(parent, y)
+    if rx != ry:
+        if rx > ry:
+            rx, ry = ry, rx
+        parent[ry] = rx
+        count[rx] += count[ry]
+
+
+@numba.njit(cache=True, inline="always")
+def _link(O, label, parent, count, c, b):
+    """Make the edges opposite ``c`` and ``b`` twins and identify their ends."""
+    O[c] = b
+    O[b] = c
+    _union(parent, count, label[nxt(c)], label[prv(b)])
+    _union(parent, count, label[prv(c)], label[nxt(b)])
+
+
 @numba.njit(cache=True)
-def _zip(O, c, budget):
+def _zip(O, label, parent, count, c, budget):
     """Glue the edge opposite ``c`` (marked _GLUE) and every edge it closes."""
     while True:
         b = nxt(c)
@@ -166,8 +199,7 @@ def _zip(O, c, budget):
                 return
         if O[b] != _FREE:
             return
-        O[c] = b
-        O[b] = c
+        _link(O, label, parent, count, c, b)
         c = prv(c)
         while O[c] >= 0 and c != b:
             c = prv(O[c])
@@ -179,10 +211,9 @@ def _zip(O, c, budget):
 
 
 @numba.njit(cache=True)
-def _glue(O, a, b, budget):
+def _glue(O, label, parent, count, a, b, budget):
     """Glue the edges opposite ``a`` and ``b`` (a handle), then zip on from both."""
-    O[a] = b
-    O[b] = a
+    _link(O, label, parent, count, a, b)
     for x in (a, b):
         start = prv(x)
         c = start
@@ -192,21 +223,77 @@ def _glue(O, a, b, budget):
             if budget[0] < 0 or c == start:
                 break
         if O[c] == _GLUE:
-            _zip(O, c, budget)
+            _zip(O, label, parent, count, c, budget)
 
 
-@numba.njit(cache=True, inline="always")
-def _swing_count(O, c, forward):
-    """Triangles met swinging from corner ``c`` across glued edges (capped)."""
-    count = 0
-    b = c
-    while count < _SWING_CAP:
-        o = O[b]
+@numba.njit(cache=True)
+def _swing_to_open(O, shadow, x, backwards):
+    """Swing from corner ``x`` through glued (or shadow-glued) edges to an open one.
+
+    Returns the open corner, or -1 after _SWING_LIMIT steps.
+    """
+    # Shadow twins are guesses, so the walk need not cycle back: cap it.
+    for _ in range(_SWING_LIMIT):
+        o = O[x] if O[x] >= 0 else shadow[x]
         if o < 0:
-            break
-        b = nxt(o) if forward else prv(o)
-        count += 1
-    return count
+            return x
+        x = prv(o) if backwards else nxt(o)
+    return -1
+
+
+@numba.njit(cache=True)
+def _identify_once(O, shadow, label, parent, count, c):
+    """One-level :func:`_identify` of an open edge, trying both of its ends."""
+    for around_next_end in (True, False):
+        if around_next_end:
+            x = _swing_to_open(O, shadow, prv(c), True)
+        else:
+            x = _swing_to_open(O, shadow, nxt(c), False)
+        if x >= 0 and O[x] == _FREE and shadow[x] < 0:
+            shadow[c] = x
+            shadow[x] = c
+            if around_next_end:
+                _union(parent, count, label[prv(c)], label[nxt(x)])
+            else:
+                _union(parent, count, label[nxt(c)], label[prv(x)])
+            return
+
+
+@numba.njit(cache=True)
+def _identify(O, shadow, label, parent, count, c, right):
+    """Guess the twin of the unzipped edge opposite ``c`` and merge the tips.
+
+    The zips leave some glued edges open until later (R edges always), so
+    the tip of such a triangle would stay an unknown vertex while it is a
+    gate end. Its twin is the first free edge around one of its ends,
+    swinging through glued edges and through the ``shadow`` twins guessed
+    before; the end whose fan the triangle closes is tried first. Only
+    ``shadow`` and the vertex labels change, never ``O``: a wrong guess
+    could cost compression, never correctness.
+    """
+    if shadow[c] >= 0:
+        return
+    for attempt in range(2):
+        around_next_end = right == (attempt == 0)
+        if around_next_end:
+            x = _swing_to_open(O, shadow, prv(c), True)
+        else:
+            x = _swing_to_open(O, shadow, nxt(c), False)
+        if x >= 0 and O[x] == _GLUE and shadow[x] < 0 and x != c:
+            # An older open edge blocks the way: resolve it first, once.
+            _identify_once(O, shadow, label, parent, count, x)
+            if around_next_end:
+                x = _swing_to_open(O, shadow, prv(c), True)
+            else:
+                x = _swing_to_open(O, shadow, nxt(c), False)
+        if x >= 0 and O[x] == _FREE and shadow[x] < 0:
+            shadow[c] = x
+            shadow[x] = c
+            if around_next_end:
+                _union(parent, count, label[prv(c)], label[nxt(x)])
+            else:
+                _union(parent, count, label[nxt(c)], label[prv(x)])
+            return
 
 
 @numba.njit(cache=True)
@@ -243,6 +330,13 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
         Bytes written (encoding) or consumed (decoding).
     """
     O = np.full(3 * max_tris, _GATE, dtype=np.int64)
+    shadow = np.full(3 * max_tris, -1, dtype=np.int64)
+    # Provisional vertex label of each corner; labels of one vertex are
+    # merged (union-find) as edges get glued; count = incident triangles.
+    label = np.empty(3 * max_tris, dtype=np.int64)
+    parent = np.arange(max_tris + 2 * n_components + 1, dtype=np.int64)
+    count = np.zeros(max_tris + 2 * n_components + 1, dtype=np.int64)
+    n_labels = 0
     stack = np.empty(max_tris + 1, dtype=np.int64)
     budget = np.array([64 * 3 * max_tris + 4096], dtype=np.int64)
     if decoding:
@@ -262,6 +356,10 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
             break
         t0 = n_tris
         n_tris += 1
+        for k in range(3):
+            label[3 * t0 + k] = n_labels
+            count[n_labels] = 1
+            n_labels += 1
         O[3 * t0] = _FREE
         O[3 * t0 + 2] = _FREE
         gate = 3 * t0 + 1
@@ -276,9 +374,18 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
             c = 3 * t
             O[gate] = c
             O[c] = gate
-            left_count = _swing_count(O, c, True) - 1
-            right_count = _swing_count(O, c, False) - 1
-            ctx = ((prev * _SWING_CAP + left_count) * _SWING_CAP + right_count) * _N_NODES
+            label[c] = n_labels
+            label[c + 1] = label[prv(gate)]
+            label[c + 2] = label[nxt(gate)]
+            left_root = _find(parent, label[c + 1])
+            right_root = _find(parent, label[c + 2])
+            left_count = min(count[left_root], _COUNT_CAP) - 1
+            right_count = min(count[right_root], _COUNT_CAP) - 1
+            count[n_labels] = 1
+            count[left_root] += 1
+            count[right_root] += 1
+            n_labels += 1
+            ctx = ((prev * _COUNT_CAP + left_count) * _COUNT_CAP + right_count) * _N_NODES
             if decoding:
                 if decode_bit(dec, data, probs, ctx) == 0:
                     sym = SYM_C
@@ -312,10 +419,13 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
                 gate = c + 1
             elif sym == SYM_L:
                 O[c + 2] = _GLUE
-                _zip(O, c + 2, budget)
+                _zip(O, label, parent, count, c + 2, budget)
+                if O[c + 2] == _GLUE:
+                    _identify(O, shadow, label, parent, count, c + 2, False)
                 gate = c + 1
             elif sym == SYM_R:
                 O[c + 1] = _GLUE
+                _identify(O, shadow, label, parent, count, c + 1, True)
                 gate = c + 2
             elif sym == SYM_S:
                 stack[sp] = c + 2
@@ -324,7 +434,10 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
             else:
                 O[c + 1] = _GLUE
                 O[c + 2] = _GLUE
-                _zip(O, c + 2, budget)
+                _zip(O, label, parent, count, c + 2, budget)
+                for edge in (c + 2, c + 1, c + 2):
+                    if O[edge] == _GLUE:
+                        _identify(O, shadow, label, parent, count, edge, edge == c + 1)
                 gate = -1
                 while sp > 0:
                     sp -= 1
@@ -335,7 +448,7 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
                         if partner < 0 or partner >= 3 * n_tris or O[partner] == _GATE or O[partner] >= 0:
                             status = STATUS_CORRUPT
                             break
-                        _glue(O, stack[sp], partner, budget)
+                        _glue(O, label, parent, count, stack[sp], partner, budget)
                     else:
                         gate = stack[sp]
                         break
