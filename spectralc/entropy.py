@@ -1,0 +1,504 @@
+"""Entropy coding of quantized spectral coefficients.
+
+The coder gets integers together with a *context* per integer that the decoder
+can compute by itself (a frequency band and an axis, see
+:func:`band_contexts`). Every context gets one static model, fitted by the
+encoder and stored in the payload in two bytes; the integers are then coded
+with ``constriction``'s range coder.
+
+Model
+-----
+A *discrete Gaussian* per context, ``p(k) ∝ ρ^(k²)`` on ``|k| <= R`` plus one
+escape symbol on each side. On the meshes of ``bench/bench_entropy.py`` it
+coded 1–2.5 % smaller than a Laplace model per band, 4 % smaller than a Cauchy
+model, 10–20 % smaller than an adaptive categorical model and 7–25 % smaller
+than lzma/zstd (``bench/results/entropy.md``); a second shape parameter per
+band, conditioning y and z on ``|x|`` of the same eigenvector, or one scale per
+patch gained at most 0.3 % more and are not used.
+
+Values with a large spread (the patch means, up to ~1e7) are split: the
+``s`` low bits are coded raw and only ``value >> s`` goes through the model,
+which keeps every table under 2,000 symbols with no measurable loss. A value
+beyond ``±R`` codes the escape symbol and then its excess in Elias-gamma form,
+so every int64 round-trips exactly.
+
+Determinism
+-----------
+Encoder and decoder must build bit-identical probability tables, possibly on
+different machines. Each table is therefore computed from a one-byte code with
+dyadic constants and repeated multiplication only (IEEE-exact everywhere),
+never with ``exp``/``erf`` whose last bit depends on the libm. A CRC32 of the
+decoded values is stored too, so a corrupted payload or a mismatching coder
+fails loudly instead of returning wrong integers.
+
+Payload layout
+--------------
+``tag:u8 (=1)``, then for every context that has values, in context order:
+``shift | has_median << 6 | family << 7 : u8``, ``model code : u8`` and, if
+``has_median``, the context's median as a zigzag LEB128 varint; then
+``crc32 : u32 LE`` of the values (int64 LE, input order) seeded with the CRC32
+of the word-stream length in bytes (u64 LE); then the range coder's words
+(u32 LE).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import zlib
+
+import constriction
+import numpy as np
+
+from .errors import ContainerError, ParameterError
+
+FORMAT_TAG = 1
+# Weight of each escape symbol relative to the most probable symbol: an
+# outlier costs ~18 bits plus its Elias-gamma excess, the others lose ~1e-5 bit.
+ESCAPE_WEIGHT = 2.0**-18
+# Tables extend until ρ^(R²) <= 2^-40, i.e. R² ε >= 28 (ε = 1 - ρ).
+TAIL_EXPONENT = 28
+# Magnitudes beyond this are charged as this when fitting (they are rare).
+FIT_MAX_MAGNITUDE = 1024
+GAUSSIAN, LAPLACE = 0, 1
+N_CODES = (256, 16 + 16 * 8)  # per family; see model_table
+N_SMALL_CODES = 16  # codes 0..15: ρ = 2^(c - 21), for contexts that are nearly all zero
+MAX_VALUES = 2**31 - 1  # constriction indexes symbols with int32
+RAW_CHUNK_BITS = 16  # raw bits go through Uniform models of at most 2^16 symbols
+BANDS_PER_OCTAVE = 2
+MAX_PATCH_LOG2 = 24  # band_contexts supports patches of up to 2^24 vertices
+
+_INT64_MAX = np.uint64(2**63 - 1)
+
+
+# --------------------------------------------------------------------------- bands
+
+
+def band_contexts(patch_sizes, kept_counts, n_axes=3, bands_per_octave=BANDS_PER_OCTAVE):
+    """Context (band, axis) of every kept coefficient, from patch sizes alone.
+
+    The band of coefficient ``i`` of a patch of ``n`` vertices is ``0`` for
+    ``i = 0`` (the patch mean) and ``1 + floor(B log2(n / i))`` otherwise. For
+    a graph Laplacian ``λ_i`` grows about linearly with ``i / n``, so this is a
+    band of ``log λ`` — measured as good as binning the eigenvalues themselves
+    (within 0.05 %) — but it is computed with integers only: encoder and
+    decoder agree exactly, whereas eigenvalues differ by round-off and could
+    fall on either side of a bin edge.
+
+    Parameters
+    ----------
+    patch_sizes : (P,) int array
+        Vertices per patch.
+    kept_counts : (P,) int array
+        Coefficients kept per patch and axis (``1 <= k_p <= n_p``, or 0).
+    n_axes : int
+        Coordinates per coefficient (3 for x, y, z).
+    bands_per_octave : {1, 2, 3, 4}
+        Band resolution ``B``; 2 is the measured sweet spot (1 costs 0.4 %
+        more, 4 saves 0.1 % but doubles the stored models).
+
+    Returns
+    -------
+    contexts : (sum(kept_counts), n_axes) int64 array
+        Row ``j`` belongs to the ``j``-th kept coefficient in patch order, then
+        eigenvalue order; column ``a`` is the axis. ``contexts.ravel()`` lines
+        up with ``coefficients.ravel()`` for coefficients stacked the same way.
+    n_contexts : int
+
+    Examples
+    --------
+    >>> ctx, n = band_contexts([4], [3], n_axes=1)
+    >>> ctx.ravel().tolist(), n
+    ([0, 5, 3], 50)
+    """
+    sizes = np.asarray(patch_sizes, dtype=np.int64).ravel()
+    kept = np.asarray(kept_counts, dtype=np.int64).ravel()
+    if sizes.shape != kept.shape:
+        raise ParameterError("patch_sizes and kept_counts must have the same length")
+    if bands_per_octave not in (1, 2, 3, 4):
+        raise ParameterError("bands_per_octave must be 1, 2, 3 or 4")
+    if np.any(kept < 0) or np.any(kept > sizes):
+        raise ParameterError("each patch must keep between 0 and n coefficients")
+    if sizes.size and sizes.max() >= 2 ** min(MAX_PATCH_LOG2, 62 // bands_per_octave):
+        raise ParameterError("patch too large for band_contexts")
+    n_bands = 2 + bands_per_octave * MAX_PATCH_LOG2
+    starts = np.cumsum(kept) - kept
+    index = np.arange(kept.sum(), dtype=np.int64) - np.repeat(starts, kept)
+    n = np.repeat(sizes, kept)
+    band = np.zeros(index.size, dtype=np.int64)
+    ac = index > 0
+    # floor(B log2(n/i)) = bitlen(n^B // i^B) - 1, exactly, in int64.
+    ratio = n[ac] ** bands_per_octave // index[ac] ** bands_per_octave
+    band[ac] = np.searchsorted(2 ** np.arange(63, dtype=np.int64), ratio, side="right")
+    band = np.minimum(band, n_bands - 1)
+    contexts = band[:, None] + n_bands * np.arange(n_axes, dtype=np.int64)[None, :]
+    return contexts, n_bands * n_axes
+
+
+# --------------------------------------------------------------------------- models
+
+
+def model_table(family, code):
+    """Probability weights of one model, from its family and one-byte code.
+
+    Parameters
+    ----------
+    family : {0, 1}
+        ``GAUSSIAN`` (``p(k) ∝ ρ^(k²)``) or ``LAPLACE`` (``p(k) ∝ ρ^|k|``).
+    code : int in [0, 256)
+        Codes are ordered by increasing ``ρ``. Codes ``0..15`` mean
+        ``ρ = 2^(code-21)`` (contexts that are nearly all zero); code
+        ``16 + 16 e + (15 - m)`` means ``ρ = 1 - (16 + m) 2^-(e+5)`` with
+        ``0 <= m < 16`` and ``0 <= e < 15`` (Gaussian: standard deviations up
+        to ~128) or ``e < 8`` (Laplace: scales up to ~250).
+
+    Returns
+    -------
+    weights : (2R + 3,) float64 array
+        Unnormalised weights of the symbols ``-R-1 .. R+1``; the two ends are
+        the escape symbols. Computed from dyadic constants by sequential
+        multiplication only, so bit-identical on every machine.
+    R : int
+        Largest magnitude coded without escape (the table covers
+        ``ρ^(R²)`` resp. ``ρ^R`` down to ``2^-40``).
+
+    Examples
+    --------
+    >>> w, R = model_table(GAUSSIAN, 0)
+    >>> R, w.size
+    (1, 5)
+    >>> w, R = model_table(LAPLACE, 16)  # ρ = 1/32
+    >>> R, bool(w[R + 2] == 1 / 32)
+    (29, True)
+    """
+    if family not in (GAUSSIAN, LAPLACE) or not 0 <= code < N_CODES[family]:
+        raise ParameterError("unknown entropy model")
+    if code < N_SMALL_CODES:
+        rho, R = 2.0 ** (code - 21), 1
+        ratios = np.array([rho])
+    else:
+        e, m = divmod(code - N_SMALL_CODES, 16)
+        m = 15 - m
+        rho = 1.0 - (16 + m) * 2.0 ** -(e + 5)
+        # ε R² (Gaussian) or ε R (Laplace) >= 28, ε = 1 - ρ, in integers.
+        if family == GAUSSIAN:
+            R = 1 + math.isqrt(TAIL_EXPONENT * 2 ** (e + 5) // (16 + m))
+            # ρ^(k²) = ρ^((k-1)²) · ρ^(2k-1)
+            ratios = np.multiply.accumulate(np.r_[rho, np.full(R - 1, rho * rho)])
+        else:
+            R = 1 + TAIL_EXPONENT * 2 ** (e + 5) // (16 + m)
+            ratios = np.full(R, rho)
+    side = np.r_[np.multiply.accumulate(ratios), min(ESCAPE_WEIGHT, rho)]
+    return np.r_[side[::-1], 1.0, side], R
+
+
+@functools.lru_cache(maxsize=None)
+def _model(family, code):
+    """The constriction model and ``R`` of a model id (built once per process)."""
+    weights, R = model_table(family, code)
+    return constriction.stream.model.Categorical(weights, perfect=False), R
+
+
+@functools.lru_cache(maxsize=1)
+def _cost_matrix():
+    """Bits to code magnitude ``k`` (row: ``family * 256 + code``), for fitting."""
+    k = np.arange(FIT_MAX_MAGNITUDE + 1)
+    cost = np.full((2 * 256, k.size), 1e30)  # rows of codes a family lacks never win
+    for family in (GAUSSIAN, LAPLACE):
+        for code in range(N_CODES[family]):
+            w, R = model_table(family, code)
+            p = w[R + 1 :] / w.sum()  # magnitudes 0..R, then the escape
+            bits = -np.log2(np.maximum(p, 2.0**-24))  # constriction's smallest probability
+            escape_bits = bits[-1] + 6 + np.floor(np.log2(np.maximum(k - R, 1)))  # Elias-gamma
+            cost[family * 256 + code] = np.where(k <= R, bits[np.minimum(k, R)], escape_bits)
+    return cost
+
+
+def _fit_model(u):
+    """``(family, code)`` with the smallest code length for the symbols ``u``."""
+    cost = _cost_matrix()
+    magnitude = np.minimum(np.abs(np.maximum(u, -FIT_MAX_MAGNITUDE)), FIT_MAX_MAGNITUDE)
+    best = int(np.argmin(cost @ np.bincount(magnitude, minlength=cost.shape[1])))
+    return divmod(best, 256)
+
+
+def _shift_for(d):
+    """Raw low bits ``s`` so that 90 % of ``|d >> s|`` lie below 128.
+
+    That leaves ``d >> s`` a spread of 40–80 (σ for Gaussian data, 2.3 b for
+    Laplace data): tables stay small, and the raw bits cost < 1e-4 bit more
+    than modelling them.
+    """
+    q90 = float(np.quantile(np.abs(d.astype(np.float64)), 0.9))
+    return int(min(62, max(0, math.floor(math.log2(max(q90, 1.0))) - 6)))
+
+
+# --------------------------------------------------------------------------- varints
+
+
+def _put_varint(out, x):
+    while x >= 0x80:
+        out.append((x & 0x7F) | 0x80)
+        x >>= 7
+    out.append(x)
+
+
+def _get_varint(buf, pos):
+    x = shift = 0
+    while True:
+        if pos >= len(buf) or shift > 63:
+            raise ContainerError("entropy-coded section is truncated or corrupted")
+        b = buf[pos]
+        pos += 1
+        x |= (b & 0x7F) << shift
+        shift += 7
+        if b < 0x80:
+            return x, pos
+
+
+def _zigzag(x):
+    return 2 * x if x >= 0 else -2 * x - 1
+
+
+def _unzigzag(z):
+    return (z >> 1) ^ -(z & 1)
+
+
+# --------------------------------------------------------------------------- raw bits
+
+
+def _encode_raw(encoder, x, n_bits):
+    """Append the low ``n_bits`` (array or int, <= 64) of uint64 ``x`` as uniform symbols."""
+    n_bits = np.broadcast_to(np.asarray(n_bits, dtype=np.int64), x.shape)
+    for j in range(0, 64, RAW_CHUNK_BITS):
+        width = np.clip(n_bits - j, 0, RAW_CHUNK_BITS)
+        sel = width > 0
+        if not sel.any():
+            break
+        chunk = (x[sel] >> np.uint64(j)) & ((np.uint64(1) << width[sel].astype(np.uint64)) - np.uint64(1))
+        encoder.encode(chunk.astype(np.int32), constriction.stream.model.Uniform(), (1 << width[sel]).astype(np.int32))
+
+
+def _decode_raw(decoder, n_bits, size):
+    """Inverse of :func:`_encode_raw`: ``size`` uint64 values of ``n_bits`` bits each."""
+    n_bits = np.broadcast_to(np.asarray(n_bits, dtype=np.int64), (size,))
+    x = np.zeros(size, dtype=np.uint64)
+    for j in range(0, 64, RAW_CHUNK_BITS):
+        width = np.clip(n_bits - j, 0, RAW_CHUNK_BITS)
+        sel = width > 0
+        if not sel.any():
+            break
+        chunk = decoder.decode(constriction.stream.model.Uniform(), (1 << width[sel]).astype(np.int32))
+        x[sel] |= chunk.astype(np.uint64) << np.uint64(j)
+    return x
+
+
+# --------------------------------------------------------------------------- coder
+
+
+def _check_contexts(contexts, n_contexts, size=None):
+    ctx = np.asarray(contexts).ravel()
+    if ctx.size and ctx.dtype.kind not in "iu":
+        raise ParameterError("contexts must be integers")
+    ctx = ctx.astype(np.int64)
+    if size is not None and ctx.size != size:
+        raise ParameterError("values and contexts must have the same length")
+    if ctx.size > MAX_VALUES:
+        raise ParameterError(f"at most {MAX_VALUES} values per payload")
+    if ctx.size and (ctx.min() < 0 or ctx.max() >= n_contexts):
+        raise ParameterError("contexts must lie in [0, n_contexts)")
+    return ctx
+
+
+def _group(ctx, n_contexts):
+    """Permutation that sorts by context (stable) and the slice bounds of each context."""
+    order = np.argsort(ctx, kind="stable")
+    bounds = np.r_[0, np.cumsum(np.bincount(ctx, minlength=n_contexts))]
+    return order, bounds
+
+
+def encode_integers(values, contexts, n_contexts):
+    """Entropy-code integers, each with a context the decoder also knows.
+
+    Parameters
+    ----------
+    values : (N,) integer array
+        Any int64 values; they round-trip exactly.
+    contexts : (N,) integer array in ``[0, n_contexts)``
+        Model selector per value, e.g. from :func:`band_contexts` (ravelled).
+    n_contexts : int
+
+    Returns
+    -------
+    bytes
+        The payload; :func:`decode_integers` with the same ``contexts``
+        returns ``values``.
+
+    Examples
+    --------
+    >>> v = np.array([5, -1, 0, 0, 1 << 40])
+    >>> c = np.array([0, 1, 1, 1, 0])
+    >>> decode_integers(encode_integers(v, c, 2), c, 2).tolist() == v.tolist()
+    True
+    """
+    vals = np.asarray(values).ravel()
+    if vals.size and vals.dtype.kind not in "iu":
+        raise ParameterError("values must be integers")
+    if vals.dtype.kind == "u" and vals.size and vals.max() > _INT64_MAX:
+        raise ParameterError("values must fit in int64")
+    vals = vals.astype(np.int64)
+    ctx = _check_contexts(contexts, n_contexts, vals.size)
+    order, bounds = _group(ctx, n_contexts)
+    grouped = vals[order]
+
+    header = bytearray([FORMAT_TAG])
+    encoder = constriction.stream.queue.RangeEncoder()
+    low_parts, escapes = [], []
+    for c in np.flatnonzero(np.diff(bounds)):
+        x = grouped[bounds[c] : bounds[c + 1]]
+        median = int(np.clip(np.rint(np.median(x.astype(np.float64))), -(2**62), 2**62))
+        d = x - np.int64(median)  # wraps modulo 2^64 on extremes, which decoding undoes
+        s = _shift_for(d)
+        u = d >> np.int64(s)
+        family, code = _fit_model(u)
+        model, R = _model(family, code)
+        header += bytes([s | (median != 0) << 6 | family << 7, code])
+        if median != 0:
+            _put_varint(header, _zigzag(median))
+        symbols = np.clip(u, -R - 1, R + 1)
+        encoder.encode((symbols + R + 1).astype(np.int32), model)
+        if s:
+            low_parts.append(((d & np.int64((1 << s) - 1)).astype(np.uint64), s))
+        # Excess beyond the escape symbol, >= 0; ~u = -u-1 avoids overflow at -2^63.
+        esc = np.abs(symbols) > R
+        if esc.any():
+            ue = u[esc]
+            escapes.append(np.where(ue > 0, ue - (R + 1), ~ue - R).astype(np.uint64))
+    for low, s in low_parts:
+        _encode_raw(encoder, low, s)
+    if escapes:
+        excess1 = np.concatenate(escapes) + np.uint64(1)
+        length = _bit_length(excess1)
+        encoder.encode((length - 1).astype(np.int32), constriction.stream.model.Uniform(64))
+        _encode_raw(encoder, excess1, length - 1)
+
+    words = encoder.get_compressed().astype("<u4").tobytes()
+    crc = _checksum(vals, len(words))
+    return bytes(header) + crc.to_bytes(4, "little") + words
+
+
+def decode_integers(payload, contexts, n_contexts):
+    """Inverse of :func:`encode_integers`.
+
+    Parameters
+    ----------
+    payload : bytes
+    contexts : (N,) integer array in ``[0, n_contexts)``
+        The same contexts the encoder got; they fix ``N``.
+    n_contexts : int
+
+    Returns
+    -------
+    (N,) int64 array
+
+    Raises
+    ------
+    ContainerError
+        The payload is truncated, corrupted or from another coder version.
+
+    Examples
+    --------
+    >>> c = np.zeros(3, dtype=int)
+    >>> decode_integers(encode_integers([7, 8, 9], c, 1), c, 1).tolist()
+    [7, 8, 9]
+    """
+    buf = memoryview(bytes(payload))
+    ctx = _check_contexts(contexts, n_contexts)
+    if len(buf) < 5 or buf[0] != FORMAT_TAG:
+        raise ContainerError("entropy-coded section is truncated or of an unknown version")
+    order, bounds = _group(ctx, n_contexts)
+
+    pos = 1
+    params = []  # (context, shift, (family, code), median)
+    for c in np.flatnonzero(np.diff(bounds)):
+        if pos + 2 > len(buf):
+            raise ContainerError("entropy-coded section is truncated")
+        flags, code = buf[pos], buf[pos + 1]
+        pos += 2
+        s, family = flags & 0x3F, flags >> 7
+        if s > 62 or code >= N_CODES[family]:
+            raise ContainerError("entropy-coded section is corrupted")
+        median = 0
+        if flags & 0x40:
+            z, pos = _get_varint(buf, pos)
+            median = _unzigzag(z)
+            if not -(2**62) <= median <= 2**62:
+                raise ContainerError("entropy-coded section is corrupted")
+        params.append((c, s, (family, code), median))
+    if pos + 4 > len(buf) or (len(buf) - pos - 4) % 4:
+        raise ContainerError("entropy-coded section is truncated")
+    crc = int.from_bytes(buf[pos : pos + 4], "little")
+    words = np.frombuffer(buf[pos + 4 :], dtype="<u4").astype(np.uint32)
+
+    grouped = np.empty(ctx.size, dtype=np.int64)
+    decoder = constriction.stream.queue.RangeDecoder(words)
+    escape_at = []
+    try:
+        for c, s, model_id, median in params:
+            model, R = _model(*model_id)
+            u = decoder.decode(model, int(bounds[c + 1] - bounds[c])).astype(np.int64) - (R + 1)
+            grouped[bounds[c] : bounds[c + 1]] = u
+            escape_at.append(np.flatnonzero(np.abs(u) > R) + bounds[c])
+        for c, s, _, _ in params:
+            if s:
+                low = _decode_raw(decoder, s, int(bounds[c + 1] - bounds[c]))
+                grouped[bounds[c] : bounds[c + 1]] = (grouped[bounds[c] : bounds[c + 1]] << np.int64(s)) | low.view(
+                    np.int64
+                )
+        escape_at = np.concatenate(escape_at) if escape_at else np.zeros(0, dtype=np.int64)
+        if escape_at.size:
+            length = decoder.decode(constriction.stream.model.Uniform(64), escape_at.size).astype(np.int64) + 1
+            excess1 = _decode_raw(decoder, length - 1, escape_at.size) | (np.uint64(1) << (length - 1).astype(np.uint64))
+    except (ValueError, RuntimeError, OverflowError, AssertionError) as err:  # constriction reports invalid data so
+        raise ContainerError(f"entropy-coded section is corrupted ({err})") from None
+    if not decoder.maybe_exhausted():
+        raise ContainerError("entropy-coded section is corrupted (trailing data)")
+
+    if escape_at.size:
+        _apply_escapes(grouped, escape_at, excess1 - np.uint64(1), ctx[order[escape_at]], params, n_contexts)
+    for c, _, _, median in params:
+        if median:
+            grouped[bounds[c] : bounds[c + 1]] += np.int64(median)
+    values = np.empty_like(grouped)
+    values[order] = grouped
+    if _checksum(values, len(buf) - pos - 4) != crc:
+        raise ContainerError("entropy-coded section is corrupted (checksum mismatch)")
+    return values
+
+
+def _apply_escapes(grouped, at, excess, esc_ctx, params, n_contexts):
+    """Replace escape symbols (already shifted back) by their full value."""
+    shift = np.zeros(n_contexts, dtype=np.int64)
+    radius = np.zeros(n_contexts, dtype=np.int64)
+    for c, s, model_id, _ in params:
+        shift[c], radius[c] = s, _model(*model_id)[1]
+    s, R = shift[esc_ctx], radius[esc_ctx].astype(np.uint64)
+    low = grouped[at] & ((np.int64(1) << s) - 1)
+    negative = (grouped[at] >> s) < 0
+    magnitude = excess + np.where(negative, R, R + np.uint64(1))  # u, or ~u for negatives
+    if np.any(magnitude > _INT64_MAX) or np.any(excess > _INT64_MAX):
+        raise ContainerError("entropy-coded section is corrupted (escape overflow)")
+    u = magnitude.astype(np.int64)
+    u = np.where(negative, ~u, u)
+    grouped[at] = (u << s) | low
+
+
+def _checksum(values, n_word_bytes):
+    """CRC32 of the values and of the coded length (so trailing bytes are caught too)."""
+    return zlib.crc32(values.astype("<i8").tobytes(), zlib.crc32(n_word_bytes.to_bytes(8, "little")))
+
+
+def _bit_length(x):
+    """Bit length of uint64 values (1..64 for x >= 1), exactly."""
+    powers = np.uint64(1) << np.arange(64, dtype=np.uint64)
+    return np.searchsorted(powers, x, side="right").astype(np.int64)
