@@ -41,10 +41,10 @@ _GATE = -3  # edge not processed yet (a pending gate)
 
 # Contexts: previous symbol and the number of decoded triangles around each
 # end of the gate (known exactly once the zips identified the vertex), capped.
-_COUNT_CAP = 12
+_COUNT_CAP = 8
 _N_NODES = 4  # binary decisions per CLERS symbol
 _SWING_LIMIT = 40  # longest walk around a vertex when guessing twins
-N_CONTEXTS = 5 * _COUNT_CAP * _COUNT_CAP * _N_NODES
+N_CONTEXTS = 25 * _COUNT_CAP * _COUNT_CAP * _N_NODES
 
 STATUS_OK = 0
 STATUS_CORRUPT = 1
@@ -242,6 +242,29 @@ def _swing_to_open(O, shadow, x, backwards):
 
 
 @numba.njit(cache=True)
+def _guess_twins(shadow, label, parent, count, c, x, keep, merge):
+    """Record ``c``/``x`` as shadow twins and merge vertex labels ``keep``/``merge``.
+
+    Refused when the merge would give a triangle of ``c`` or ``x`` two equal
+    corners: such a guess is certainly wrong.
+    """
+    rk = _find(parent, label[keep])
+    rm = _find(parent, label[merge])
+    for t in (c - c % 3, x - x % 3):
+        for k in range(3):
+            corner = t + k
+            if corner == keep or corner == merge:
+                continue
+            r = _find(parent, label[corner])
+            if (r == rk or r == rm) and rk != rm:
+                return False
+    shadow[c] = x
+    shadow[x] = c
+    _union(parent, count, rk, rm)
+    return True
+
+
+@numba.njit(cache=True)
 def _identify_once(O, shadow, label, parent, count, c):
     """One-level :func:`_identify` of an open edge, trying both of its ends."""
     for around_next_end in (True, False):
@@ -250,13 +273,12 @@ def _identify_once(O, shadow, label, parent, count, c):
         else:
             x = _swing_to_open(O, shadow, nxt(c), False)
         if x >= 0 and O[x] == _FREE and shadow[x] < 0:
-            shadow[c] = x
-            shadow[x] = c
             if around_next_end:
-                _union(parent, count, label[prv(c)], label[nxt(x)])
+                done = _guess_twins(shadow, label, parent, count, c, x, prv(c), nxt(x))
             else:
-                _union(parent, count, label[nxt(c)], label[prv(x)])
-            return
+                done = _guess_twins(shadow, label, parent, count, c, x, nxt(c), prv(x))
+            if done:
+                return
 
 
 @numba.njit(cache=True)
@@ -287,13 +309,12 @@ def _identify(O, shadow, label, parent, count, c, right):
             else:
                 x = _swing_to_open(O, shadow, nxt(c), False)
         if x >= 0 and O[x] == _FREE and shadow[x] < 0:
-            shadow[c] = x
-            shadow[x] = c
             if around_next_end:
-                _union(parent, count, label[prv(c)], label[nxt(x)])
+                done = _guess_twins(shadow, label, parent, count, c, x, prv(c), nxt(x))
             else:
-                _union(parent, count, label[nxt(c)], label[prv(x)])
-            return
+                done = _guess_twins(shadow, label, parent, count, c, x, nxt(c), prv(x))
+            if done:
+                return
 
 
 @numba.njit(cache=True)
@@ -364,7 +385,7 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
         O[3 * t0 + 2] = _FREE
         gate = 3 * t0 + 1
         sp = 0
-        prev = SYM_E
+        history = SYM_E * 6  # as if after "EE"
         while True:
             if n_tris >= max_tris:
                 status = STATUS_CORRUPT
@@ -385,7 +406,7 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
             count[left_root] += 1
             count[right_root] += 1
             n_labels += 1
-            ctx = ((prev * _COUNT_CAP + left_count) * _COUNT_CAP + right_count) * _N_NODES
+            ctx = ((history * _COUNT_CAP + left_count) * _COUNT_CAP + right_count) * _N_NODES
             if decoding:
                 if decode_bit(dec, data, probs, ctx) == 0:
                     sym = SYM_C
@@ -413,7 +434,7 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
                         if sym != SYM_L:
                             encode_bit(enc, data, probs, ctx + 3, 0 if sym == SYM_E else 1)
             n_sym += 1
-            prev = sym
+            history = (history * 5 + sym) % 25
             if sym == SYM_C:
                 O[c + 2] = _FREE
                 gate = c + 1

@@ -9,8 +9,10 @@ compiled traversal can drive either the encoder or the decoder:
   ``uint8`` buffer; reading past the end yields zero bytes and counts the
   overrun, so a truncated stream can never read out of bounds.
 
-Probabilities are 12-bit estimates of "bit is 0", adapted with shift 5
-after every coded bit, as in LZMA.
+Each model packs a 12-bit estimate of "bit is 0" (low 16 bits) and how
+many bits it has seen (capped); it adapts with rate 1/2, 1/4, ... while
+young, then with shift 5 as in LZMA, so that rarely used contexts learn
+fast.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ PROB_BITS = 12
 PROB_ONE = 1 << PROB_BITS
 PROB_INIT = PROB_ONE // 2
 ADAPT_SHIFT = 5
+START_SHIFT = 1
+_P_MASK = 0xFFFF
 _TOP = 1 << 24
 _MASK32 = 0xFFFFFFFF
 
@@ -44,6 +48,19 @@ def new_probs(n):
     [2048, 2048, 2048]
     """
     return np.full(n, PROB_INIT, dtype=np.int64)
+
+
+@numba.njit(cache=True, inline="always")
+def _adapt(model, bit):
+    """Move a model towards ``bit``: fast while young (rate 1/2, 1/4, ...), then 2**-ADAPT_SHIFT."""
+    p = model & _P_MASK
+    seen = model >> 16
+    shift = min(seen + START_SHIFT, ADAPT_SHIFT)
+    if bit == 0:
+        p += (PROB_ONE - p) >> shift
+    else:
+        p -= p >> shift
+    return p | (min(seen + 1, ADAPT_SHIFT) << 16)
 
 
 @numba.njit(cache=True)
@@ -76,15 +93,14 @@ def _shift_low(s, out):
 @numba.njit(cache=True)
 def encode_bit(s, out, probs, ctx, bit):
     """Code one ``bit`` with the adaptive model ``probs[ctx]``."""
-    p = probs[ctx]
+    p = probs[ctx] & _P_MASK
     bound = (s[1] >> PROB_BITS) * p
     if bit == 0:
         s[1] = bound
-        probs[ctx] = p + ((PROB_ONE - p) >> ADAPT_SHIFT)
     else:
         s[0] += bound
         s[1] -= bound
-        probs[ctx] = p - (p >> ADAPT_SHIFT)
+    probs[ctx] = _adapt(probs[ctx], bit)
     while s[1] < _TOP:
         s[1] = (s[1] << 8) & _MASK32
         _shift_low(s, out)
@@ -122,17 +138,16 @@ def decoder_state(data):
 @numba.njit(cache=True)
 def decode_bit(s, data, probs, ctx):
     """Decode one bit with the adaptive model ``probs[ctx]``."""
-    p = probs[ctx]
+    p = probs[ctx] & _P_MASK
     bound = (s[1] >> PROB_BITS) * p
     if s[0] < bound:
         s[1] = bound
-        probs[ctx] = p + ((PROB_ONE - p) >> ADAPT_SHIFT)
         bit = 0
     else:
         s[0] -= bound
         s[1] -= bound
-        probs[ctx] = p - (p >> ADAPT_SHIFT)
         bit = 1
+    probs[ctx] = _adapt(probs[ctx], bit)
     while s[1] < _TOP:
         s[1] = (s[1] << 8) & _MASK32
         s[0] = ((s[0] << 8) | _next_byte(s, data)) & _MASK32
