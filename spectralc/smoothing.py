@@ -255,12 +255,12 @@ def implicit_fairing(vertices, faces, time=None, iterations=1, fix_boundary=Fals
     solve = None
     for _ in range(iterations):
         if solve is None or rebuild:
-            L = lap.cotangent_laplacian(X, F)
             M = lap.mass_matrix(X, F).tocsr()
-            A = (M + t * L).tocsc()
-            solve = spla.factorized(A[free][:, free].tocsc())
+            A_free = (M + t * lap.cotangent_laplacian(X, F)).tocsr()[free]
+            solve = spla.factorized(A_free[:, free].tocsc())
+            coupling = A_free[:, ~free]
         # Fixed vertices move to the right-hand side: A_ff X_f = (M X)_f − A_fb X_b.
-        rhs = (M @ X)[free] - A[free][:, ~free] @ X[~free]
+        rhs = (M @ X)[free] - coupling @ X[~free]
         X[free] = np.column_stack([solve(np.ascontiguousarray(rhs[:, c])) for c in range(3)])
     return X
 

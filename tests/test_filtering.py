@@ -47,10 +47,11 @@ def noisy_sphere(subdivisions=3, sigma=0.02):
     return s.vertices + sigma * np.random.default_rng(1).standard_normal(s.vertices.shape), np.asarray(s.faces)
 
 
-def single_thread_basis(V, F, laplacian):
-    # Threaded LAPACK on a shared 2-core machine oversubscribes badly; one thread is faster here.
+@pytest.fixture(scope="module", autouse=True)
+def one_blas_thread():
+    # Threaded LAPACK on a shared 2-core machine oversubscribes badly: dense solves run several times faster on one.
     with threadpool_limits(1):
-        return spectral_basis(V, F, laplacian)
+        yield
 
 
 @pytest.fixture(scope="module")
@@ -61,13 +62,13 @@ def spot():
 
 @pytest.fixture(scope="module")
 def spot_tutte(spot):
-    return single_thread_basis(*spot, "tutte")
+    return spectral_basis(*spot, "tutte")
 
 
 @pytest.fixture(scope="module")
 def sphere_tutte():
     V, F = noisy_sphere()
-    return V, F, single_thread_basis(V, F, "tutte")
+    return V, F, spectral_basis(V, F, "tutte")
 
 
 # --- the chapter's 1D case ------------------------------------------------------------

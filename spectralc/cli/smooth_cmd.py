@@ -52,6 +52,10 @@ def command(input_path, output_path, method, iterations, lam, mu, weights, time_
     mesh = common.read_mesh(input_path, input_format)
     if not quiet:
         common.report_dropped(mesh, input_path)
+    if not quiet and method == "implicit" and weights != "uniform":
+        common.warn("--weights is for the explicit methods; implicit fairing always uses cotangent weights")
+    if not quiet and method != "implicit" and time_step is not None:
+        common.warn("--time is for --method implicit; ignored")
     if method == "implicit" and time_step is None:
         time_step = default_fairing_time(mesh.vertices)
     start = time.perf_counter()
