@@ -531,7 +531,7 @@ def vertex_orbits(O):
 
 
 @numba.njit(cache=True)
-def boundary_loop_ids(start, end, n_vertices):
+def boundary_loops(start, end, n_vertices):
     """Chain boundary half-edges ``start[i] -> end[i]`` into loops.
 
     Parameters
@@ -542,6 +542,8 @@ def boundary_loop_ids(start, end, n_vertices):
     Returns
     -------
     loop_of_edge : (b,) int64 array
+    successor : (b,) int64 array
+        Next half-edge of the same loop (-1 where a chain does not close).
     n_loops : int
     """
     nb = start.shape[0]
@@ -553,20 +555,157 @@ def boundary_loop_ids(start, end, n_vertices):
         first[v + 1] += first[v]
     cursor = first[:-1].copy()
     loop = np.full(nb, -1, dtype=np.int64)
+    successor = np.full(nb, -1, dtype=np.int64)
     n_loops = 0
     for h0 in order:
         if loop[h0] >= 0:
             continue
         h = h0
-        while h >= 0 and loop[h] < 0:
+        while True:
             loop[h] = n_loops
             v = end[h]
-            h = -1
+            nxt_edge = -1
             while cursor[v] < first[v + 1]:
                 cand = order[cursor[v]]
                 cursor[v] += 1
                 if loop[cand] < 0:
-                    h = cand
+                    nxt_edge = cand
                     break
+            if nxt_edge < 0:
+                if v == start[h0]:
+                    successor[h] = h0
+                break
+            successor[h] = nxt_edge
+            h = nxt_edge
         n_loops += 1
-    return loop, n_loops
+    return loop, successor, n_loops
+
+
+@numba.njit(cache=True)
+def decoded_corner_map(tips):
+    """Input corner of each decoded corner, and its inverse (see :func:`traverse`)."""
+    n = 3 * tips.shape[0]
+    orig = np.empty(n, dtype=np.int64)
+    dec_of_orig = np.empty(n, dtype=np.int64)
+    for i in range(tips.shape[0]):
+        c = tips[i]
+        base = c - c % 3
+        for k in range(3):
+            o = base + (c % 3 + k) % 3
+            orig[3 * i + k] = o
+            dec_of_orig[o] = 3 * i + k
+    return orig, dec_of_orig
+
+
+@numba.njit(cache=True)
+def check_reconstruction(orig, dec_of_orig, O, O_dec):
+    """Compare a replayed opposite table with the input one.
+
+    Returns
+    -------
+    wrong_tri : (t,) bool array
+        Input triangles with a corner glued to the wrong twin.
+    open_pairs : (h, 2) int64 array
+        Decoded twin corners the replay left open (handles), first < second.
+    """
+    n = orig.shape[0]
+    wrong_tri = np.zeros(n // 3, dtype=np.bool_)
+    pairs = np.empty((n // 2 + 1, 2), dtype=np.int64)
+    n_pairs = 0
+    for d in range(n):
+        truth = dec_of_orig[O[orig[d]]]
+        if O_dec[d] >= 0:
+            if O_dec[d] != truth:
+                wrong_tri[orig[d] // 3] = True
+        elif O_dec[truth] >= 0:
+            wrong_tri[orig[d] // 3] = True
+        elif d < truth:
+            pairs[n_pairs, 0] = d
+            pairs[n_pairs, 1] = truth
+            n_pairs += 1
+    return wrong_tri, pairs[:n_pairs]
+
+
+@numba.njit(cache=True)
+def corner_twins(V, n_vertices):
+    """Opposite corners of a triangle list, with manifoldness checks.
+
+    Corner ``c`` faces the directed edge ``V[nxt(c)] -> V[prv(c)]``; its twin
+    is the corner facing the reversed edge.
+
+    Parameters
+    ----------
+    V : (3t,) int64 array
+        Vertex of each corner (``faces.ravel()``).
+    n_vertices : int
+
+    Returns
+    -------
+    O : (3t,) int64 array
+        Twin corner, or -1 on a boundary edge or a non-manifold one.
+    bad : (3t,) bool array
+        Corner whose edge is duplicated in the same direction or shared by
+        more than two triangles.
+    face_label : (t,) int64 array
+        Component of each triangle (triangles sharing any edge are joined),
+        labelled by its smallest triangle.
+
+    Example
+    -------
+    >>> O, bad, lab = corner_twins(np.array([0, 1, 2, 0, 2, 3]), 4)
+    >>> O.tolist(), bad.any(), lab.tolist()
+    ([-1, 5, -1, -1, -1, 1], False, [0, 0])
+    """
+    n_corners = V.shape[0]
+    start = np.zeros(n_vertices + 1, dtype=np.int64)
+    for c in range(n_corners):
+        start[V[nxt(c)] + 1] += 1
+    for v in range(n_vertices):
+        start[v + 1] += start[v]
+    fill = start[:-1].copy()
+    by_start = np.empty(n_corners, dtype=np.int64)
+    for c in range(n_corners):
+        s = V[nxt(c)]
+        by_start[fill[s]] = c
+        fill[s] += 1
+    parent = np.arange(n_corners // 3, dtype=np.int64)
+    O = np.full(n_corners, -1, dtype=np.int64)
+    bad = np.zeros(n_corners, dtype=np.bool_)
+    for c in range(n_corners):
+        s = V[nxt(c)]
+        t = V[prv(c)]
+        n_twins = 0
+        twin = -1
+        for k in range(start[t], start[t + 1]):
+            d = by_start[k]
+            if V[prv(d)] == s:
+                n_twins += 1
+                twin = d
+                _union_faces(parent, c // 3, d // 3)
+        for k in range(start[s], start[s + 1]):
+            d = by_start[k]
+            if d != c and V[prv(d)] == t:
+                bad[c] = True
+                _union_faces(parent, c // 3, d // 3)
+        if n_twins > 1:
+            bad[c] = True
+        elif n_twins == 1:
+            O[c] = twin
+    for c in range(n_corners):
+        if bad[c] and O[c] >= 0:
+            O[O[c]] = -1
+            O[c] = -1
+    face_label = np.empty(n_corners // 3, dtype=np.int64)
+    for f in range(n_corners // 3):
+        face_label[f] = _find(parent, f)
+    return O, bad, face_label
+
+
+@numba.njit(cache=True, inline="always")
+def _union_faces(parent, a, b):
+    ra = _find(parent, a)
+    rb = _find(parent, b)
+    if ra < rb:
+        parent[rb] = ra
+    elif rb < ra:
+        parent[ra] = rb

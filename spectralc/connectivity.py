@@ -32,8 +32,6 @@ from __future__ import annotations
 import lzma
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from . import _connectivity_edgebreaker as eb
 from ._connectivity_rangecoder import new_probs
@@ -86,11 +84,12 @@ def encode(faces, n_vertices, preserve_order=False):
     """
     F = _check_faces(faces, n_vertices)
     n = int(n_vertices)
-    eb_faces_mask = _edgebreaker_candidates(F, n)
+    eb_faces_mask, O = _edgebreaker_candidates(F, n)
     for _ in range(_FALLBACK_RETRIES):
-        coded = _encode_edgebreaker(F[eb_faces_mask], n)
+        coded = _encode_edgebreaker(F[eb_faces_mask], n, O)
         if coded["failed_faces"] is None:
             break
+        O = None
         # Drop the components the decoder would not reproduce and retry.
         idx = np.flatnonzero(eb_faces_mask)
         eb_faces_mask[idx[coded["failed_faces"]]] = False
@@ -227,90 +226,73 @@ def _check_faces(faces, n_vertices):
     return F
 
 
-def _halfedge_keys(F, n):
-    """Directed edge keys ``a * n + b`` of each face's edges, (m, 3)."""
-    return F * n + np.roll(F, -1, axis=1)
-
-
-def _face_components(F, n):
-    """Label faces connected through shared (undirected) edges."""
-    m = len(F)
-    if m == 0:
-        return np.zeros(0, dtype=np.int64), 0
-    a, b = F, np.roll(F, -1, axis=1)
-    undirected = (np.minimum(a, b) * n + np.maximum(a, b)).ravel()
-    face = np.repeat(np.arange(m), 3)
-    srt = np.argsort(undirected, kind="stable")
-    same = undirected[srt][1:] == undirected[srt][:-1]
-    rows, cols = face[srt][1:][same], face[srt][:-1][same]
-    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(m, m))
-    k, labels = connected_components(graph, directed=False)
-    return labels, k
-
-
 def _count_components(F, n):
-    return int(_face_components(F, n)[1])
-
-
-def _bad_halfedges(keys, n):
-    """Mask of directed edges that are duplicated or whose edge has > 2 faces."""
-    flat = keys.ravel()
-    a, b = flat // max(n, 1), flat % max(n, 1)
-    undirected = np.minimum(a, b) * n + np.maximum(a, b)
-    _, inv_d, cnt_d = np.unique(flat, return_inverse=True, return_counts=True)
-    _, inv_u, cnt_u = np.unique(undirected, return_inverse=True, return_counts=True)
-    return ((cnt_d[inv_d] > 1) | (cnt_u[inv_u] > 2)).reshape(keys.shape)
+    if len(F) == 0:
+        return 0
+    _, _, face_label = eb.corner_twins(F.ravel(), n)
+    return len(np.unique(face_label))
 
 
 def _edgebreaker_candidates(F, n):
-    """Faces Edgebreaker may take: non-degenerate, in edge-manifold oriented components."""
+    """Faces Edgebreaker may take: non-degenerate, in edge-manifold oriented components.
+
+    Returns the mask and, when no component had to be dropped, the opposite
+    corners of ``F[mask]`` (else None).
+    """
     ok = (F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])
     idx = np.flatnonzero(ok)
     if idx.size == 0:
-        return ok
-    sub = F[idx]
-    bad_face = _bad_halfedges(_halfedge_keys(sub, n), n).any(axis=1)
-    labels, k = _face_components(sub, n)
-    bad_comp = np.zeros(k, dtype=bool)
-    bad_comp[labels[bad_face]] = True
-    ok[idx[bad_comp[labels]]] = False
-    return ok
+        return ok, None
+    O, bad, face_label = eb.corner_twins(F[idx].ravel(), n)
+    if not bad.any():
+        return ok, O
+    bad_face = bad.reshape(-1, 3).any(axis=1)
+    ok[idx[np.isin(face_label, face_label[bad_face])]] = False
+    return ok, None
 
 
-def _fill_holes(F, n):
+def _fill_holes(F, O, n):
     """Close every boundary loop with a fan around a new dummy vertex.
 
-    Returns the closed faces (input faces first) and the total vertex count.
+    Parameters
+    ----------
+    F : (m, 3) int64 array
+        Edge-manifold, consistently oriented faces.
+    O : (3m,) int64 array
+        Their opposite corners (-1 on boundary edges).
+    n : int
+
+    Returns
+    -------
+    closed : (m + b, 3) int64 array
+        Input faces, then one fan triangle ``(end, start, dummy)`` per
+        boundary half-edge ``start -> end``.
+    O_closed : (3 (m + b),) int64 array
+        Opposite corners of ``closed`` (-1 where a loop did not close).
+    n_total : int
+        Vertex count including the dummies ``n .. n_total - 1``.
     """
-    keys = _halfedge_keys(F, n).ravel()
-    a, b = keys // max(n, 1), keys % max(n, 1)
-    rkeys = b * n + a
-    srt = np.sort(keys)
-    pos = np.searchsorted(srt, rkeys).clip(0, max(len(srt) - 1, 0))
-    boundary = srt[pos] != rkeys if len(srt) else np.zeros(0, dtype=bool)
-    start, end = a[boundary], b[boundary]
-    loop, n_loops = eb.boundary_loop_ids(start, end, n)
-    fans = np.stack([end, start, n + loop], axis=1)
-    return np.concatenate([F, fans]), n + n_loops
-
-
-def _corner_table(F, n):
-    """Vertex and opposite corner tables of a closed oriented manifold, or None."""
     V = F.ravel()
-    corners = np.arange(len(V))
-    nxt = corners - corners % 3 + (corners + 1) % 3
-    prv = corners - corners % 3 + (corners + 2) % 3
-    key = V[nxt] * n + V[prv]
-    rkey = V[prv] * n + V[nxt]
-    srt = np.argsort(key, kind="stable")
-    pos = np.searchsorted(key[srt], rkey).clip(0, len(V) - 1)
-    O = srt[pos]
-    matched = key[O] == rkey
-    return V, O, matched
+    boundary = np.flatnonzero(O < 0)
+    start = V[boundary - boundary % 3 + (boundary + 1) % 3]
+    end = V[boundary - boundary % 3 + (boundary + 2) % 3]
+    loop, successor, n_loops = eb.boundary_loops(start, end, n)
+    closed = np.concatenate([F, np.stack([end, start, n + loop], axis=1)])
+    fan = 3 * (len(F) + np.arange(len(boundary)))
+    O_closed = np.concatenate([O, np.full(3 * len(boundary), -1, dtype=np.int64)])
+    O_closed[boundary] = fan + 2
+    O_closed[fan + 2] = boundary
+    # Corner "start" of a fan faces dummy -> end, twin of the next fan's corner "end".
+    closes = successor >= 0
+    O_closed[fan[closes] + 1] = fan[successor[closes]]
+    O_closed[fan[successor[closes]]] = fan[closes] + 1
+    return closed, O_closed, n + n_loops
 
 
-def _encode_edgebreaker(F, n):
+def _encode_edgebreaker(F, n, O=None):
     """Edgebreaker-code faces that passed :func:`_edgebreaker_candidates`.
+
+    ``O`` (their opposite corners) is computed when not given.
 
     Returns a dict; ``failed_faces`` lists (local) faces whose component the
     decoder would not reproduce, or is None on success.
@@ -325,21 +307,19 @@ def _encode_edgebreaker(F, n):
     if len(F) == 0:
         return result
     m = len(F)
-    closed, n_total = _fill_holes(F, n)
-    V, O, matched = _corner_table(closed, n_total)
-    if not matched.all() or _bad_halfedges(_halfedge_keys(closed, n_total), n_total).any():
-        # Non-simple hole loops make the filled surface non-manifold.
-        bad = ~matched.reshape(-1, 3).all(axis=1)
-        bad |= _bad_halfedges(_halfedge_keys(closed, n_total), n_total).any(axis=1)
-        result["failed_faces"] = _faces_of_bad_components(closed, n_total, bad, m)
+    if O is None:
+        O, _, _ = eb.corner_twins(F.ravel(), n)
+    closed, O, n_total = _fill_holes(F, O, n)
+    V = closed.ravel()
+    if np.any(O < 0):
+        # A boundary chain that does not close: give up on those components.
+        _, _, face_label = eb.corner_twins(V, n_total)
+        bad_face = (O < 0).reshape(-1, 3).any(axis=1)
+        result["failed_faces"] = _faces_of_bad_components(face_label, bad_face, m)
         return result
     symbols, tips, n_comp, skipped = eb.traverse(V, O, n_total)
     n_tris = len(tips)
-    # Decoded corner 3i + k corresponds to input corner tips[i] rotated by k.
-    base = tips - tips % 3
-    orig = (base[:, None] + (tips[:, None] % 3 + np.arange(3)) % 3).ravel()
-    dec_of_orig = np.empty_like(orig)
-    dec_of_orig[orig] = np.arange(len(orig))
+    orig, dec_of_orig = eb.decoded_corner_map(tips)
     skipped[:, 1] = dec_of_orig[skipped[:, 1]]
     buf = np.zeros(4 * len(symbols) + 64, dtype=np.uint8)
     status, O_dec, n_dec, n_bytes = eb.replay(
@@ -348,25 +328,21 @@ def _encode_edgebreaker(F, n):
     if status != eb.STATUS_OK or n_dec != n_tris:
         result["failed_faces"] = np.arange(m)
         return result
-    glued = O_dec >= 0
-    wrong = np.zeros(len(orig), dtype=bool)
-    wrong[glued] = orig[O_dec[glued]] != O[orig[glued]]
-    open_corners = np.flatnonzero(~glued)
-    partner = dec_of_orig[O[orig[open_corners]]]
-    wrong[open_corners[glued[partner]]] = True
-    if wrong.any():
-        bad = np.zeros(n_tris, dtype=bool)
-        bad[orig[wrong] // 3] = True
-        result["failed_faces"] = _faces_of_bad_components(closed, n_total, bad, m)
+    wrong_tri, pairs = eb.check_reconstruction(orig, dec_of_orig, O, O_dec)
+    if wrong_tri.any():
+        _, _, face_label = eb.corner_twins(V, n_total)
+        result["failed_faces"] = _faces_of_bad_components(face_label, wrong_tri, m)
         return result
     # Edges the zipping could not close (handles) are glued explicitly.
-    pairs = np.stack([open_corners, partner], axis=1)
-    pairs = pairs[pairs[:, 0] < pairs[:, 1]]
     O_dec[pairs[:, 0]] = pairs[:, 1]
     O_dec[pairs[:, 1]] = pairs[:, 0]
     vid, n_dec_vertices = eb.vertex_orbits(O_dec)
     vertex_of_dec = np.empty(n_dec_vertices, dtype=np.int64)
     vertex_of_dec[vid] = V[orig]
+    if not np.array_equal(vertex_of_dec[vid], V[orig]):
+        # Corner fans that mix input vertices: the table was not a surface.
+        result["failed_faces"] = np.arange(m)
+        return result
     dummies = np.flatnonzero(vertex_of_dec >= n)
     real = np.flatnonzero(vertex_of_dec < n)
     first_dec = np.full(n, -1, dtype=np.int64)
@@ -381,11 +357,9 @@ def _encode_edgebreaker(F, n):
     return result
 
 
-def _faces_of_bad_components(closed, n_total, bad_closed_face, m):
-    labels, k = _face_components(closed, n_total)
-    bad_comp = np.zeros(k, dtype=bool)
-    bad_comp[labels[bad_closed_face]] = True
-    return np.flatnonzero(bad_comp[labels[:m]])
+def _faces_of_bad_components(face_label, bad_face, m):
+    """Input faces (the first ``m``) in a component holding a bad face."""
+    return np.flatnonzero(np.isin(face_label[:m], face_label[bad_face]))
 
 
 def _complete_order(eb_order, fallback, n):
