@@ -182,7 +182,7 @@ def encode_analysis(analysis, keep=DEFAULT_KEEP, step=DEFAULT_STEP, counts=None)
     checksum = _probe_sums(analysis, counts, levels, abs_step)
     sizes = np.array([len(m) for m in analysis.members], dtype=np.int64)
     targets = np.array([_target_count(keep, n) for n in sizes], dtype=np.int64)
-    contexts, n_contexts = coefficient_contexts(sizes, counts)
+    contexts, n_contexts = entropy.band_contexts(sizes, counts)
     values = np.concatenate([q.ravel() for q in levels]) if levels else np.zeros(0, np.int64)
     sections = {
         "PARM": _pack_params(analysis, keep, step),
@@ -296,7 +296,7 @@ def decode(data, workers=None, timings=None):
 
     t = time.perf_counter()
     abs_step = params["step"] * params["diagonal"]
-    contexts, n_contexts = coefficient_contexts(sizes, counts)
+    contexts, n_contexts = entropy.band_contexts(sizes, counts)
     values = entropy.decode_integers(sections["GEOM"], contexts, n_contexts)
     if len(values) != 3 * int(counts.sum()):
         raise ContainerError("geometry section has the wrong number of coefficients")
@@ -322,42 +322,6 @@ def decode(data, workers=None, timings=None):
             f"(file written with pymetis {params['metis']})"
         )
     return X + params["origin"], faces
-
-
-N_BANDS = 26
-
-
-def coefficient_contexts(sizes, counts):
-    """Entropy-coder context of every coefficient: frequency band × axis.
-
-    The band is a log scale of ``i / n`` (index in the patch spectrum over
-    patch size), which tracks the eigenvalue (Weyl's law: λ_i grows like
-    i/n on a surface patch) while being exact integer arithmetic, so encoder
-    and decoder cannot disagree on it the way they could on a bin of a
-    floating-point eigenvalue. Band 0 is the patch mean (λ = 0).
-
-    Parameters
-    ----------
-    sizes : (p,) int array
-        Vertices per patch.
-    counts : (p,) int array
-        Coefficients kept per patch.
-
-    Returns
-    -------
-    contexts : (3 · Σ counts,) int array
-        In the order the levels are coded: patch, then index, then axis.
-    n_contexts : int
-    """
-    sizes = np.asarray(sizes, dtype=np.int64)
-    counts = np.asarray(counts, dtype=np.int64)
-    total = int(counts.sum())
-    patch = np.repeat(np.arange(len(counts)), counts)
-    index = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
-    rel = index / sizes[patch]
-    band = np.where(index == 0, 0, 1 + np.minimum(N_BANDS - 2, np.floor(3 * np.log2(1 + 256 * rel)).astype(np.int64)))
-    contexts = (3 * band[:, None] + np.arange(3)[None, :]).ravel()
-    return contexts, 3 * N_BANDS
 
 
 def _pack_params(analysis, keep, step):

@@ -131,10 +131,12 @@ def test_decode_agrees_across_blas_thread_counts(spot, tmp_path):
     assert np.abs(outs[0] - outs[1]).max() <= 1e-9 * diag
 
 
-def _grid_patch_operator():
-    V, F = meshgen.grid(12, 12)
-    E = spectralc.laplacian.edges(F)
-    return transform.patch_operator("kirchhoff", E, len(V))
+def _grid_patch_operator(n=12):
+    """Kirchhoff operator of an n×n square lattice (a quad-grid patch): λ_i + λ_j of two paths, so many repeats."""
+    idx = np.arange(n * n).reshape(n, n)
+    E = np.concatenate([np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1),
+                        np.stack([idx[:-1, :].ravel(), idx[1:, :].ravel()], 1)])
+    return transform.patch_operator("kirchhoff", E, n * n)
 
 
 def test_regular_grid_has_repeated_eigenvalues_and_a_solver_independent_canonical_basis():
