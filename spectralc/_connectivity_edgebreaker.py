@@ -39,8 +39,8 @@ _FREE = -1  # boundary edge waiting for a partner
 _GLUE = -2  # edge known to be glued, partner not found yet
 _GATE = -3  # edge not processed yet (a pending gate)
 
-# Contexts: previous symbol and the number of decoded triangles around each
-# end of the gate (known exactly once the zips identified the vertex), capped.
+# Contexts: last two symbols and the number of decoded triangles around each
+# end of the gate, capped.
 _COUNT_CAP = 8
 _N_NODES = 4  # binary decisions per CLERS symbol
 _SWING_LIMIT = 40  # longest walk around a vertex when guessing twins
@@ -167,28 +167,14 @@ def _find(parent, x):
 
 
 @numba.njit(cache=True, inline="always")
-def _union(parent, count, x, y):
-    """Merge the vertex classes of labels ``x`` and ``y``, adding their counts."""
-    rx = _find(parent, x)
-    ry = _find(parent, y)
-    if rx != ry:
-        if rx > ry:
-            rx, ry = ry, rx
-        parent[ry] = rx
-        count[rx] += count[ry]
-
-
-@numba.njit(cache=True, inline="always")
-def _link(O, label, parent, count, c, b):
-    """Make the edges opposite ``c`` and ``b`` twins and identify their ends."""
+def _link(O, c, b):
+    """Make the edges opposite ``c`` and ``b`` twins."""
     O[c] = b
     O[b] = c
-    _union(parent, count, label[nxt(c)], label[prv(b)])
-    _union(parent, count, label[prv(c)], label[nxt(b)])
 
 
 @numba.njit(cache=True)
-def _zip(O, label, parent, count, c, budget):
+def _zip(O, c, budget):
     """Glue the edge opposite ``c`` (marked _GLUE) and every edge it closes."""
     while True:
         b = nxt(c)
@@ -199,7 +185,7 @@ def _zip(O, label, parent, count, c, budget):
                 return
         if O[b] != _FREE:
             return
-        _link(O, label, parent, count, c, b)
+        _link(O, c, b)
         c = prv(c)
         while O[c] >= 0 and c != b:
             c = prv(O[c])
@@ -211,9 +197,9 @@ def _zip(O, label, parent, count, c, budget):
 
 
 @numba.njit(cache=True)
-def _glue(O, label, parent, count, a, b, budget):
+def _glue(O, a, b, budget):
     """Glue the edges opposite ``a`` and ``b`` (a handle), then zip on from both."""
-    _link(O, label, parent, count, a, b)
+    _link(O, a, b)
     for x in (a, b):
         start = prv(x)
         c = start
@@ -223,7 +209,13 @@ def _glue(O, label, parent, count, a, b, budget):
             if budget[0] < 0 or c == start:
                 break
         if O[c] == _GLUE:
-            _zip(O, label, parent, count, c, budget)
+            _zip(O, c, budget)
+
+
+@numba.njit(cache=True, inline="always")
+def _twin(O, shadow, x):
+    """Twin of corner ``x``: glued, else guessed (shadow), else negative."""
+    return O[x] if O[x] >= 0 else shadow[x]
 
 
 @numba.njit(cache=True)
@@ -234,86 +226,62 @@ def _swing_to_open(O, shadow, x, backwards):
     """
     # Shadow twins are guesses, so the walk need not cycle back: cap it.
     for _ in range(_SWING_LIMIT):
-        o = O[x] if O[x] >= 0 else shadow[x]
+        o = _twin(O, shadow, x)
         if o < 0:
             return x
         x = prv(o) if backwards else nxt(o)
     return -1
 
 
-@numba.njit(cache=True)
-def _guess_twins(shadow, label, parent, count, c, x, keep, merge):
-    """Record ``c``/``x`` as shadow twins and merge vertex labels ``keep``/``merge``.
-
-    Refused when the merge would give a triangle of ``c`` or ``x`` two equal
-    corners: such a guess is certainly wrong.
-    """
-    rk = _find(parent, label[keep])
-    rm = _find(parent, label[merge])
-    for t in (c - c % 3, x - x % 3):
-        for k in range(3):
-            corner = t + k
-            if corner == keep or corner == merge:
-                continue
-            r = _find(parent, label[corner])
-            if (r == rk or r == rm) and rk != rm:
-                return False
-    shadow[c] = x
-    shadow[x] = c
-    _union(parent, count, rk, rm)
-    return True
+@numba.njit(cache=True, inline="always")
+def _fan_size(O, shadow, c, backwards):
+    """Triangles met swinging from corner ``c`` through glued or shadow edges (capped)."""
+    x = c
+    for k in range(_COUNT_CAP):
+        o = _twin(O, shadow, x)
+        if o < 0:
+            return k
+        x = prv(o) if backwards else nxt(o)
+    return _COUNT_CAP
 
 
 @numba.njit(cache=True)
-def _identify_once(O, shadow, label, parent, count, c):
-    """One-level :func:`_identify` of an open edge, trying both of its ends."""
-    for around_next_end in (True, False):
-        if around_next_end:
-            x = _swing_to_open(O, shadow, prv(c), True)
-        else:
-            x = _swing_to_open(O, shadow, nxt(c), False)
-        if x >= 0 and O[x] == _FREE and shadow[x] < 0:
-            if around_next_end:
-                done = _guess_twins(shadow, label, parent, count, c, x, prv(c), nxt(x))
-            else:
-                done = _guess_twins(shadow, label, parent, count, c, x, nxt(c), prv(x))
-            if done:
-                return
+def _guess_from(O, shadow, c, around_next_end):
+    """Shadow-link the open edge opposite ``c`` to the first free edge around one end."""
+    if around_next_end:
+        x = _swing_to_open(O, shadow, prv(c), True)
+    else:
+        x = _swing_to_open(O, shadow, nxt(c), False)
+    if x >= 0 and O[x] == _FREE and shadow[x] < 0:
+        shadow[c] = x
+        shadow[x] = c
+        return -1
+    return x
 
 
 @numba.njit(cache=True)
-def _identify(O, shadow, label, parent, count, c, right):
-    """Guess the twin of the unzipped edge opposite ``c`` and merge the tips.
+def _guess_twin(O, shadow, c, right):
+    """Guess the twin of the unzipped edge opposite ``c`` (only for contexts).
 
     The zips leave some glued edges open until later (R edges always), so
-    the tip of such a triangle would stay an unknown vertex while it is a
-    gate end. Its twin is the first free edge around one of its ends,
-    swinging through glued edges and through the ``shadow`` twins guessed
-    before; the end whose fan the triangle closes is tried first. Only
-    ``shadow`` and the vertex labels change, never ``O``: a wrong guess
-    could cost compression, never correctness.
+    the fans around the gate ends would look smaller than they are. The
+    twin is the first free edge around one of the edge's ends, swinging
+    through glued edges and through the twins guessed before; the end whose
+    fan the triangle closes (``V[nxt(c)]`` for a right edge) is tried first,
+    and an older open edge in the way is resolved once. Only ``shadow``
+    changes, never ``O``: a wrong guess costs compression, not correctness.
     """
     if shadow[c] >= 0:
         return
     for attempt in range(2):
         around_next_end = right == (attempt == 0)
-        if around_next_end:
-            x = _swing_to_open(O, shadow, prv(c), True)
-        else:
-            x = _swing_to_open(O, shadow, nxt(c), False)
-        if x >= 0 and O[x] == _GLUE and shadow[x] < 0 and x != c:
-            # An older open edge blocks the way: resolve it first, once.
-            _identify_once(O, shadow, label, parent, count, x)
-            if around_next_end:
-                x = _swing_to_open(O, shadow, prv(c), True)
-            else:
-                x = _swing_to_open(O, shadow, nxt(c), False)
-        if x >= 0 and O[x] == _FREE and shadow[x] < 0:
-            if around_next_end:
-                done = _guess_twins(shadow, label, parent, count, c, x, prv(c), nxt(x))
-            else:
-                done = _guess_twins(shadow, label, parent, count, c, x, nxt(c), prv(x))
-            if done:
+        blocker = _guess_from(O, shadow, c, around_next_end)
+        if blocker < 0:
+            return
+        if O[blocker] == _GLUE and shadow[blocker] < 0 and blocker != c:
+            if _guess_from(O, shadow, blocker, True) >= 0:
+                _guess_from(O, shadow, blocker, False)
+            if _guess_from(O, shadow, c, around_next_end) < 0:
                 return
 
 
@@ -351,13 +319,8 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
         Bytes written (encoding) or consumed (decoding).
     """
     O = np.full(3 * max_tris, _GATE, dtype=np.int64)
+    # Guessed twins of edges the zips left open (contexts only).
     shadow = np.full(3 * max_tris, -1, dtype=np.int64)
-    # Provisional vertex label of each corner; labels of one vertex are
-    # merged (union-find) as edges get glued; count = incident triangles.
-    label = np.empty(3 * max_tris, dtype=np.int64)
-    parent = np.arange(max_tris + 2 * n_components + 1, dtype=np.int64)
-    count = np.zeros(max_tris + 2 * n_components + 1, dtype=np.int64)
-    n_labels = 0
     stack = np.empty(max_tris + 1, dtype=np.int64)
     budget = np.array([64 * 3 * max_tris + 4096], dtype=np.int64)
     if decoding:
@@ -377,10 +340,6 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
             break
         t0 = n_tris
         n_tris += 1
-        for k in range(3):
-            label[3 * t0 + k] = n_labels
-            count[n_labels] = 1
-            n_labels += 1
         O[3 * t0] = _FREE
         O[3 * t0 + 2] = _FREE
         gate = 3 * t0 + 1
@@ -395,17 +354,10 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
             c = 3 * t
             O[gate] = c
             O[c] = gate
-            label[c] = n_labels
-            label[c + 1] = label[prv(gate)]
-            label[c + 2] = label[nxt(gate)]
-            left_root = _find(parent, label[c + 1])
-            right_root = _find(parent, label[c + 2])
-            left_count = min(count[left_root], _COUNT_CAP) - 1
-            right_count = min(count[right_root], _COUNT_CAP) - 1
-            count[n_labels] = 1
-            count[left_root] += 1
-            count[right_root] += 1
-            n_labels += 1
+            # Contexts: last two symbols and the decoded fan sizes at both
+            # gate ends (the fan a triangle closes is then nearly complete).
+            left_count = _fan_size(O, shadow, c, False) - 1
+            right_count = _fan_size(O, shadow, c, True) - 1
             ctx = ((history * _COUNT_CAP + left_count) * _COUNT_CAP + right_count) * _N_NODES
             if decoding:
                 if decode_bit(dec, data, probs, ctx) == 0:
@@ -440,13 +392,13 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
                 gate = c + 1
             elif sym == SYM_L:
                 O[c + 2] = _GLUE
-                _zip(O, label, parent, count, c + 2, budget)
+                _zip(O, c + 2, budget)
                 if O[c + 2] == _GLUE:
-                    _identify(O, shadow, label, parent, count, c + 2, False)
+                    _guess_twin(O, shadow, c + 2, False)
                 gate = c + 1
             elif sym == SYM_R:
                 O[c + 1] = _GLUE
-                _identify(O, shadow, label, parent, count, c + 1, True)
+                _guess_twin(O, shadow, c + 1, True)
                 gate = c + 2
             elif sym == SYM_S:
                 stack[sp] = c + 2
@@ -455,10 +407,10 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
             else:
                 O[c + 1] = _GLUE
                 O[c + 2] = _GLUE
-                _zip(O, label, parent, count, c + 2, budget)
+                _zip(O, c + 2, budget)
                 for edge in (c + 2, c + 1, c + 2):
                     if O[edge] == _GLUE:
-                        _identify(O, shadow, label, parent, count, edge, edge == c + 1)
+                        _guess_twin(O, shadow, edge, edge == c + 1)
                 gate = -1
                 while sp > 0:
                     sp -= 1
@@ -469,7 +421,7 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
                         if partner < 0 or partner >= 3 * n_tris or O[partner] == _GATE or O[partner] >= 0:
                             status = STATUS_CORRUPT
                             break
-                        _glue(O, label, parent, count, stack[sp], partner, budget)
+                        _glue(O, stack[sp], partner, budget)
                     else:
                         gate = stack[sp]
                         break

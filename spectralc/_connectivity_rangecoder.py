@@ -13,6 +13,11 @@ Each model packs a 12-bit estimate of "bit is 0" (low 16 bits) and how
 many bits it has seen (capped); it adapts with rate 1/2, 1/4, ... while
 young, then with shift 5 as in LZMA, so that rarely used contexts learn
 fast.
+
+Note: numba's on-disk cache keys a compiled function on its own source
+file only, and the kernels of :mod:`._connectivity_edgebreaker` inline
+these ones: after editing this file, delete the ``_connectivity_*`` cache
+files in ``__pycache__`` (or touch the Edgebreaker module).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Triangles are coded with Edgebreaker (CLERS symbols on a corner table,
 :mod:`spectralc._connectivity_edgebreaker`) followed by an adaptive binary
-range coder whose contexts are the previous symbol and how many decoded
+range coder whose contexts are the last two symbols and how many decoded
 triangles already surround each end of the gate. Boundaries are closed
 with one dummy vertex per hole before coding and removed after decoding.
 Vertices where several fans meet (non-manifold "bowties") come out of the
