@@ -37,7 +37,7 @@ from .errors import ParameterError
 from .mesh_io import validate
 
 LAPLACIANS = ("kirchhoff", "tutte", "cotangent")
-# Largest mesh for a dense LAPACK solve (≈ n³/3 flops and 8n² bytes: ~10 s and 130 MB at 4000).
+# Largest mesh for a dense LAPACK solve (O(n³) time, 8n² bytes: ~130 MB and tens of seconds at 4000).
 DENSE_LIMIT = 4000
 # Most eigenpairs asked of shift-invert Lanczos; its workspace is ≈ 2k vectors of length n.
 SPARSE_LIMIT = 1500
@@ -73,7 +73,8 @@ class Response:
 
 def _resolve_count(count, n, description):
     """A count, or a fraction of ``n`` rounded up, checked against ``n``."""
-    k = int(count) if isinstance(count, (int, np.integer)) else int(math.ceil(count * n))
+    # The tolerance keeps 0.07 × 100 = 7.000000000000001 from becoming 8.
+    k = int(count) if isinstance(count, (int, np.integer)) else int(math.ceil(count * n - 1e-9))
     if k > n:
         raise ParameterError(f"{description} needs {k} coefficients but the mesh has {n} vertices")
     return max(k, 1)

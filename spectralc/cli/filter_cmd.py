@@ -107,7 +107,7 @@ def spectrum_png(eigenvalues, coefficients, gains, title):
 @click.option("--laplacian", type=click.Choice(filtering.LAPLACIANS), default="tutte", show_default=True,
               help="Operator; cotangent solves L e = lam M e with the mass matrix.")
 @click.option("--eigenpairs", type=int, default=None, metavar="K",
-              help="Use only the K lowest eigenpairs (what lies above gets the filter's tail gain).")
+              help="Use only the K lowest eigenpairs; the rest of the spectrum is dropped (kept as is for --enhance).")
 @click.option("--plot", "plot_path", default=None, metavar="PNG", help="Plot coefficients and response to PNG.")
 @common.format_option
 @common.output_format_option
