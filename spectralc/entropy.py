@@ -33,12 +33,13 @@ fails loudly instead of returning wrong integers.
 
 Payload layout
 --------------
-``tag:u8 (=1)``, then for every context that has values, in context order:
-``shift | has_median << 6 | family << 7 : u8``, ``model code : u8`` and, if
-``has_median``, the context's median as a zigzag LEB128 varint; then
-``crc32 : u32 LE`` of the values (int64 LE, input order) seeded with the CRC32
-of the word-stream length in bytes (u64 LE); then the range coder's words
-(u32 LE).
+``tag : u8 (=1)``, ``crc32 : u32 LE``, then the range coder's words
+(u32 LE). The CRC covers the values (int64 LE, input order) and is seeded with
+the CRC32 of the word-stream length in bytes (u64 LE). The coded stream holds,
+in order, for the contexts that have values (in context order): flags
+(family, has-median), shift deltas, code residuals against a linear
+prediction, the non-zero medians (Elias-gamma of their zigzag); then each
+context's symbols; each shifted context's low bits; the escape excesses.
 """
 
 from __future__ import annotations
@@ -60,8 +61,9 @@ ESCAPE_WEIGHT = 2.0**-18
 TAIL_EXPONENT = 28
 # Magnitudes beyond this are charged as this when fitting (they are rare).
 FIT_MAX_MAGNITUDE = 1024
-GAUSSIAN, LAPLACE = 0, 1
-N_CODES = (256, 16 + 16 * 8)  # per family; see model_table
+GAUSSIAN, LAPLACE, QUANTIZED_LAPLACE = 0, 1, 2
+FAMILIES = (GAUSSIAN, LAPLACE, QUANTIZED_LAPLACE)
+N_CODES = (256, 16 + 16 * 8, 16 + 16 * 8)  # per family; see model_table
 N_SMALL_CODES = 16  # codes 0..15: ρ = 2^(c - 21), for contexts that are nearly all zero
 MAX_VALUES = 2**31 - 1  # constriction indexes symbols with int32
 RAW_CHUNK_BITS = 16  # raw bits go through Uniform models of at most 2^16 symbols
@@ -143,8 +145,11 @@ def model_table(family, code):
 
     Parameters
     ----------
-    family : {0, 1}
-        ``GAUSSIAN`` (``p(k) ∝ ρ^(k²)``) or ``LAPLACE`` (``p(k) ∝ ρ^|k|``).
+    family : {0, 1, 2}
+        ``GAUSSIAN`` (``p(k) ∝ ρ^(k²)``), ``LAPLACE`` (``p(k) ∝ ρ^|k|``) or
+        ``QUANTIZED_LAPLACE``: a continuous Laplace rounded to integers, i.e.
+        ``ρ^|k|`` with the zero bin's weight ``2√ρ / (1 + √ρ)`` instead of 1
+        (fits the mostly-zero high bands better).
     code : int in [0, 256)
         Codes are ordered by increasing ``ρ``. Codes ``0..15`` mean
         ``ρ = 2^(code-21)`` (contexts that are nearly all zero); code
@@ -171,7 +176,7 @@ def model_table(family, code):
     >>> R, bool(w[R + 2] == 1 / 32)
     (29, True)
     """
-    if family not in (GAUSSIAN, LAPLACE) or not 0 <= code < N_CODES[family]:
+    if family not in FAMILIES or not 0 <= code < N_CODES[family]:
         raise ParameterError("unknown entropy model")
     if code < N_SMALL_CODES:
         rho, R = 2.0 ** (code - 21), 1
@@ -189,7 +194,8 @@ def model_table(family, code):
             R = 1 + TAIL_EXPONENT * 2 ** (e + 5) // (16 + m)
             ratios = np.full(R, rho)
     side = np.r_[np.multiply.accumulate(ratios), min(ESCAPE_WEIGHT, rho)]
-    return np.r_[side[::-1], 1.0, side], R
+    center = 2.0 * math.sqrt(rho) / (1.0 + math.sqrt(rho)) if family == QUANTIZED_LAPLACE else 1.0
+    return np.r_[side[::-1], center, side], R
 
 
 @functools.lru_cache(maxsize=None)
@@ -203,8 +209,8 @@ def _model(family, code):
 def _cost_matrix():
     """Bits to code magnitude ``k`` (row: ``family * 256 + code``), for fitting."""
     k = np.arange(FIT_MAX_MAGNITUDE + 1)
-    cost = np.full((2 * 256, k.size), 1e30)  # rows of codes a family lacks never win
-    for family in (GAUSSIAN, LAPLACE):
+    cost = np.full((len(FAMILIES) * 256, k.size), 1e30)  # rows of codes a family lacks never win
+    for family in FAMILIES:
         for code in range(N_CODES[family]):
             w, R = model_table(family, code)
             p = w[R + 1 :] / w.sum()  # magnitudes 0..R, then the escape
@@ -233,27 +239,7 @@ def _shift_for(d):
     return int(min(62, max(0, math.floor(math.log2(max(q90, 1.0))) - 6)))
 
 
-# --------------------------------------------------------------------------- varints
-
-
-def _put_varint(out, x):
-    while x >= 0x80:
-        out.append((x & 0x7F) | 0x80)
-        x >>= 7
-    out.append(x)
-
-
-def _get_varint(buf, pos):
-    x = shift = 0
-    while True:
-        if pos >= len(buf) or shift > 63:
-            raise ContainerError("entropy-coded section is truncated or corrupted")
-        b = buf[pos]
-        pos += 1
-        x |= (b & 0x7F) << shift
-        shift += 7
-        if b < 0x80:
-            return x, pos
+# --------------------------------------------------------------------------- integers
 
 
 def _zigzag(x):
@@ -291,6 +277,77 @@ def _decode_raw(decoder, n_bits, size):
         chunk = decoder.decode(constriction.stream.model.Uniform(), (1 << width[sel]).astype(np.int32))
         x[sel] |= chunk.astype(np.uint64) << np.uint64(j)
     return x
+
+
+# --------------------------------------------------------------------------- header
+#
+# The per-context parameters are range coded too, with fixed models: on a
+# 3k-vertex mesh they were 5 % of the payload as plain bytes. Models of
+# successive bands change smoothly, so a code is predicted linearly from the
+# two before it, and shifts from the one before.
+
+_FLAG_WEIGHTS = np.array([8.0, 8.0, 8.0, 1.0, 1.0, 1.0])  # family + 3 * has_median
+_SHIFT_DELTA_WEIGHTS = np.ldexp(1.0, -2 * np.abs(np.arange(-62, 63)))
+# Mostly small residuals, but a new axis or family can jump far: a 2^-|r| core
+# with a 1/r² tail (a jump of 100 costs ~23 bits instead of ~100).
+_CODE_RESIDUAL_WEIGHTS = np.ldexp(1.0, -np.abs(np.arange(-255, 256))) + 1.0 / (256.0 * (1.0 + np.abs(np.arange(-255, 256))) ** 2)
+
+
+@functools.lru_cache(maxsize=1)
+def _header_models():
+    return tuple(
+        constriction.stream.model.Categorical(w, perfect=False)
+        for w in (_FLAG_WEIGHTS, _SHIFT_DELTA_WEIGHTS, _CODE_RESIDUAL_WEIGHTS)
+    )
+
+
+def _code_prediction(previous, before_previous):
+    return min(255, max(0, 2 * previous - before_previous))
+
+
+def _encode_header(encoder, families, shifts, codes, medians):
+    """Range-code the model parameters of the non-empty contexts (int64 arrays)."""
+    flag_model, shift_model, code_model = _header_models()
+    encoder.encode((families + 3 * (medians != 0)).astype(np.int32), flag_model)
+    encoder.encode((np.diff(shifts, prepend=0) + 62).astype(np.int32), shift_model)
+    history = np.r_[128, 128, codes]
+    predicted = np.clip(2 * history[1:-1] - history[:-2], 0, 255)
+    encoder.encode((codes - predicted + 255).astype(np.int32), code_model)
+    zigzag = np.array([_zigzag(int(m)) for m in medians[medians != 0]], dtype=np.uint64) + np.uint64(1)
+    if zigzag.size:
+        length = _bit_length(zigzag)
+        encoder.encode((length - 1).astype(np.int32), constriction.stream.model.Uniform(64))
+        _encode_raw(encoder, zigzag, length - 1)
+
+
+def _decode_header(decoder, n_used):
+    """Inverse of :func:`_encode_header`: lists of families, shifts, codes, medians."""
+    if n_used == 0:
+        return [], [], [], []
+    flag_model, shift_model, code_model = _header_models()
+    flags = decoder.decode(flag_model, n_used).astype(np.int64)
+    shifts = np.cumsum(decoder.decode(shift_model, n_used).astype(np.int64) - 62)
+    residuals = decoder.decode(code_model, n_used).astype(np.int64) - 255
+    families = (flags % 3).tolist()
+    codes, previous, before = [], 128, 128
+    for r in residuals.tolist():
+        code = _code_prediction(previous, before) + r
+        before, previous = previous, code
+        codes.append(code)
+    if np.any(shifts < 0) or np.any(shifts > 62):
+        raise ContainerError("entropy-coded section is corrupted (shift)")
+    if any(not 0 <= c < N_CODES[f] for f, c in zip(families, codes)):
+        raise ContainerError("entropy-coded section is corrupted (model code)")
+    medians = [0] * n_used
+    with_median = np.flatnonzero(flags >= 3)
+    if with_median.size:
+        length = decoder.decode(constriction.stream.model.Uniform(64), with_median.size).astype(np.int64) + 1
+        zigzag = _decode_raw(decoder, length - 1, with_median.size) | (np.uint64(1) << (length - 1).astype(np.uint64))
+        for i, z in zip(with_median.tolist(), (zigzag - np.uint64(1)).tolist()):
+            medians[i] = _unzigzag(z)
+            if not 0 < abs(medians[i]) <= 2**62:
+                raise ContainerError("entropy-coded section is corrupted (median)")
+    return families, shifts.tolist(), codes, medians
 
 
 # --------------------------------------------------------------------------- coder
@@ -351,20 +408,20 @@ def encode_integers(values, contexts, n_contexts):
     order, bounds = _group(ctx, n_contexts)
     grouped = vals[order]
 
-    header = bytearray([FORMAT_TAG])
-    encoder = constriction.stream.queue.RangeEncoder()
-    low_parts, escapes = [], []
+    fits = []  # per non-empty context: (context, median, shift, family, code, d, u)
     for c in np.flatnonzero(np.diff(bounds)):
         x = grouped[bounds[c] : bounds[c + 1]]
         median = int(np.clip(np.rint(np.median(x.astype(np.float64))), -(2**62), 2**62))
         d = x - np.int64(median)  # wraps modulo 2^64 on extremes, which decoding undoes
         s = _shift_for(d)
         u = d >> np.int64(s)
-        family, code = _fit_model(u)
+        fits.append((c, median, s, *_fit_model(u), d, u))
+
+    encoder = constriction.stream.queue.RangeEncoder()
+    _encode_header(encoder, *(np.array([f[k] for f in fits], dtype=np.int64) for k in (3, 2, 4, 1)))
+    low_parts, escapes = [], []
+    for c, median, s, family, code, d, u in fits:
         model, R = _model(family, code)
-        header += bytes([s | (median != 0) << 6 | family << 7, code])
-        if median != 0:
-            _put_varint(header, _zigzag(median))
         symbols = np.clip(u, -R - 1, R + 1)
         encoder.encode((symbols + R + 1).astype(np.int32), model)
         if s:
@@ -384,7 +441,7 @@ def encode_integers(values, contexts, n_contexts):
 
     words = encoder.get_compressed().astype("<u4").tobytes()
     crc = _checksum(vals, len(words))
-    return bytes(header) + crc.to_bytes(4, "little") + words
+    return bytes([FORMAT_TAG]) + crc.to_bytes(4, "little") + words
 
 
 def decode_integers(payload, contexts, n_contexts):
@@ -418,30 +475,19 @@ def decode_integers(payload, contexts, n_contexts):
         raise ContainerError("entropy-coded section is truncated or of an unknown version")
     order, bounds = _group(ctx, n_contexts)
 
-    pos = 1
-    params = []  # (context, shift, (family, code), median)
-    for c in np.flatnonzero(np.diff(bounds)):
-        if pos + 2 > len(buf):
-            raise ContainerError("entropy-coded section is truncated")
-        flags, code = buf[pos], buf[pos + 1]
-        pos += 2
-        s, family = flags & 0x3F, flags >> 7
-        if s > 62 or code >= N_CODES[family]:
-            raise ContainerError("entropy-coded section is corrupted")
-        median = 0
-        if flags & 0x40:
-            z, pos = _get_varint(buf, pos)
-            median = _unzigzag(z)
-            if not -(2**62) <= median <= 2**62:
-                raise ContainerError("entropy-coded section is corrupted")
-        params.append((c, s, (family, code), median))
-    if pos + 4 > len(buf) or (len(buf) - pos - 4) % 4:
+    if (len(buf) - 5) % 4:
         raise ContainerError("entropy-coded section is truncated")
-    crc = int.from_bytes(buf[pos : pos + 4], "little")
-    words = np.frombuffer(buf[pos + 4 :], dtype="<u4").astype(np.uint32)
+    crc = int.from_bytes(buf[1:5], "little")
+    words = np.frombuffer(buf[5:], dtype="<u4").astype(np.uint32)
+    decoder = constriction.stream.queue.RangeDecoder(words)
+    used = np.flatnonzero(np.diff(bounds))
+    try:
+        header = _decode_header(decoder, used.size)
+    except (ValueError, RuntimeError, OverflowError, AssertionError) as err:
+        raise ContainerError(f"entropy-coded section is corrupted ({err})") from None
+    params = [(c, s, (f, code), median) for c, f, s, code, median in zip(used, *header)]
 
     grouped = np.empty(ctx.size, dtype=np.int64)
-    decoder = constriction.stream.queue.RangeDecoder(words)
     escape_at = []
     try:
         for c, s, model_id, median in params:
@@ -471,7 +517,7 @@ def decode_integers(payload, contexts, n_contexts):
             grouped[bounds[c] : bounds[c + 1]] += np.int64(median)
     values = np.empty_like(grouped)
     values[order] = grouped
-    if _checksum(values, len(buf) - pos - 4) != crc:
+    if _checksum(values, len(buf) - 5) != crc:
         raise ContainerError("entropy-coded section is corrupted (checksum mismatch)")
     return values
 

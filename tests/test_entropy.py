@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from spectralc.entropy import band_contexts, decode_integers, encode_integers, model_table, GAUSSIAN, LAPLACE
+from spectralc.entropy import GAUSSIAN, LAPLACE, QUANTIZED_LAPLACE, band_contexts, decode_integers, encode_integers, model_table
 from spectralc.errors import ContainerError, ParameterError
 
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
@@ -107,7 +107,7 @@ def test_band_contexts_rejects_bad_input():
 
 
 def test_model_tables_are_monotone_and_symmetric():
-    for family, n_codes in ((GAUSSIAN, 256), (LAPLACE, 144)):
+    for family, n_codes in ((GAUSSIAN, 256), (LAPLACE, 144), (QUANTIZED_LAPLACE, 144)):
         previous = 0.0
         for code in range(n_codes):
             w, R = model_table(family, code)
@@ -135,14 +135,20 @@ def test_truncated_payload_raises_container_error():
             decode_integers(payload[:cut], contexts, 6)
 
 
-def test_corrupted_payload_raises_container_error():
+def test_corrupted_payload_raises_container_error_or_decodes_exactly():
     values, contexts, payload = _payload()
     rng = np.random.default_rng(0)
-    for position in rng.choice(len(payload), 40, replace=False):
+    n_detected = 0
+    for position in rng.choice(len(payload), 200, replace=False):
         corrupted = bytearray(payload)
         corrupted[position] ^= 1 << int(rng.integers(8))
-        with pytest.raises(ContainerError):
-            decode_integers(bytes(corrupted), contexts, 6)
+        try:
+            decoded = decode_integers(bytes(corrupted), contexts, 6)
+        except ContainerError:
+            n_detected += 1
+        else:  # a flip in the coder's final padding bits changes nothing
+            np.testing.assert_array_equal(decoded, values)
+    assert n_detected >= 190
     with pytest.raises(ContainerError):
         decode_integers(b"\x02" + payload[1:], contexts, 6)  # unknown coder version
     with pytest.raises(ContainerError):
