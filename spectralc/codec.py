@@ -179,6 +179,7 @@ def encode_analysis(analysis, keep=DEFAULT_KEEP, step=DEFAULT_STEP, counts=None)
     abs_step = float(step) * analysis.diagonal
     counts = kept_counts(analysis, keep) if counts is None else np.asarray(counts, dtype=np.int64)
     levels = [quantization.quantize(p.coefficients[:k], abs_step) for p, k in zip(analysis.patches, counts)]
+    counts, levels = _trim_trailing_zeros(analysis, counts, levels)
     checksum = _probe_sums(analysis, counts, levels, abs_step)
     sizes = np.array([len(m) for m in analysis.members], dtype=np.int64)
     targets = np.array([_target_count(keep, n) for n in sizes], dtype=np.int64)
@@ -193,6 +194,23 @@ def encode_analysis(analysis, keep=DEFAULT_KEEP, step=DEFAULT_STEP, counts=None)
         "CHCK": np.asarray(checksum, dtype="<f8").tobytes(),
     }
     return container.pack(sections)
+
+
+def _trim_trailing_zeros(analysis, counts, levels):
+    """Drop each patch's all-zero high-frequency tail (kept cluster-aligned, at least one coefficient).
+
+    The dead-zone quantizer zeroes most high frequencies; not storing them
+    saves their bits, and the cut is recorded in the KEEP table.
+    """
+    trimmed_counts, trimmed = [], []
+    for p, q in zip(analysis.patches, levels):
+        nz = np.flatnonzero(np.any(q != 0, axis=1))
+        last = int(nz[-1]) + 1 if nz.size else 1
+        bounds = p.cluster_bounds
+        k = int(bounds[np.searchsorted(bounds, last)])
+        trimmed_counts.append(k)
+        trimmed.append(q[:k])
+    return np.array(trimmed_counts, dtype=np.int64), trimmed
 
 
 def _probe_sums(analysis, counts, levels, abs_step):
