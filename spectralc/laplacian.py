@@ -48,7 +48,13 @@ def edges(faces, n_vertices=None):
     E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     E = np.sort(E, axis=1)
     E = E[E[:, 0] != E[:, 1]]
-    return np.unique(E, axis=0)
+    if len(E) == 0:
+        return E.reshape(0, 2)
+    # One int64 key per edge: sorting keys is several times faster than np.unique(axis=0).
+    n = int(F.max()) + 1
+    key = np.sort(E[:, 0] * n + E[:, 1])
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])]
+    return np.stack([key // n, key % n], axis=1)
 
 
 def adjacency_matrix(faces, n_vertices):
