@@ -661,3 +661,16 @@ def _union_faces(parent, a, b):
         parent[rb] = ra
     elif rb < ra:
         parent[ra] = rb
+
+
+@numba.njit(cache=True)
+def face_components(O):
+    """Component of each triangle of a complete corner table, labelled by its smallest triangle."""
+    n_tris = O.shape[0] // 3
+    parent = np.arange(n_tris, dtype=np.int64)
+    for c in range(O.shape[0]):
+        _union_faces(parent, c // 3, O[c] // 3)
+    label = np.empty(n_tris, dtype=np.int64)
+    for t in range(n_tris):
+        label[t] = _find(parent, t)
+    return label

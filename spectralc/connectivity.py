@@ -234,21 +234,18 @@ def _count_components(F, n):
 
 
 def _edgebreaker_candidates(F, n):
-    """Faces Edgebreaker may take: non-degenerate, in edge-manifold oriented components.
+    """Faces Edgebreaker may take (the non-degenerate ones) and their opposite corners.
 
-    Returns the mask and, when no component had to be dropped, the opposite
-    corners of ``F[mask]`` (else None).
+    Non-manifold edges (more than two faces, or two faces with the same
+    direction, as with flipped or duplicated faces) get no twin: they are
+    cut open into boundaries, filled like holes, and the vertices this
+    splits are merged back from the recorded splits.
     """
     ok = (F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])
-    idx = np.flatnonzero(ok)
-    if idx.size == 0:
+    if not ok.any():
         return ok, None
-    O, bad, face_label = eb.corner_twins(F[idx].ravel(), n)
-    if not bad.any():
-        return ok, O
-    bad_face = bad.reshape(-1, 3).any(axis=1)
-    ok[idx[np.isin(face_label, face_label[bad_face])]] = False
-    return ok, None
+    O, _, _ = eb.corner_twins(F[ok].ravel(), n)
+    return ok, O
 
 
 def _fill_holes(F, O, n):
@@ -311,13 +308,14 @@ def _encode_edgebreaker(F, n, O=None):
         O, _, _ = eb.corner_twins(F.ravel(), n)
     closed, O, n_total = _fill_holes(F, O, n)
     V = closed.ravel()
-    if np.any(O < 0):
-        # A boundary chain that does not close: give up on those components.
-        _, _, face_label = eb.corner_twins(V, n_total)
-        bad_face = (O < 0).reshape(-1, 3).any(axis=1)
-        result["failed_faces"] = _faces_of_bad_components(face_label, bad_face, m)
+    if not eb.is_complete_involution(O):
+        # Cannot happen for balanced boundaries; be safe rather than wrong.
+        result["failed_faces"] = np.arange(m)
         return result
-    symbols, tips, n_comp, skipped = eb.traverse(V, O, n_total)
+    # Traverse the abstract surface: a vertex pinched by cut edges or holes
+    # is one vertex per fan there.
+    fan_vertex, n_fans = eb.vertex_orbits(O)
+    symbols, tips, n_comp, skipped = eb.traverse(fan_vertex, O, n_fans)
     n_tris = len(tips)
     orig, dec_of_orig = eb.decoded_corner_map(tips)
     skipped[:, 1] = dec_of_orig[skipped[:, 1]]
@@ -330,7 +328,7 @@ def _encode_edgebreaker(F, n, O=None):
         return result
     wrong_tri, pairs = eb.check_reconstruction(orig, dec_of_orig, O, O_dec)
     if wrong_tri.any():
-        _, _, face_label = eb.corner_twins(V, n_total)
+        face_label = eb.face_components(O)
         result["failed_faces"] = _faces_of_bad_components(face_label, wrong_tri, m)
         return result
     # Edges the zipping could not close (handles) are glued explicitly.

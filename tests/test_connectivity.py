@@ -154,7 +154,8 @@ def test_round_trip_degenerate_and_duplicate_faces():
     extra = np.array([[0, 0, 1], [2, 2, 2], F[5], F[5]])
     G = np.concatenate([F, extra])
     payload, _ = round_trip(G, n)
-    assert connectivity.describe(payload)["fallback_faces"] >= len(extra)
+    # Only the two degenerate faces need the fallback; the duplicate is cut off.
+    assert connectivity.describe(payload)["fallback_faces"] == 2
 
 
 def test_round_trip_non_manifold_edge_and_inconsistent_winding():
@@ -166,8 +167,11 @@ def test_round_trip_non_manifold_edge_and_inconsistent_winding():
     G = np.concatenate([F, fin, flipped + n + 1, Ft + 2 * n + 1])
     payload, _ = round_trip(G, 2 * n + 1 + nt)
     info = connectivity.describe(payload)
-    assert info["fallback_components"] >= 1
-    assert info["edgebreaker_components"] >= 1  # the clean torus still uses Edgebreaker
+    # Bad edges are cut open (their vertices split and merged back), not
+    # sent to the fallback.
+    assert info["fallback_faces"] == 0
+    assert info["split_vertices"] >= 3
+    assert info["edgebreaker_components"] >= 2  # the torus stays its own component
 
 
 def test_round_trip_bowtie_vertex():
