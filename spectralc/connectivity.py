@@ -40,11 +40,12 @@ from .errors import ContainerError, MeshError
 _MAGIC = b"SCEB"
 _VERSION = 1
 _FLAG_PRESERVE_ORDER = 1
-# The adaptive coder spends at least ~0.011 bit on a symbol, so a valid
-# stream never holds more than ~730 triangles per byte.
-_MAX_TRIS_PER_BYTE = 1024
-# lzma cannot expand by more than this (it is ~7000 in practice).
-_MAX_LZMA_EXPANSION = 1 << 14
+# Allocation limits derived from the payload: the decoder refuses streams
+# claiming more output per byte than this, and the encoder pads the rare
+# streams that would be denser (very regular meshes, runs of equal faces),
+# so memory stays proportional to the payload length.
+_MAX_TRIS_PER_BYTE = 256
+_MAX_LZMA_EXPANSION = 256
 _MAX_COUNT = (1 << 31) - 1
 _FALLBACK_RETRIES = 4
 
@@ -163,8 +164,6 @@ def decode(payload):
     if len(faces) != header["n_faces"]:
         raise ContainerError("connectivity section is corrupted (face count)")
     if flags & _FLAG_PRESERVE_ORDER:
-        if n > _MAX_LZMA_EXPANSION * max(len(payload), 1):
-            raise ContainerError("connectivity section is corrupted (vertex count)")
         perm = np.cumsum(_lzma_unpack(reader.rest(), n))
         if perm.size != n or np.any(np.bincount(perm.clip(0, n), minlength=n + 1)[:n] != 1):
             raise ContainerError("connectivity section is corrupted (permutation)")
@@ -350,9 +349,15 @@ def _encode_edgebreaker(F, n, O=None):
     result.update(
         n_components=int(n_comp), n_triangles=int(n_tris), skipped_pops=skipped,
         handle_pairs=pairs, dummies=dummies, splits=splits,
-        symbols=buf[:n_bytes].tobytes(), order=vertex_of_dec[real[~is_split]],
+        symbols=_padded_symbols(buf[:n_bytes], n_tris), order=vertex_of_dec[real[~is_split]],
     )
     return result
+
+
+def _padded_symbols(coded, n_tris):
+    """Range-coded bytes, zero-padded (ignored by the decoder) up to the allocation limit."""
+    needed = -(-(n_tris - 16) // _MAX_TRIS_PER_BYTE)
+    return coded.tobytes() + bytes(max(0, needed - len(coded)))
 
 
 def _faces_of_bad_components(face_label, bad_face, m):
@@ -474,22 +479,27 @@ def _unzigzag(z):
 
 
 def _lzma_pack(values):
-    """Zigzag int32 little-endian values, byte planes split, lzma compressed."""
+    """Zigzag int32 little-endian values, byte planes split, lzma compressed.
+
+    Padded with zero bytes (ignored by the reader) so that the blob is never
+    smaller than ``4 * len(values) / _MAX_LZMA_EXPANSION``.
+    """
     z = _zigzag(values).astype("<u4")
     planes = z.view(np.uint8).reshape(-1, 4).T.copy()
-    return lzma.compress(planes.tobytes(), preset=9 | lzma.PRESET_EXTREME)
+    blob = lzma.compress(planes.tobytes(), preset=9 | lzma.PRESET_EXTREME)
+    return blob + bytes(max(0, -(-4 * z.size // _MAX_LZMA_EXPANSION) - len(blob)))
 
 
 def _lzma_unpack(blob, count):
     """Inverse of :func:`_lzma_pack` for exactly ``count`` values (bounded)."""
-    if count == 0 and not blob:
-        return np.zeros(0, dtype=np.int64)
+    if 4 * count > _MAX_LZMA_EXPANSION * len(blob):
+        raise ContainerError("connectivity section is corrupted (count too large for its data)")
     try:
         dec = lzma.LZMADecompressor()
         raw = dec.decompress(bytes(blob), max_length=4 * count + 1)
     except lzma.LZMAError:
         raise ContainerError("connectivity section is corrupted (lzma)") from None
-    if len(raw) != 4 * count or not dec.eof:
+    if len(raw) != 4 * count or not dec.eof or any(dec.unused_data):
         raise ContainerError("connectivity section is corrupted (lzma length)")
     planes = np.frombuffer(raw, dtype=np.uint8).reshape(4, count)
     z = planes.T.copy().view("<u4").ravel().astype(np.int64)
@@ -559,7 +569,7 @@ def _read_sections(reader):
         raise ContainerError("connectivity section is corrupted (odd pair list)")
     symbols = reader.counted_bytes()
     n_fallback = reader.varint()
-    if n_fallback > header["n_faces"] or n_fallback > _MAX_LZMA_EXPANSION * (len(reader.data) + 1):
+    if n_fallback > header["n_faces"]:
         raise ContainerError("connectivity section is corrupted (fallback count)")
     fallback_blob = reader.counted_bytes()
     if not flags & _FLAG_PRESERVE_ORDER and reader.pos != len(reader.data):
