@@ -108,7 +108,7 @@ def main():
     args = ap.parse_args()
     draco = load_results()
     out = {"command": "python bench/bench_codec.py " + " ".join(sys.argv[1:]), "machine": platform.machine(),
-           "defaults": {"keep": codec.DEFAULT_KEEP, "step": codec.DEFAULT_STEP,
+           "defaults": {"keep": codec.DEFAULT_KEEP, "max_error": codec.DEFAULT_MAX_ERROR,
                         "patch_size": codec.DEFAULT_PATCH_SIZE}, "meshes": {}}
     for name in args.meshes:
         stem = Path(name).stem

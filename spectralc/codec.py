@@ -18,8 +18,14 @@ from .errors import ContainerError, ParameterError
 from .mesh_io import validate
 
 DEFAULT_PATCH_SIZE = 600
-DEFAULT_KEEP = 0.5
-DEFAULT_STEP = 1.0e-4  # relative to the bounding-box diagonal
+# The dead-zone quantizer zeroes what does not pay for itself, so nothing is
+# truncated up front by default.
+DEFAULT_KEEP = 1.0
+# With no step given, rate control finds the coarsest step whose measured
+# relative surface RMS error is at most this (Draco's default file is ~7e-5).
+DEFAULT_MAX_ERROR = 1.9e-4
+# Rate control keeps the patch bases in memory up to this many bytes.
+KEEP_BASES_LIMIT = 1 << 30
 MAX_VERTICES = 200_000_000
 MAX_FACES = 400_000_000
 CHECKSUM_PROBES = 2
@@ -76,7 +82,8 @@ def _jobs_for_patches(faces, n_vertices, patch_size):
     return members, transform.patch_edges(faces, ids, members)
 
 
-def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff", workers=None):
+def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff", workers=None,
+            keep_bases="auto", progress=None, preserve_order=False):
     """Run the encoder's expensive stages once: connectivity, partition, eigenbases, projection.
 
     Parameters
@@ -88,6 +95,15 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     laplacian : {"kirchhoff", "tutte"}
     workers : int, optional
         Processes for the per-patch eigendecompositions (default: all CPUs).
+    keep_bases : bool or "auto"
+        Keep every patch basis (8·Σn_p² bytes) so that :func:`reconstruct`
+        needs no second eigendecomposition; "auto" keeps them when they fit
+        in :data:`KEEP_BASES_LIMIT`.
+    progress : callable, optional
+        Called with the number of patches done after each one (for a progress bar).
+    preserve_order : bool
+        Keep the input vertex order in the decoded mesh (the connectivity
+        coder then stores a permutation, which costs bits).
 
     Returns
     -------
@@ -102,7 +118,7 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
         raise ParameterError("mesh too large for the container format")
     timings = {}
     t = time.perf_counter()
-    conn, order = connectivity.encode(F, len(V))
+    conn, order = connectivity.encode(F, len(V), preserve_order=preserve_order)
     inverse = np.empty_like(order)
     inverse[order] = np.arange(len(order))
     V, F = V[order], inverse[F]
@@ -117,8 +133,10 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     origin = (lo + hi) / 2.0
     X = V - origin
     R = _checksum_probes(len(V))
-    jobs = [(laplacian, e, X[idx], R[idx]) for idx, e in zip(members, local_edges)]
-    patches = transform.run_patches(transform.analyse_patch, jobs, workers)
+    if keep_bases == "auto":
+        keep_bases = 8 * sum(len(idx) ** 2 for idx in members) <= KEEP_BASES_LIMIT
+    jobs = [(laplacian, e, X[idx], R[idx], keep_bases) for idx, e in zip(members, local_edges)]
+    patches = transform.run_patches(transform.analyse_patch, jobs, workers, progress)
     timings["transform"] = time.perf_counter() - t
     return Analysis(V, F, conn, origin, bounding_box_diagonal(V), int(patch_size), laplacian,
                     members, patches, timings)
@@ -155,31 +173,51 @@ def _parse_keep(keep):
     return value
 
 
-def encode_analysis(analysis, keep=DEFAULT_KEEP, step=DEFAULT_STEP, counts=None):
-    """Quantize, entropy-code and pack an :class:`Analysis` into container bytes.
+def quantize_analysis(analysis, keep, step):
+    """Kept coefficient counts and integer levels of every patch for ``keep`` and ``step``.
 
     Parameters
     ----------
     analysis : Analysis
     keep : float or int
         Fraction of each patch's coefficients to keep (``0 < keep <= 1``) or
-        a count per patch (an integer > 1). Rounded up to whole eigenvalue clusters.
+        a count per patch (an integer > 1). Rounded up to whole eigenvalue
+        clusters; all-zero high-frequency tails are dropped.
     step : float
         Quantization step relative to the bounding-box diagonal.
-    counts : (n_patches,) int array, optional
-        Explicit per-patch counts (must be cluster-aligned), overriding ``keep``.
+
+    Returns
+    -------
+    counts : (n_patches,) int array
+    levels : list of (counts[p], 3) int arrays
+    """
+    keep = _parse_keep(keep)
+    if not (np.isfinite(step) and step > 0):
+        raise ParameterError(f"quantization step must be positive, got {step}")
+    abs_step = float(step) * analysis.diagonal
+    counts = kept_counts(analysis, keep)
+    levels = [quantization.quantize(p.coefficients[:k], abs_step) for p, k in zip(analysis.patches, counts)]
+    return _trim_trailing_zeros(analysis, counts, levels)
+
+
+def encode_analysis(analysis, keep, step):
+    """Quantize, entropy-code and pack an :class:`Analysis` into container bytes.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    keep : float or int
+        See :func:`quantize_analysis`.
+    step : float
+        Quantization step relative to the bounding-box diagonal.
 
     Returns
     -------
     bytes
     """
     keep = _parse_keep(keep)
-    if not (np.isfinite(step) and step > 0):
-        raise ParameterError(f"quantization step must be positive, got {step}")
+    counts, levels = quantize_analysis(analysis, keep, step)
     abs_step = float(step) * analysis.diagonal
-    counts = kept_counts(analysis, keep) if counts is None else np.asarray(counts, dtype=np.int64)
-    levels = [quantization.quantize(p.coefficients[:k], abs_step) for p, k in zip(analysis.patches, counts)]
-    counts, levels = _trim_trailing_zeros(analysis, counts, levels)
     checksum = _probe_sums(analysis, counts, levels, abs_step)
     sizes = np.array([len(m) for m in analysis.members], dtype=np.int64)
     targets = np.array([_target_count(keep, n) for n in sizes], dtype=np.int64)
@@ -194,6 +232,56 @@ def encode_analysis(analysis, keep=DEFAULT_KEEP, step=DEFAULT_STEP, counts=None)
         "CHCK": np.asarray(checksum, dtype="<f8").tobytes(),
     }
     return container.pack(sections)
+
+
+def coefficient_error(analysis, keep, step):
+    """Per-vertex RMS displacement of the decoded mesh, relative to the diagonal, without decoding.
+
+    Exact for the Kirchhoff Laplacian: its patch bases are orthonormal, so a
+    patch's squared position error is its coefficients' squared error, the
+    dropped ones included (Parseval). For the Tutte operator it is the error
+    in the degree-weighted norm, a proxy.
+    """
+    counts, levels = quantize_analysis(analysis, keep, step)
+    abs_step = float(step) * analysis.diagonal
+    sq = 0.0
+    for p, k, q in zip(analysis.patches, counts, levels):
+        sq += np.sum((p.coefficients[:k] - quantization.dequantize(q, abs_step)) ** 2)
+        sq += np.sum(p.coefficients[k:] ** 2)
+    return float(np.sqrt(sq / max(analysis.n_vertices, 1))) / analysis.diagonal
+
+
+def reconstruct(analysis, keep, step, workers=None):
+    """The positions :func:`decode` would return for ``keep`` and ``step``, without a container.
+
+    Uses the bases kept by :func:`analyse` (``keep_bases``); without them it
+    rebuilds each patch basis the way the decoder does.
+
+    Returns
+    -------
+    (n, 3) float array, in the analysis's (decoder's) vertex order
+    """
+    counts, levels = quantize_analysis(analysis, keep, step)
+    abs_step = float(step) * analysis.diagonal
+    coeffs = [quantization.dequantize(q, abs_step) for q in levels]
+    X = np.empty((analysis.n_vertices, 3))
+    if all(p.basis is not None for p in analysis.patches):
+        for idx, p, k, c in zip(analysis.members, analysis.patches, counts, coeffs):
+            X[idx] = p.basis[:, :k] @ c
+    else:
+        edges_ = transform.patch_edges(analysis.faces, _patch_ids(analysis), analysis.members)
+        jobs = [(analysis.laplacian, e, len(idx), c, p.seeds)
+                for idx, e, c, p in zip(analysis.members, edges_, coeffs, analysis.patches)]
+        for idx, (Xp, _) in zip(analysis.members, transform.run_patches(transform.synthesise_patch, jobs, workers)):
+            X[idx] = Xp
+    return X + analysis.origin
+
+
+def _patch_ids(analysis):
+    ids = np.empty(analysis.n_vertices, dtype=np.int64)
+    for p, idx in enumerate(analysis.members):
+        ids[idx] = p
+    return ids
 
 
 def _trim_trailing_zeros(analysis, counts, levels):
@@ -226,8 +314,8 @@ def _probe_sums(analysis, counts, levels, abs_step):
     return sums
 
 
-def encode(vertices, faces, keep=DEFAULT_KEEP, step=DEFAULT_STEP, patch_size=DEFAULT_PATCH_SIZE,
-           laplacian="kirchhoff", workers=None):
+def encode(vertices, faces, keep=DEFAULT_KEEP, step=None, max_error=None, patch_size=DEFAULT_PATCH_SIZE,
+           laplacian="kirchhoff", workers=None, preserve_order=False):
     """Compress a triangle mesh into ``.spc`` container bytes.
 
     Parameters
@@ -236,13 +324,19 @@ def encode(vertices, faces, keep=DEFAULT_KEEP, step=DEFAULT_STEP, patch_size=DEF
     faces : (m, 3) int array
     keep : float or int
         Fraction of each patch's spectral coefficients kept, or a count per patch.
-    step : float
+    step : float, optional
         Quantization step relative to the bounding-box diagonal.
+    max_error : float, optional
+        Instead of a step: the relative surface RMS error to stay under; rate
+        control picks the coarsest step that measures below it. The default
+        (no ``step``, no ``max_error``) is :data:`DEFAULT_MAX_ERROR`.
     patch_size : int
         Target vertices per patch.
     laplacian : {"kirchhoff", "tutte"}
     workers : int, optional
         Processes for the eigendecompositions (default: all CPUs).
+    preserve_order : bool
+        Decode with the input's vertex order (costs the permutation's bits).
 
     Returns
     -------
@@ -252,15 +346,26 @@ def encode(vertices, faces, keep=DEFAULT_KEEP, step=DEFAULT_STEP, patch_size=DEF
     --------
     >>> import spectralc, trimesh
     >>> s = trimesh.creation.icosphere(3)
-    >>> blob = spectralc.encode(s.vertices, s.faces)
+    >>> blob = spectralc.encode(s.vertices, s.faces, step=1e-3)
     >>> V, F = spectralc.decode(blob)
     >>> V.shape, F.shape
     ((642, 3), (1280, 3))
     """
-    return encode_analysis(analyse(vertices, faces, patch_size, laplacian, workers), keep, step)
+    if step is not None and max_error is not None:
+        raise ParameterError("give a quantization step or a maximum error, not both")
+    _parse_keep(keep)
+    if step is not None and not (np.isfinite(step) and step > 0):
+        raise ParameterError(f"quantization step must be positive, got {step}")
+    analysis = analyse(vertices, faces, patch_size, laplacian, workers, keep_bases=step is None,
+                       preserve_order=preserve_order)
+    if step is not None:
+        return encode_analysis(analysis, keep, step)
+    from .rate_control import encode_for_error
+
+    return encode_for_error(analysis, DEFAULT_MAX_ERROR if max_error is None else max_error, keep=keep).blob
 
 
-def decode(data, workers=None, timings=None):
+def decode(data, workers=None, timings=None, progress=None):
     """Decompress ``.spc`` container bytes into ``(vertices, faces)``.
 
     The vertex order is the connectivity coder's (triangles are the input's,
@@ -272,6 +377,8 @@ def decode(data, workers=None, timings=None):
     workers : int, optional
     timings : dict, optional
         Filled with seconds per stage.
+    progress : callable, optional
+        Called with the number of patches rebuilt after each one.
 
     Returns
     -------
@@ -324,7 +431,7 @@ def decode(data, workers=None, timings=None):
     splits = np.cumsum(3 * counts)[:-1]
     coeffs = [quantization.dequantize(q.reshape(-1, 3), abs_step) for q in np.split(values, splits)]
     jobs = [(params["laplacian"], e, len(idx), c, s) for idx, e, c, s in zip(members, local_edges, coeffs, seeds)]
-    results = transform.run_patches(transform.synthesise_patch, jobs, workers)
+    results = transform.run_patches(transform.synthesise_patch, jobs, workers, progress)
     X = np.empty((n, 3))
     for idx, (Xp, _) in zip(members, results):
         X[idx] = Xp
@@ -450,6 +557,7 @@ def describe(data):
         "bpv": 8 * len(data) / n,
         "geometry_bpv": 8 * (len(data) - conn) / n,
         "connectivity_bpv": 8 * conn / n,
+        "connectivity": connectivity.describe(sections["CONN"]) if "CONN" in sections else None,
     }
     info.update({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in params.items()})
     return info

@@ -44,6 +44,9 @@ class PatchAnalysis:
         Overrides for clusters whose default probe margin was thin.
     cluster_bounds : (c + 1,) int array
         Where a truncation may cut (see :func:`eigenbasis.eigenvalue_clusters`).
+    basis : (n, n) float array or None
+        The canonical basis itself, kept only on request (rate control uses it
+        to reconstruct without another eigendecomposition; it costs 8·n² bytes).
     """
 
     eigenvalues: np.ndarray
@@ -51,6 +54,7 @@ class PatchAnalysis:
     probe_projection: np.ndarray
     seeds: dict
     cluster_bounds: np.ndarray
+    basis: np.ndarray | None = None
 
 
 def patch_edges(faces, patch_ids, members):
@@ -130,7 +134,7 @@ def _probe_seeds(lam, E, scale, M):
     return B, seeds
 
 
-def analyse_patch(kind, local_edges, X, R):
+def analyse_patch(kind, local_edges, X, R, keep_basis=False):
     """Spectral analysis of one patch (encoder side).
 
     Parameters
@@ -141,6 +145,8 @@ def analyse_patch(kind, local_edges, X, R):
         Patch coordinates (already centred).
     R : (n, q) float array
         Checksum probes on the patch's vertices.
+    keep_basis : bool
+        Return the basis too (see :attr:`PatchAnalysis.basis`).
 
     Returns
     -------
@@ -157,6 +163,7 @@ def analyse_patch(kind, local_edges, X, R):
         probe_projection=B.T @ R,
         seeds=seeds,
         cluster_bounds=eigenbasis.eigenvalue_clusters(lam, scale),
+        basis=B if keep_basis else None,
     )
 
 
@@ -202,19 +209,37 @@ def default_workers():
         return max(1, os.cpu_count() or 1)
 
 
-def run_patches(func, jobs, workers=None):
+def run_patches(func, jobs, workers=None, progress=None):
     """Apply ``func(*job)`` to every job, in a process pool when there is enough work.
 
     The order of results matches ``jobs``. Every patch is solved with a
     single BLAS thread wherever it runs, so results are bit-identical for any
     number of workers (a multithreaded BLAS rounds differently).
+
+    Parameters
+    ----------
+    func : callable
+    jobs : iterable of tuples
+    workers : int, optional
+        Processes (default: the CPUs available); 1 runs in this process.
+    progress : callable, optional
+        Called with the count of finished jobs after each one.
     """
     from threadpoolctl import threadpool_limits
 
     jobs = list(jobs)
     workers = default_workers() if workers is None else max(1, int(workers))
+    results = []
     if workers == 1 or len(jobs) < 2:
         with threadpool_limits(1):
-            return [func(*job) for job in jobs]
+            for job in jobs:
+                results.append(func(*job))
+                if progress:
+                    progress(len(results))
+        return results
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_limit_blas_threads) as pool:
-        return list(pool.map(func, *zip(*jobs), chunksize=1))
+        for result in pool.map(func, *zip(*jobs), chunksize=1):
+            results.append(result)
+            if progress:
+                progress(len(results))
+    return results

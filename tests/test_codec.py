@@ -44,14 +44,19 @@ def spot():
     return m.vertices, m.faces
 
 
-def test_spot_default_roundtrip_keeps_topology_and_is_close(spot):
+def test_spot_default_roundtrip_keeps_topology_and_meets_the_default_error(spot):
+    from spectralc.metrics import surface_error
+
     V, F = spot
-    a, blob, Vd, Fd = roundtrip(V, F)
+    a = codec.analyse(V, F)
+    Vd, Fd = codec.decode(spectralc.encode(V, F))
     assert len(Vd) == len(V) == 2930 and len(Fd) == len(F)
     assert np.array_equal(canonical_triangles(Fd), canonical_triangles(a.faces))
     # decoder order is a permutation of the input's vertices
     assert np.array_equal(np.sort(a.vertices, axis=0), np.sort(V, axis=0))
-    assert vertex_rms(a, Vd) < 2e-3
+    err = surface_error(V, F, Vd, Fd)
+    assert err["rms"] <= codec.DEFAULT_MAX_ERROR
+    assert err["rms"] >= 0.5 * codec.DEFAULT_MAX_ERROR  # it did not waste bits far below the bound
 
 
 @pytest.mark.parametrize("make", [
@@ -104,7 +109,7 @@ def test_more_coefficients_and_finer_steps_cost_more_and_err_less(spot):
 
 def test_two_decodes_are_byte_identical(spot, tmp_path):
     V, F = spot
-    blob = spectralc.encode(V, F)
+    blob = spectralc.encode(V, F, step=1e-3)
     a = spectralc.mesh_io.to_bytes(*codec.decode(blob, workers=1), "ply")
     b = spectralc.mesh_io.to_bytes(*codec.decode(blob, workers=2), "ply")
     assert a == b

@@ -6,6 +6,7 @@ Exit codes (documented in ``spectralc --help`` and the README):
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import os
@@ -66,7 +67,18 @@ def read_mesh(path: str, file_type: str | None) -> mesh_io.Mesh:
         return mesh_io.read(sys.stdin.buffer.read(), file_type=file_type)
     if not os.path.exists(path):
         raise SpectralcError(f"{path}: no such file")
-    return mesh_io.read(path, file_type=file_type)
+    if os.path.isdir(path):
+        raise SpectralcError(f"{path}: is a directory, not a mesh file")
+    try:
+        return mesh_io.read(path, file_type=file_type)
+    except SpectralcError as exc:
+        raise type(exc)(naming(path, exc)) from None
+
+
+def naming(path: str, exc: BaseException) -> str:
+    """The one-line message of ``exc``, prefixed with ``path`` unless it already names it."""
+    msg = one_line(exc)
+    return msg if msg.startswith(f"{path}:") else f"{path}: {msg}"
 
 
 def read_bytes(path: str) -> bytes:
@@ -149,3 +161,52 @@ output_format_option = click.option(
 force_option = click.option("--force", "-f", is_flag=True, help="Overwrite an existing output file.")
 json_option = click.option("--json", "as_json", is_flag=True, help="Print the report as one JSON object on stdout.")
 quiet_option = click.option("--quiet", "-q", is_flag=True, help="No report line, warnings or progress bar.")
+
+
+def stderr_is_terminal() -> bool:
+    try:
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):
+        return False
+
+
+@contextlib.contextmanager
+def progress_bar(enabled, total, description):
+    """A tqdm bar on stderr, as a callable taking the count done; ``None`` when disabled."""
+    if not enabled:
+        yield None
+        return
+    from tqdm import tqdm
+
+    with tqdm(total=total, desc=description, file=sys.stderr, leave=False, unit="patch") as bar:
+        def update(done):
+            bar.update(done - bar.n)
+
+        update.set_postfix_str = bar.set_postfix_str
+        yield update
+
+
+def map_inputs(func, items, settings, jobs):
+    """Yield ``(item[0], func(item, settings) or the SpectralcError it raised)`` per item, in order.
+
+    With ``jobs > 1`` the items run in that many processes, each with one
+    eigensolver worker unless ``settings["workers"]`` says otherwise.
+    """
+    if jobs <= 1 or len(items) <= 1:
+        for item in items:
+            yield item[0], _call(func, item, settings)
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    settings = dict(settings, progress=False, workers=settings.get("workers") or 1)
+    with ProcessPoolExecutor(max_workers=min(jobs, len(items))) as pool:
+        futures = [pool.submit(_call, func, item, settings) for item in items]
+        for item, future in zip(items, futures):
+            yield item[0], future.result()
+
+
+def _call(func, item, settings):
+    try:
+        return func(item, settings)
+    except SpectralcError as exc:
+        return exc

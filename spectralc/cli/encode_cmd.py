@@ -14,16 +14,19 @@ from . import common
 HELP = f"""Compress triangle meshes (OBJ, PLY, OFF, STL) into .spc files.
 
 \b
-Defaults (--keep {codec.DEFAULT_KEEP} --step {codec.DEFAULT_STEP:g} --patch-size {codec.DEFAULT_PATCH_SIZE}) aim
-for a relative surface RMS error below 2e-4 of the bounding-box diagonal
-in a file smaller than Draco's default (11-bit) one.
+With no --step/--bits/--max-error/--target-*, the default is
+--max-error {codec.DEFAULT_MAX_ERROR:g}: the smallest file whose measured surface RMS error is
+at most {codec.DEFAULT_MAX_ERROR:g} of the bounding-box diagonal (below 2e-4), which on the
+test meshes is smaller than Draco's default 11-bit file.
 
 \b
 Example:
   spectralc encode bunny.obj -o bunny.spc --metrics
   spectralc encode bunny.obj -o bunny.spc --keep 0.3 --bits 12
   cat m.ply | spectralc encode - --format ply -o - > m.spc
-  spectralc encode a.obj b.ply -d out/          # writes out/a.spc, out/b.spc
+  spectralc encode a.obj b.ply -d out/ --jobs 2 # writes out/a.spc, out/b.spc
+  spectralc encode bunny.obj -o bunny.spc --max-error 1e-3   # smallest file with RMS <= 1e-3
+  spectralc encode bunny.obj -o bunny.spc --target-size 20000
 
 Exit codes: 0 success, 1 some of several inputs failed, 2 usage or input error.
 """
@@ -48,6 +51,14 @@ def _parse_keep(value):
               help="Target vertices per patch (bigger: smaller files, slower).")
 @click.option("--laplacian", type=click.Choice(["kirchhoff", "tutte"]), default="kirchhoff", show_default=True)
 @click.option("--workers", type=int, default=None, help="Processes for the eigendecompositions [all CPUs].")
+@click.option("--max-error", type=float, help="Rate control: smallest file whose surface error is at most this "
+              "(fraction of the bbox diagonal).")
+@click.option("--max-error-kind", type=click.Choice(["rms", "hausdorff"]), default="rms", show_default=True,
+              help="Which error --max-error bounds.")
+@click.option("--target-bpv", type=float, help="Rate control: least error in at most this many bits per vertex.")
+@click.option("--target-size", type=int, help="Rate control: least error in at most this many bytes.")
+@click.option("--preserve-order", is_flag=True, help="Decode with the input's vertex order (costs bits).")
+@click.option("--jobs", "-j", type=int, default=1, show_default=True, help="Files encoded at once (several inputs).")
 @click.option("--metrics", is_flag=True, help="Also measure the error against the input (surface distance).")
 @common.format_option
 @common.force_option
@@ -55,37 +66,55 @@ def _parse_keep(value):
 @common.quiet_option
 @click.option("-v", "--verbose", is_flag=True, help="Print the time spent in each stage.")
 @common.guarded
-def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian, workers, metrics,
-            input_format, force, as_json, quiet, verbose):
-    if bits is not None and step is not None:
-        raise ParameterError("give --bits or --step, not both")
+def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian, workers, max_error,
+            max_error_kind, target_bpv, target_size, preserve_order, jobs, metrics, input_format, force, as_json, quiet, verbose):
+    chosen = [name for name, v in (("--bits", bits), ("--step", step), ("--max-error", max_error),
+                                   ("--target-bpv", target_bpv), ("--target-size", target_size)) if v is not None]
+    if len(chosen) > 1:
+        raise ParameterError(f"give only one of {', '.join(chosen)}")
     if len(inputs) > 1 and output:
         raise ParameterError("several inputs need -d/--output-dir, not -o")
     if not output and not output_dir:
         raise ParameterError("name the output with -o FILE (or -d DIR)")
-    keep = _parse_keep(keep)
-    settings = dict(keep=keep, bits=bits, step=step, patch_size=patch_size, laplacian=laplacian,
-                    workers=workers, metrics=metrics, input_format=input_format)
+    if jobs < 1:
+        raise ParameterError("--jobs must be at least 1")
+    rate = None
+    if max_error is not None or not chosen:
+        rate = ("error", codec.DEFAULT_MAX_ERROR if max_error is None else max_error)
+    elif target_bpv is not None:
+        rate = ("bpv", target_bpv)
+    elif target_size is not None:
+        rate = ("size", target_size)
+    settings = dict(keep=_parse_keep(keep), bits=bits, step=step,
+                    patch_size=patch_size, laplacian=laplacian, workers=workers, metrics=metrics,
+                    input_format=input_format, rate=rate, error_kind=max_error_kind, force=force,
+                    quiet=quiet, progress=not quiet and common.stderr_is_terminal(),
+                    preserve_order=preserve_order)
+    if output_dir:
+        os.makedirs(output_dir, exist_ok=True)
+    targets = [output or os.path.join(output_dir, _output_name(path)) for path in inputs]
     failures = 0
-    for path in inputs:
-        target = output or os.path.join(output_dir, _output_name(path))
-        try:
-            common.check_writable(target, force)
-            report = encode_file(path, target, force=force, quiet=quiet, **settings)
-        except SpectralcError as exc:
+    for path, result in common.map_inputs(_encode_one, list(zip(inputs, targets)), settings, jobs):
+        if isinstance(result, SpectralcError):
             if len(inputs) == 1:
-                raise
+                raise SpectralcError(common.naming(path, result))
             failures += 1
-            click.echo(f"spectralc: error: {path}: {common.one_line(exc)}", err=True)
+            click.echo(f"spectralc: error: {common.naming(path, result)}", err=True)
             continue
         if as_json:
-            common.emit_json(report)
+            common.emit_json(result)
         elif not quiet:
-            click.echo(_report_line(report), err=True)
+            click.echo(_report_line(result), err=True)
             if verbose:
-                click.echo("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in report["stages"].items()), err=True)
+                click.echo("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in result["stages"].items()), err=True)
     if failures:
         raise SystemExit(common.EXIT_SOME_FAILED)
+
+
+def _encode_one(item, settings):
+    path, target = item
+    common.check_writable(target, settings["force"])
+    return encode_file(path, target, **settings)
 
 
 def _output_name(path):
@@ -94,45 +123,81 @@ def _output_name(path):
 
 
 def encode_file(path, target, keep, bits, step, patch_size, laplacian, workers, metrics, input_format,
-                force=False, quiet=False):
+                rate=None, error_kind="rms", force=False, quiet=False, progress=False, preserve_order=False):
     """Encode one file; return the report dict (also what ``--json`` prints)."""
     t0 = time.perf_counter()
     mesh = common.read_mesh(path, input_format)
     if not quiet:
         common.report_dropped(mesh, path)
     t_read = time.perf_counter() - t0
-    rel_step = codec.DEFAULT_STEP if step is None else step
+    rel_step = step
     if bits is not None:
         rel_step = quantization.step_from_bits(bits, mesh.vertices) / codec.bounding_box_diagonal(mesh.vertices)
-    analysis = codec.analyse(mesh.vertices, mesh.faces, patch_size, laplacian, workers)
+    n_patches = -(-len(mesh.vertices) // max(patch_size, 1))
+    with common.progress_bar(progress, n_patches, f"{os.path.basename(path)}: eigenbases") as bar:
+        analysis = codec.analyse(mesh.vertices, mesh.faces, patch_size, laplacian, workers,
+                                 keep_bases="auto" if rate else False, progress=bar,
+                                 preserve_order=preserve_order)
     t = time.perf_counter()
-    blob = codec.encode_analysis(analysis, keep, rel_step)
-    stages = {"read": t_read, **analysis.timings, "quantize+entropy": time.perf_counter() - t}
+    report = {}
+    if rate is None:
+        blob = codec.encode_analysis(analysis, keep, rel_step)
+    else:
+        result = _rate_controlled(analysis, rate, keep, error_kind, len(mesh.vertices), progress)
+        blob, rel_step = result.blob, result.step
+        report["rate_control"] = {"target": rate[0], "bound": rate[1], "kind": error_kind,
+                                  "predicted": result.predicted, "trials": result.trials}
+        report["error"] = {k: result.error[k] for k in ("rms", "max", "mean")}
+    stages = {"read": t_read, **analysis.timings,
+              ("rate control" if rate else "quantize+entropy"): time.perf_counter() - t}
     common.write_atomic(target, blob, force=force)
     info = codec.describe(blob)
-    report = {
+    report.update({
         "input": path, "output": target, "vertices": len(mesh.vertices), "faces": len(mesh.faces),
         "merged_vertices": mesh.merged, "dropped": mesh.dropped, "bytes": info["bytes"],
         "bpv": info["bpv"], "geometry_bpv": info["geometry_bpv"], "connectivity_bpv": info["connectivity_bpv"],
         "keep": keep, "step": rel_step, "patch_size": patch_size, "patches": info["n_patches"],
-        "laplacian": laplacian, "seconds": time.perf_counter() - t0, "stages": stages,
-    }
-    if metrics:
+        "laplacian": laplacian, "connectivity": info.get("connectivity"),
+        "seconds": time.perf_counter() - t0, "stages": stages,
+    })
+    if metrics and "error" not in report:
         from .. import metrics as metrics_mod
 
         t = time.perf_counter()
         V, F = codec.decode(blob, workers=workers)
         err = metrics_mod.surface_error(analysis.vertices, analysis.faces, V, F)
-        report["error"] = {k: err[k] for k in ("rms", "max", "mean") if k in err}
+        report["error"] = {k: err[k] for k in ("rms", "max", "mean")}
         stages["metrics"] = time.perf_counter() - t
     return report
 
 
+def _rate_controlled(analysis, rate, keep, error_kind, n_vertices, progress):
+    from .. import rate_control
+
+    kind, value = rate
+    with common.progress_bar(progress, None, "rate control") as bar:
+        status = (lambda text: bar.set_postfix_str(text)) if bar else None
+        if kind == "error":
+            return rate_control.encode_for_error(analysis, value, error_kind, keep, progress=status)
+        max_bytes = int(value * n_vertices / 8) if kind == "bpv" else int(value)
+        return rate_control.encode_for_size(analysis, max_bytes, keep, progress=status, kind=error_kind)
+
+
+def _connectivity_note(c):
+    if not c or not c.get("fallback_components"):
+        return ""
+    return (f"; {c['fallback_components']} of {c['fallback_components'] + c['edgebreaker_components']} "
+            "components in the simple fallback coding")
+
+
 def _report_line(r):
     line = (f"{r['input']}: {r['vertices']} V {r['faces']} F -> {r['output']} {r['bytes']} bytes, "
-            f"{r['bpv']:.2f} bpv (geometry {r['geometry_bpv']:.2f}, connectivity {r['connectivity_bpv']:.2f}), "
-            f"{r['seconds']:.2f} s")
+            f"{r['bpv']:.2f} bpv (geometry {r['geometry_bpv']:.2f}, connectivity {r['connectivity_bpv']:.2f}"
+            f"{_connectivity_note(r.get('connectivity'))}), {r['seconds']:.2f} s")
     if "error" in r:
         e = r["error"]
         line += f"; surface error rms {e['rms']:.3g} max {e['max']:.3g} (of bbox diagonal)"
+    if "rate_control" in r:
+        rc = r["rate_control"]
+        line += f"; rate control chose step {r['step']:.3g} after {len(rc['trials'])} measurement(s)"
     return line

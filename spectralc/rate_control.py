@@ -1,0 +1,217 @@
+"""Rate control: the smallest file under an error bound, or the least error under a size.
+
+Everything reuses one :class:`codec.Analysis` (made with ``keep_bases=True``):
+no eigendecomposition is repeated. The search runs on a prediction and
+checks with the real metric only a few times:
+
+* The per-vertex RMS displacement of any quantization step is known exactly
+  without decoding (Parseval, :func:`codec.coefficient_error`).
+* The surface metric is roughly proportional to it; the ratio (about 0.4 for
+  RMS, 2–3 for the maximum, depending on the mesh) is learnt from the
+  measured points of the search itself and refined by secant steps in
+  log-log space until a measured point sits just under the bound.
+* Sizes are exact: encoding an analysis takes a fraction of a second.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import codec
+from .errors import ParameterError
+
+ERROR_KINDS = ("rms", "hausdorff")
+#: The metric samples the surfaces, so a re-measurement (other face order,
+#: other sample positions) can differ by about half a percent: the search
+#: holds its own measurements to this fraction of the bound.
+SAFETY = 0.98
+#: A step is accepted once its measured error is within [ACCEPT_BELOW, SAFETY] × bound.
+ACCEPT_BELOW = 0.92
+MAX_MEASUREMENTS = 6
+STEP_RANGE = (1e-7, 0.5)
+
+
+@dataclass
+class RateControlResult:
+    """What a rate-control search chose and measured.
+
+    Attributes
+    ----------
+    blob : bytes
+        The container.
+    step : float
+        Quantization step chosen (relative to the diagonal).
+    keep : float or int
+    error : dict
+        The metric of the chosen file (:func:`metrics.surface_error`).
+    predicted : float
+        The predicted error of the chosen step (same kind as the bound), from
+        the calibrated ratio before the final measurement.
+    trials : list of dict
+        Every measured point: step, bytes, predicted and measured error.
+    """
+
+    blob: bytes
+    step: float
+    keep: object
+    error: dict
+    predicted: float
+    trials: list = field(default_factory=list)
+
+
+def _measure(analysis, keep, step, kind):
+    from .metrics import surface_error
+
+    V = codec.reconstruct(analysis, keep, step)
+    return surface_error(analysis.vertices, analysis.faces, V, analysis.faces, with_max=(kind == "hausdorff"))
+
+
+def _metric_value(err, kind):
+    return err["rms"] if kind == "rms" else err["max"]
+
+
+def _step_for_proxy(analysis, keep, target_proxy, lo=STEP_RANGE[0], hi=STEP_RANGE[1]):
+    """Largest step whose Parseval error is at most ``target_proxy`` (bisection in log step)."""
+    if codec.coefficient_error(analysis, keep, lo) > target_proxy:
+        return lo
+    if codec.coefficient_error(analysis, keep, hi) <= target_proxy:
+        return hi
+    for _ in range(40):
+        mid = np.sqrt(lo * hi)
+        if codec.coefficient_error(analysis, keep, mid) <= target_proxy:
+            lo = mid
+        else:
+            hi = mid
+        if hi / lo < 1.002:
+            break
+    return lo
+
+
+def encode_for_error(analysis, max_error, kind="rms", keep=1.0, progress=None):
+    """Smallest container whose measured surface error is at most ``max_error``.
+
+    Parameters
+    ----------
+    analysis : codec.Analysis
+        Made with ``keep_bases=True``.
+    max_error : float
+        Bound on the relative surface error (fraction of the bbox diagonal).
+    kind : {"rms", "hausdorff"}
+        Which figure of :func:`metrics.surface_error` is bounded: ``rms`` or ``max``.
+    keep : float or int
+        Passed to the codec; the dead-zone quantizer does the truncation, so
+        the default keeps everything it does not zero.
+    progress : callable, optional
+        Called with a short status string after each measurement.
+
+    Returns
+    -------
+    RateControlResult
+
+    Examples
+    --------
+    >>> a = codec.analyse(V, F, keep_bases=True)            # doctest: +SKIP
+    >>> r = encode_for_error(a, 1e-3)                       # doctest: +SKIP
+    >>> r.error["rms"] <= 1e-3                              # doctest: +SKIP
+    True
+    """
+    if kind not in ERROR_KINDS:
+        raise ParameterError(f"unknown error kind {kind!r} (use {', '.join(ERROR_KINDS)})")
+    if not (np.isfinite(max_error) and 0 < max_error < 1):
+        raise ParameterError(f"--max-error must be in (0, 1) (a fraction of the bbox diagonal), got {max_error}")
+    ratio = 0.4 if kind == "rms" else 2.5  # first guess of metric / Parseval error
+    trials, best = [], None
+    for _ in range(MAX_MEASUREMENTS):
+        step = _step_for_proxy(analysis, keep, SAFETY * max_error / ratio)
+        predicted = ratio * codec.coefficient_error(analysis, keep, step)
+        if any(t["step"] == step for t in trials):
+            break
+        err = _measure(analysis, keep, step, kind)
+        measured = _metric_value(err, kind)
+        proxy = codec.coefficient_error(analysis, keep, step)
+        trials.append({"step": step, "predicted": predicted, "measured": measured, "proxy": proxy})
+        if progress:
+            progress(f"step {step:.3g}: predicted {predicted:.3g}, measured {measured:.3g}")
+        if measured <= SAFETY * max_error and (best is None or step > best[0]):
+            best = (step, err, predicted)
+        if ACCEPT_BELOW * max_error <= measured <= SAFETY * max_error:
+            break
+        ratio = _refit_ratio(trials, SAFETY * max_error)
+    if best is None:
+        raise ParameterError(f"could not reach a {kind} error of {max_error:g} (best measured "
+                             f"{min(t['measured'] for t in trials):.3g}); the bound may be below round-off")
+    step, err, predicted = best
+    blob = codec.encode_analysis(analysis, keep, step)
+    for t in trials:
+        t["bytes"] = len(codec.encode_analysis(analysis, keep, t["step"])) if t["step"] != step else len(blob)
+    return RateControlResult(blob, step, keep, err, predicted, trials)
+
+
+def _refit_ratio(trials, target):
+    """Metric/proxy ratio to aim with next: from the measured point nearest the target in log error."""
+    nearest = min(trials, key=lambda t: abs(np.log(t["measured"] / target)))
+    ratio = nearest["measured"] / max(nearest["proxy"], 1e-300)
+    # Aim at the middle of the acceptance window.
+    return ratio / (0.5 * (ACCEPT_BELOW / SAFETY + 1))
+
+
+def encode_for_size(analysis, max_bytes, keep=1.0, progress=None, kind="rms"):
+    """Least-error container of at most ``max_bytes`` bytes (the finest step that fits).
+
+    Parameters
+    ----------
+    analysis : codec.Analysis
+        Made with ``keep_bases=True``.
+    max_bytes : int
+    keep : float or int
+    progress : callable, optional
+    kind : {"rms", "hausdorff"}
+        Which error to measure and report for the result.
+
+    Returns
+    -------
+    RateControlResult
+    """
+    coarsest = codec.encode_analysis(analysis, keep, STEP_RANGE[1])
+    if len(coarsest) > max_bytes:
+        raise ParameterError(f"no setting fits in {max_bytes} bytes (the smallest file is {len(coarsest)} bytes, "
+                             "most of it connectivity)")
+    # Coefficient bytes fall roughly as a power of the step: secant steps on
+    # log(bytes above the coarsest file) against log(step), keeping a bracket.
+    base = len(coarsest)
+    fits, too_big = (STEP_RANGE[1], coarsest), None
+    points = []
+    step = 1e-3
+    for _ in range(12):
+        blob = codec.encode_analysis(analysis, keep, step)
+        if progress:
+            progress(f"step {step:.3g}: {len(blob)} bytes")
+        if len(blob) <= max_bytes:
+            if step < fits[0]:
+                fits = (step, blob)
+        elif too_big is None or step > too_big:
+            too_big = step
+        points.append((np.log(step), np.log(max(len(blob) - base, 1))))
+        if len(blob) <= max_bytes and len(blob) >= 0.99 * max_bytes:
+            break
+        lo = too_big if too_big is not None else STEP_RANGE[0]
+        if fits[0] / lo < 1.01:
+            break
+        if len(points) >= 2 and points[-1][0] != points[-2][0]:
+            (x0, y0), (x1, y1) = points[-2], points[-1]
+            slope = (y1 - y0) / (x1 - x0) if y1 != y0 else -1.0
+            guess = x1 + (np.log(max(max_bytes - base, 1)) - y1) / (slope if slope < 0 else -1.0)
+        else:
+            guess = np.log(step) + (np.log(2) if len(blob) > max_bytes else -np.log(2))
+        # Stay strictly inside the bracket (bisect when the secant leaves it).
+        lo_x, hi_x = np.log(lo), np.log(fits[0])
+        if not lo_x < guess < hi_x:
+            guess = 0.5 * (lo_x + hi_x)
+        step = float(np.exp(guess))
+    hi, blob_hi = fits
+    err = _measure(analysis, keep, hi, kind)
+    predicted = (0.4 if kind == "rms" else 2.5) * codec.coefficient_error(analysis, keep, hi)
+    trial = {"step": hi, "bytes": len(blob_hi), "measured": _metric_value(err, kind), "predicted": predicted}
+    return RateControlResult(blob_hi, hi, keep, err, predicted, [trial])
