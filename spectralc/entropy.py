@@ -3,18 +3,28 @@
 The coder gets integers together with a *context* per integer that the decoder
 can compute by itself (a frequency band and an axis, see
 :func:`band_contexts`). Every context gets one static model, fitted by the
-encoder and stored in the payload in two bytes; the integers are then coded
-with ``constriction``'s range coder.
+encoder; the models' parameters and then the integers are coded with
+``constriction``'s range coder.
 
 Model
 -----
-A *discrete Gaussian* per context, ``p(k) ∝ ρ^(k²)`` on ``|k| <= R`` plus one
-escape symbol on each side. On the meshes of ``bench/bench_entropy.py`` it
-coded 1–2.5 % smaller than a Laplace model per band, 4 % smaller than a Cauchy
-model, 10–20 % smaller than an adaptive categorical model and 7–25 % smaller
-than lzma/zstd (``bench/results/entropy.md``); a second shape parameter per
-band, conditioning y and z on ``|x|`` of the same eigenvector, or one scale per
-patch gained at most 0.3 % more and are not used.
+Per context, whichever codes it smaller of a *discrete Gaussian*
+``p(k) ∝ ρ^(k²)``, a discrete Laplace ``p(k) ∝ ρ^|k|`` or a rounded
+continuous Laplace, on ``|k| <= R`` plus one escape symbol on each side, with
+the context's median subtracted. On the meshes of ``bench/bench_entropy.py``
+(``bench/results/entropy.md``) the payload came within 0.2 % of the ideal
+code length of a Gaussian per band on bunny and horse (0.3–0.8 % on the
+small fandisk and spot); an ideal Laplace-only model per band was 0.4–2.5 %
+larger there, Cauchy 3–8 %, an adaptive categorical model 7.5–29 %, lzma
+5–21 % and zstd 12–25 % (real sizes). A second shape parameter per band (generalised
+Gaussian) gained < 0.1 %; conditioning y and z on ``|x|`` of the same
+eigenvector lost (its extra models cost more than the 0.1–0.3 % it saves);
+an oracle scale per patch and band would save 0.5–2 % (6–9 % on a 3-patch
+mesh) before paying for its parameters, so it is not used.
+
+A sparse context (the lowest bands hold one coefficient per patch) can reuse
+the previous context's model for a ~2-bit flag instead of its own ~20 bits of
+parameters.
 
 Values with a large spread (the patch means, up to ~1e7) are split: the
 ``s`` low bits are coded raw and only ``value >> s`` goes through the model,
@@ -37,8 +47,8 @@ Payload layout
 (u32 LE). The CRC covers the values (int64 LE, input order) and is seeded with
 the CRC32 of the word-stream length in bytes (u64 LE). The coded stream holds,
 in order, for the contexts that have values (in context order): flags
-(family, has-median), shift deltas, code residuals against a linear
-prediction, the non-zero medians (Elias-gamma of their zigzag); then each
+(family, has-median), shift deltas, code residuals against the previous
+code + 16, the non-zero medians (Elias-gamma of their zigzag); then each
 context's symbols; each shifted context's low bits; the escape excesses.
 """
 
@@ -59,6 +69,8 @@ FORMAT_TAG = 1
 ESCAPE_WEIGHT = 2.0**-18
 # Tables extend until ρ^(R²) <= 2^-40, i.e. R² ε >= 28 (ε = 1 - ρ).
 TAIL_EXPONENT = 28
+# What a context's own model costs in the header (measured ~10-25 bits).
+HEADER_BITS_ESTIMATE = 20
 # Magnitudes beyond this are charged as this when fitting (they are rare).
 FIT_MAX_MAGNITUDE = 1024
 GAUSSIAN, LAPLACE, QUANTIZED_LAPLACE = 0, 1, 2
@@ -82,8 +94,8 @@ def band_contexts(patch_sizes, kept_counts, n_axes=3, bands_per_octave=BANDS_PER
     The band of coefficient ``i`` of a patch of ``n`` vertices is ``0`` for
     ``i = 0`` (the patch mean) and ``1 + floor(B log2(n / i))`` otherwise. For
     a graph Laplacian ``λ_i`` grows about linearly with ``i / n``, so this is a
-    band of ``log λ`` — measured as good as binning the eigenvalues themselves
-    (within 0.05 %) — but it is computed with integers only: encoder and
+    band of ``log λ`` — it coded 0.1–0.3 % smaller than bins of the
+    eigenvalues themselves on the bench meshes — and is computed with integers only: encoder and
     decoder agree exactly, whereas eigenvalues differ by round-off and could
     fall on either side of a bin edge.
 
@@ -96,8 +108,8 @@ def band_contexts(patch_sizes, kept_counts, n_axes=3, bands_per_octave=BANDS_PER
     n_axes : int
         Coordinates per coefficient (3 for x, y, z).
     bands_per_octave : {1, 2, 3, 4}
-        Band resolution ``B``; 2 is the measured sweet spot (1 costs 0.4 %
-        more, 4 saves 0.1 % but doubles the stored models).
+        Band resolution ``B``; 2 is the measured sweet spot on large meshes
+        (1 and 4 both cost 0.2–0.5 % more; on a 3-patch mesh 1 was best).
 
     Returns
     -------
@@ -220,12 +232,26 @@ def _cost_matrix():
     return cost
 
 
-def _fit_model(u):
-    """``(family, code)`` with the smallest code length for the symbols ``u``."""
-    cost = _cost_matrix()
+def _magnitude_histogram(u):
     magnitude = np.minimum(np.abs(np.maximum(u, -FIT_MAX_MAGNITUDE)), FIT_MAX_MAGNITUDE)
-    best = int(np.argmin(cost @ np.bincount(magnitude, minlength=cost.shape[1])))
-    return divmod(best, 256)
+    return np.bincount(magnitude, minlength=FIT_MAX_MAGNITUDE + 1)
+
+
+def _fit_context(x):
+    """Model ``(median, shift, family, code)`` for the values ``x`` and its estimated bits."""
+    median = int(np.clip(np.rint(np.median(x.astype(np.float64))), -(2**62), 2**62))
+    d = x - np.int64(median)  # wraps modulo 2^64 on extremes, which decoding undoes
+    s = _shift_for(d)
+    bits = _cost_matrix() @ _magnitude_histogram(d >> np.int64(s))
+    best = int(np.argmin(bits))
+    return (median, s, *divmod(best, 256)), bits[best] + s * x.size
+
+
+def _context_bits(x, params):
+    """Estimated bits of the values ``x`` under the model ``params``."""
+    median, s, family, code = params
+    u = (x - np.int64(median)) >> np.int64(s)
+    return _cost_matrix()[family * 256 + code] @ _magnitude_histogram(u) + s * x.size
 
 
 def _shift_for(d):
@@ -281,16 +307,17 @@ def _decode_raw(decoder, n_bits, size):
 
 # --------------------------------------------------------------------------- header
 #
-# The per-context parameters are range coded too, with fixed models: on a
-# 3k-vertex mesh they were 5 % of the payload as plain bytes. Models of
-# successive bands change smoothly, so a code is predicted linearly from the
-# two before it, and shifts from the one before.
+# The per-context parameters are range coded too, with fixed models: flags
+# and shifts cost ~2 bits instead of a byte. Codes are predicted as the
+# previous code + 16 (the next band's σ is ~√2 larger, so ε halves: one step
+# of e); the residuals are erratic in the sparse lowest bands, hence the
+# heavy-tailed residual model (~7.8 bits a code on the bench meshes).
 
-_FLAG_WEIGHTS = np.array([8.0, 8.0, 8.0, 1.0, 1.0, 1.0])  # family + 3 * has_median
+_FLAG_WEIGHTS = np.array([8.0, 8.0, 8.0, 1.0, 1.0, 1.0, 8.0])  # family + 3 * has_median, or REUSE_FLAG
+REUSE_FLAG = 6
 _SHIFT_DELTA_WEIGHTS = np.ldexp(1.0, -2 * np.abs(np.arange(-62, 63)))
-# Mostly small residuals, but a new axis or family can jump far: a 2^-|r| core
-# with a 1/r² tail (a jump of 100 costs ~23 bits instead of ~100).
-_CODE_RESIDUAL_WEIGHTS = np.ldexp(1.0, -np.abs(np.arange(-255, 256))) + 1.0 / (256.0 * (1.0 + np.abs(np.arange(-255, 256))) ** 2)
+_CODE_STEP = 16
+_CODE_RESIDUAL_WEIGHTS = 1.0 / ((8.0 + np.abs(np.arange(-255, 256))) * np.sqrt(8.0 + np.abs(np.arange(-255, 256))))
 
 
 @functools.lru_cache(maxsize=1)
@@ -301,17 +328,19 @@ def _header_models():
     )
 
 
-def _code_prediction(previous, before_previous):
-    return min(255, max(0, 2 * previous - before_previous))
+def _encode_header(encoder, reuse, medians, shifts, families, codes):
+    """Range-code the models of the non-empty contexts (bool / int64 arrays).
 
-
-def _encode_header(encoder, families, shifts, codes, medians):
-    """Range-code the model parameters of the non-empty contexts (int64 arrays)."""
+    Where ``reuse`` is set, only a flag is coded: the context has the model of
+    the one before it.
+    """
     flag_model, shift_model, code_model = _header_models()
-    encoder.encode((families + 3 * (medians != 0)).astype(np.int32), flag_model)
+    own = ~reuse
+    flags = np.where(reuse, REUSE_FLAG, families + 3 * (medians != 0))
+    encoder.encode(flags.astype(np.int32), flag_model)
+    shifts, codes, medians = shifts[own], codes[own], medians[own]
     encoder.encode((np.diff(shifts, prepend=0) + 62).astype(np.int32), shift_model)
-    history = np.r_[128, 128, codes]
-    predicted = np.clip(2 * history[1:-1] - history[:-2], 0, 255)
+    predicted = np.minimum(np.r_[0, codes[:-1]] + _CODE_STEP, 255)
     encoder.encode((codes - predicted + 255).astype(np.int32), code_model)
     zigzag = np.array([_zigzag(int(m)) for m in medians[medians != 0]], dtype=np.uint64) + np.uint64(1)
     if zigzag.size:
@@ -321,25 +350,28 @@ def _encode_header(encoder, families, shifts, codes, medians):
 
 
 def _decode_header(decoder, n_used):
-    """Inverse of :func:`_encode_header`: lists of families, shifts, codes, medians."""
+    """Inverse of :func:`_encode_header`: a ``(median, shift, family, code)`` per context."""
     if n_used == 0:
-        return [], [], [], []
+        return []
     flag_model, shift_model, code_model = _header_models()
     flags = decoder.decode(flag_model, n_used).astype(np.int64)
-    shifts = np.cumsum(decoder.decode(shift_model, n_used).astype(np.int64) - 62)
-    residuals = decoder.decode(code_model, n_used).astype(np.int64) - 255
-    families = (flags % 3).tolist()
-    codes, previous, before = [], 128, 128
+    if flags[0] == REUSE_FLAG:
+        raise ContainerError("entropy-coded section is corrupted (flags)")
+    own = flags != REUSE_FLAG
+    n_own = int(own.sum())
+    shifts = np.cumsum(decoder.decode(shift_model, n_own).astype(np.int64) - 62)
+    residuals = decoder.decode(code_model, n_own).astype(np.int64) - 255
+    families = (flags[own] % 3).tolist()
+    codes, previous = [], 0
     for r in residuals.tolist():
-        code = _code_prediction(previous, before) + r
-        before, previous = previous, code
-        codes.append(code)
+        previous = min(previous + _CODE_STEP, 255) + r
+        codes.append(previous)
     if np.any(shifts < 0) or np.any(shifts > 62):
         raise ContainerError("entropy-coded section is corrupted (shift)")
     if any(not 0 <= c < N_CODES[f] for f, c in zip(families, codes)):
         raise ContainerError("entropy-coded section is corrupted (model code)")
-    medians = [0] * n_used
-    with_median = np.flatnonzero(flags >= 3)
+    medians = [0] * n_own
+    with_median = np.flatnonzero(flags[own] >= 3)
     if with_median.size:
         length = decoder.decode(constriction.stream.model.Uniform(64), with_median.size).astype(np.int64) + 1
         zigzag = _decode_raw(decoder, length - 1, with_median.size) | (np.uint64(1) << (length - 1).astype(np.uint64))
@@ -347,7 +379,11 @@ def _decode_header(decoder, n_used):
             medians[i] = _unzigzag(z)
             if not 0 < abs(medians[i]) <= 2**62:
                 raise ContainerError("entropy-coded section is corrupted (median)")
-    return families, shifts.tolist(), codes, medians
+    own_params = iter(zip(medians, shifts.tolist(), families, codes))
+    params = []
+    for is_own in own.tolist():
+        params.append(next(own_params) if is_own else params[-1])
+    return params
 
 
 # --------------------------------------------------------------------------- coder
@@ -408,20 +444,24 @@ def encode_integers(values, contexts, n_contexts):
     order, bounds = _group(ctx, n_contexts)
     grouped = vals[order]
 
-    fits = []  # per non-empty context: (context, median, shift, family, code, d, u)
-    for c in np.flatnonzero(np.diff(bounds)):
+    # A context may reuse the previous context's model when that codes it in
+    # fewer bits than its own model plus the parameters' cost (sparse low bands).
+    params, reuse = [], []
+    used = np.flatnonzero(np.diff(bounds))
+    for c in used:
         x = grouped[bounds[c] : bounds[c + 1]]
-        median = int(np.clip(np.rint(np.median(x.astype(np.float64))), -(2**62), 2**62))
-        d = x - np.int64(median)  # wraps modulo 2^64 on extremes, which decoding undoes
-        s = _shift_for(d)
-        u = d >> np.int64(s)
-        fits.append((c, median, s, *_fit_model(u), d, u))
+        own, own_bits = _fit_context(x)
+        shared = bool(params) and _context_bits(x, params[-1]) <= own_bits + HEADER_BITS_ESTIMATE
+        params.append(params[-1] if shared else own)
+        reuse.append(shared)
 
     encoder = constriction.stream.queue.RangeEncoder()
-    _encode_header(encoder, *(np.array([f[k] for f in fits], dtype=np.int64) for k in (3, 2, 4, 1)))
+    _encode_header(encoder, np.array(reuse, dtype=bool), *(np.array([p[k] for p in params], dtype=np.int64) for k in range(4)))
     low_parts, escapes = [], []
-    for c, median, s, family, code, d, u in fits:
+    for c, (median, s, family, code) in zip(used, params):
         model, R = _model(family, code)
+        d = grouped[bounds[c] : bounds[c + 1]] - np.int64(median)
+        u = d >> np.int64(s)
         symbols = np.clip(u, -R - 1, R + 1)
         encoder.encode((symbols + R + 1).astype(np.int32), model)
         if s:
@@ -485,7 +525,7 @@ def decode_integers(payload, contexts, n_contexts):
         header = _decode_header(decoder, used.size)
     except (ValueError, RuntimeError, OverflowError, AssertionError) as err:
         raise ContainerError(f"entropy-coded section is corrupted ({err})") from None
-    params = [(c, s, (f, code), median) for c, f, s, code, median in zip(used, *header)]
+    params = [(c, s, (f, code), median) for c, (median, s, f, code) in zip(used, header)]
 
     grouped = np.empty(ctx.size, dtype=np.int64)
     escape_at = []

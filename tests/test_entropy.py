@@ -171,3 +171,12 @@ def test_bad_arguments_raise_parameter_error():
         encode_integers([1, 2], [0, 1], 1)
     with pytest.raises(ParameterError):
         encode_integers([1, 2], [0], 1)
+
+
+def test_sparse_contexts_share_a_model_instead_of_paying_for_their_own():
+    rng = np.random.default_rng(9)
+    values = np.rint(rng.normal(0, 20.0, 400)).astype(np.int64)
+    one = encode_integers(values, np.zeros(values.size, dtype=int), 1)
+    many = round_trip(values, np.arange(values.size) // 5, 80)  # 80 contexts of 5 values
+    # ~2.4 bits of "same model" flag per context; own models would cost ~80 × 20 bits.
+    assert len(many) <= len(one) + 40
