@@ -234,23 +234,6 @@ def encode_analysis(analysis, keep, step):
     return container.pack(sections)
 
 
-def coefficient_error(analysis, keep, step):
-    """Per-vertex RMS displacement of the decoded mesh, relative to the diagonal, without decoding.
-
-    Exact for the Kirchhoff Laplacian: its patch bases are orthonormal, so a
-    patch's squared position error is its coefficients' squared error, the
-    dropped ones included (Parseval). For the Tutte operator it is the error
-    in the degree-weighted norm, a proxy.
-    """
-    counts, levels = quantize_analysis(analysis, keep, step)
-    abs_step = float(step) * analysis.diagonal
-    sq = 0.0
-    for p, k, q in zip(analysis.patches, counts, levels):
-        sq += np.sum((p.coefficients[:k] - quantization.dequantize(q, abs_step)) ** 2)
-        sq += np.sum(p.coefficients[k:] ** 2)
-    return float(np.sqrt(sq / max(analysis.n_vertices, 1))) / analysis.diagonal
-
-
 def reconstruct(analysis, keep, step, workers=None):
     """The positions :func:`decode` would return for ``keep`` and ``step``, without a container.
 

@@ -5,7 +5,7 @@ no eigendecomposition is repeated. The search runs on a prediction and
 checks with the real metric only a few times:
 
 * The per-vertex RMS displacement of any quantization step is known exactly
-  without decoding (Parseval, :func:`codec.coefficient_error`).
+  without decoding (Parseval, :class:`ParsevalError`).
 * The surface metric is roughly proportional to it; the ratio (about 0.4 for
   RMS, 2–3 for the maximum, depending on the mesh) is learnt from the
   measured points of the search itself and refined by secant steps in
@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import codec
+from . import codec, quantization
 from .errors import ParameterError
 
 ERROR_KINDS = ("rms", "hausdorff")
@@ -61,6 +61,35 @@ class RateControlResult:
     trials: list = field(default_factory=list)
 
 
+class ParsevalError:
+    """Per-vertex RMS displacement of the decoded mesh for any step, relative to the diagonal.
+
+    Exact for the Kirchhoff Laplacian: each patch basis is orthonormal, so a
+    patch's squared position error is its coefficients' squared error, the
+    dropped ones included. For the Tutte operator it is the error in the
+    degree-weighted norm, a proxy. Built once per ``keep``; a call is one
+    vectorised quantization of all coefficients.
+
+    Examples
+    --------
+    >>> err = ParsevalError(analysis, keep=1.0)   # doctest: +SKIP
+    >>> err(1e-3)                                 # doctest: +SKIP
+    0.00064
+    """
+
+    def __init__(self, analysis, keep):
+        counts = codec.kept_counts(analysis, keep)
+        self.kept = np.concatenate([p.coefficients[:k].ravel() for p, k in zip(analysis.patches, counts)])
+        self.dropped_sq = float(sum(np.sum(p.coefficients[k:] ** 2) for p, k in zip(analysis.patches, counts)))
+        self.diagonal = analysis.diagonal
+        self.n = max(analysis.n_vertices, 1)
+
+    def __call__(self, step):
+        abs_step = float(step) * self.diagonal
+        err = self.kept - quantization.dequantize(quantization.quantize(self.kept, abs_step), abs_step)
+        return float(np.sqrt((err @ err + self.dropped_sq) / self.n)) / self.diagonal
+
+
 def _measure(analysis, keep, step, kind):
     from .metrics import surface_error
 
@@ -72,15 +101,15 @@ def _metric_value(err, kind):
     return err["rms"] if kind == "rms" else err["max"]
 
 
-def _step_for_proxy(analysis, keep, target_proxy, lo=STEP_RANGE[0], hi=STEP_RANGE[1]):
+def _step_for_proxy(proxy, target_proxy, lo=STEP_RANGE[0], hi=STEP_RANGE[1]):
     """Largest step whose Parseval error is at most ``target_proxy`` (bisection in log step)."""
-    if codec.coefficient_error(analysis, keep, lo) > target_proxy:
+    if proxy(lo) > target_proxy:
         return lo
-    if codec.coefficient_error(analysis, keep, hi) <= target_proxy:
+    if proxy(hi) <= target_proxy:
         return hi
     for _ in range(40):
         mid = np.sqrt(lo * hi)
-        if codec.coefficient_error(analysis, keep, mid) <= target_proxy:
+        if proxy(mid) <= target_proxy:
             lo = mid
         else:
             hi = mid
@@ -122,16 +151,16 @@ def encode_for_error(analysis, max_error, kind="rms", keep=1.0, progress=None):
     if not (np.isfinite(max_error) and 0 < max_error < 1):
         raise ParameterError(f"--max-error must be in (0, 1) (a fraction of the bbox diagonal), got {max_error}")
     ratio = 0.4 if kind == "rms" else 2.5  # first guess of metric / Parseval error
+    proxy = ParsevalError(analysis, keep)
     trials, best = [], None
     for _ in range(MAX_MEASUREMENTS):
-        step = _step_for_proxy(analysis, keep, SAFETY * max_error / ratio)
-        predicted = ratio * codec.coefficient_error(analysis, keep, step)
+        step = _step_for_proxy(proxy, SAFETY * max_error / ratio)
+        predicted = ratio * proxy(step)
         if any(t["step"] == step for t in trials):
             break
         err = _measure(analysis, keep, step, kind)
         measured = _metric_value(err, kind)
-        proxy = codec.coefficient_error(analysis, keep, step)
-        trials.append({"step": step, "predicted": predicted, "measured": measured, "proxy": proxy})
+        trials.append({"step": step, "predicted": predicted, "measured": measured, "proxy": proxy(step)})
         if progress:
             progress(f"step {step:.3g}: predicted {predicted:.3g}, measured {measured:.3g}")
         if measured <= SAFETY * max_error and (best is None or step > best[0]):
@@ -144,8 +173,6 @@ def encode_for_error(analysis, max_error, kind="rms", keep=1.0, progress=None):
                              f"{min(t['measured'] for t in trials):.3g}); the bound may be below round-off")
     step, err, predicted = best
     blob = codec.encode_analysis(analysis, keep, step)
-    for t in trials:
-        t["bytes"] = len(codec.encode_analysis(analysis, keep, t["step"])) if t["step"] != step else len(blob)
     return RateControlResult(blob, step, keep, err, predicted, trials)
 
 
@@ -212,6 +239,6 @@ def encode_for_size(analysis, max_bytes, keep=1.0, progress=None, kind="rms"):
         step = float(np.exp(guess))
     hi, blob_hi = fits
     err = _measure(analysis, keep, hi, kind)
-    predicted = (0.4 if kind == "rms" else 2.5) * codec.coefficient_error(analysis, keep, hi)
+    predicted = (0.4 if kind == "rms" else 2.5) * ParsevalError(analysis, keep)(hi)
     trial = {"step": hi, "bytes": len(blob_hi), "measured": _metric_value(err, kind), "predicted": predicted}
     return RateControlResult(blob_hi, hi, keep, err, predicted, [trial])
