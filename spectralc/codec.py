@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import connectivity, container, entropy, partition, quantization, transform
+from . import connectivity, container, entropy, outliers, partition, quantization, transform
 from .errors import ContainerError, ParameterError
 from .mesh_io import validate
 
@@ -200,7 +200,7 @@ def quantize_analysis(analysis, keep, step):
     return _trim_trailing_zeros(analysis, counts, levels)
 
 
-def encode_analysis(analysis, keep, step):
+def encode_analysis(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR):
     """Quantize, entropy-code and pack an :class:`Analysis` into container bytes.
 
     Parameters
@@ -210,6 +210,9 @@ def encode_analysis(analysis, keep, step):
         See :func:`quantize_analysis`.
     step : float
         Quantization step relative to the bounding-box diagonal.
+    outlier_factor : float
+        Vertices displaced more than this many times the RMS displacement get
+        an explicit residual (:mod:`spectralc.outliers`); 0 turns it off.
 
     Returns
     -------
@@ -219,6 +222,7 @@ def encode_analysis(analysis, keep, step):
     counts, levels = quantize_analysis(analysis, keep, step)
     abs_step = float(step) * analysis.diagonal
     checksum = _probe_sums(analysis, counts, levels, abs_step)
+    fix_idx, fix_levels = _outlier_corrections(analysis, counts, levels, abs_step, outlier_factor)
     sizes = np.array([len(m) for m in analysis.members], dtype=np.int64)
     targets = np.array([_target_count(keep, n) for n in sizes], dtype=np.int64)
     contexts, n_contexts = entropy.band_contexts(sizes, counts)
@@ -230,12 +234,20 @@ def encode_analysis(analysis, keep, step):
         "SEED": _pack_seeds([p.seeds for p in analysis.patches]),
         "GEOM": entropy.encode_integers(values, contexts, n_contexts),
         "CHCK": np.asarray(checksum, dtype="<f8").tobytes(),
+        "OUTL": outliers.pack(fix_idx, fix_levels),
     }
     return container.pack(sections)
 
 
-def reconstruct(analysis, keep, step, workers=None):
-    """The positions :func:`decode` would return for ``keep`` and ``step``, without a container.
+def _outlier_corrections(analysis, counts, levels, abs_step, factor, workers=None):
+    if factor <= 0:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int64)
+    X = _spectral_positions(analysis, counts, levels, abs_step, workers)
+    return outliers.corrections(analysis.vertices - analysis.origin, X, abs_step, factor)
+
+
+def reconstruct(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR, workers=None):
+    """The positions :func:`decode` would return for these settings, without a container.
 
     Uses the bases kept by :func:`analyse` (``keep_bases``); without them it
     rebuilds each patch basis the way the decoder does.
@@ -246,18 +258,27 @@ def reconstruct(analysis, keep, step, workers=None):
     """
     counts, levels = quantize_analysis(analysis, keep, step)
     abs_step = float(step) * analysis.diagonal
+    X = _spectral_positions(analysis, counts, levels, abs_step, workers)
+    if outlier_factor > 0:
+        idx, fix = outliers.corrections(analysis.vertices - analysis.origin, X, abs_step, outlier_factor)
+        outliers.apply(X, idx, fix, abs_step)
+    return X + analysis.origin
+
+
+def _spectral_positions(analysis, counts, levels, abs_step, workers=None):
+    """Centred reconstruction from integer levels, with kept bases or by re-solving each patch."""
     coeffs = [quantization.dequantize(q, abs_step) for q in levels]
     X = np.empty((analysis.n_vertices, 3))
     if all(p.basis is not None for p in analysis.patches):
         for idx, p, k, c in zip(analysis.members, analysis.patches, counts, coeffs):
             X[idx] = p.basis[:, :k] @ c
-    else:
-        edges_ = transform.patch_edges(analysis.faces, _patch_ids(analysis), analysis.members)
-        jobs = [(analysis.laplacian, e, len(idx), c, p.seeds)
-                for idx, e, c, p in zip(analysis.members, edges_, coeffs, analysis.patches)]
-        for idx, (Xp, _) in zip(analysis.members, transform.run_patches(transform.synthesise_patch, jobs, workers)):
-            X[idx] = Xp
-    return X + analysis.origin
+        return X
+    edges_ = transform.patch_edges(analysis.faces, _patch_ids(analysis), analysis.members)
+    jobs = [(analysis.laplacian, e, len(idx), c, p.seeds)
+            for idx, e, c, p in zip(analysis.members, edges_, coeffs, analysis.patches)]
+    for idx, (Xp, _) in zip(analysis.members, transform.run_patches(transform.synthesise_patch, jobs, workers)):
+        X[idx] = Xp
+    return X
 
 
 def _patch_ids(analysis):
@@ -339,8 +360,7 @@ def encode(vertices, faces, keep=DEFAULT_KEEP, step=None, max_error=None, patch_
     _parse_keep(keep)
     if step is not None and not (np.isfinite(step) and step > 0):
         raise ParameterError(f"quantization step must be positive, got {step}")
-    analysis = analyse(vertices, faces, patch_size, laplacian, workers, keep_bases=step is None,
-                       preserve_order=preserve_order)
+    analysis = analyse(vertices, faces, patch_size, laplacian, workers, preserve_order=preserve_order)
     if step is not None:
         return encode_analysis(analysis, keep, step)
     from .rate_control import encode_for_error
@@ -377,7 +397,7 @@ def decode(data, workers=None, timings=None, progress=None):
     timings = {} if timings is None else timings
     t = time.perf_counter()
     sections = container.unpack(data)
-    for tag in ("PARM", "CONN", "KEEP", "SEED", "GEOM", "CHCK"):
+    for tag in ("PARM", "CONN", "KEEP", "SEED", "GEOM", "CHCK", "OUTL"):
         if tag not in sections:
             raise ContainerError(f"missing section {tag}")
     params = _unpack_params(sections["PARM"])
@@ -385,6 +405,12 @@ def decode(data, workers=None, timings=None, progress=None):
     faces, n_conn = connectivity.decode(sections["CONN"])
     if n_conn != n or len(faces) != m:
         raise ContainerError("connectivity does not match the header's vertex/face counts")
+    # Every unreferenced vertex is a patch of its own, and every patch has a
+    # byte in KEEP: this bounds the vertex count by the file's content before
+    # the partitioner allocates for it.
+    unreferenced = n - (np.unique(faces).size if m else 0)
+    if unreferenced > params["n_patches"] or params["n_patches"] > len(sections["KEEP"]):
+        raise ContainerError("header vertex count is not backed by the file's content (corrupted?)")
     timings["connectivity"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -420,15 +446,19 @@ def decode(data, workers=None, timings=None, progress=None):
         X[idx] = Xp
     timings["transform"] = time.perf_counter() - t
 
+    if len(sections["CHCK"]) != 8 * CHECKSUM_PROBES:
+        raise ContainerError("checksum section has the wrong length")
     R = _checksum_probes(n).reshape(n, CHECKSUM_PROBES, 3)
     got = np.einsum("nja,na->j", R, X)
     expected = np.frombuffer(sections["CHCK"], dtype="<f8")
     tol = CHECKSUM_RTOL * params["diagonal"] * np.sqrt(3 * n + 1)
-    if expected.size != CHECKSUM_PROBES or np.any(np.abs(got - expected) > tol):
+    if not np.all(np.abs(got - expected) <= tol):  # written so that a NaN fails too
         raise ContainerError(
             "decoded geometry fails its checksum: this machine rebuilt a different spectral basis "
             f"(file written with pymetis {params['metis']})"
         )
+    fix_idx, fix_levels = outliers.unpack(sections["OUTL"], n)
+    outliers.apply(X, fix_idx, fix_levels, abs_step)
     return X + params["origin"], faces
 
 

@@ -21,7 +21,7 @@ import zlib
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import spectralc
@@ -106,26 +106,7 @@ def assert_decodes_or_rejects(blob):
     return outcome
 
 
-def known_bug(blob):
-    """Why ``blob`` hits a bug that has its own xfail test below, or ``None``.
-
-    The fuzz tests skip these cases so that one known bug does not hide the
-    others; remove an entry when its xfail test starts passing.
-    """
-    try:
-        sections = container.unpack(blob)
-    except ContainerError:
-        return None
-    checksum = sections.get("CHCK", b"")
-    if len(checksum) % 8:
-        return "checksum-length"
-    if not np.all(np.isfinite(np.frombuffer(checksum, "<f8"))):
-        return "checksum-nan"
-    return None
-
-
 def fuzz_case(blob):
-    assume(known_bug(blob) is None)
     return assert_decodes_or_rejects(blob)
 
 
@@ -292,11 +273,6 @@ CONN_HEADER_FIELDS = 5  # n_vertices n_faces n_eb_components n_eb_triangles n_fa
 def test_connectivity_header_counts(field, value, also_in_parm):
     """A count in CONN's header replaced; with ``also_in_parm`` PARM agrees, so the cross-check passes."""
     value %= 1 << 31  # the reader rejects larger counts outright; below that is the interesting part
-    if also_in_parm and field == 0:
-        # Consistently declared big vertex counts are the known bug of
-        # test_consistent_huge_vertex_count_is_rejected_without_allocating
-        # (480k declared vertices already take seconds in METIS).
-        value %= 1000
     sections = valid_sections()
     conn = sections["CONN"]
     at, length = varint_spans(conn, 6, CONN_HEADER_FIELDS)[field]
@@ -373,10 +349,6 @@ def test_huge_declaration_fails_fast(name):
     assert time.perf_counter() - start < 0.5
 
 
-@pytest.mark.xfail(strict=True, raises=MemoryError, reason=(
-    "codec.decode trusts n_vertices when PARM and CONN agree: a 450-byte file declaring 10^8 vertices "
-    "reaches partition.partition (METIS on 10^8 vertices, then X = np.empty((n, 3)) and the checksum "
-    "probes); with 10^7 it runs 160 s at 3.6 GB and METIS prints 'Failed during initial partitioning'"))
 def test_consistent_huge_vertex_count_is_rejected_without_allocating():
     blob = container.pack(dict(valid_sections(), PARM=_parm_with(n_vertices=HUGE), CONN=_conn_with(0, HUGE)))
     start = time.perf_counter()
@@ -385,17 +357,11 @@ def test_consistent_huge_vertex_count_is_rejected_without_allocating():
     assert time.perf_counter() - start < 0.5
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason=(
-    "codec.decode calls np.frombuffer(sections['CHCK'], '<f8') before checking the length: "
-    "a CHCK section of 15 bytes raises ValueError, not ContainerError"))
 def test_checksum_of_odd_length_is_a_container_error():
     with pytest.raises(ContainerError):
         spectralc.decode(with_section("CHCK", valid_sections()["CHCK"][:-1]), workers=1)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "codec.decode tests np.any(np.abs(got - expected) > tol), which is False for NaN: "
-    "a CHCK of NaNs turns the checksum off and a corrupted file decodes"))
 def test_nan_checksum_is_rejected():
     with pytest.raises(ContainerError):
         spectralc.decode(with_section("CHCK", struct.pack("<2d", np.nan, np.nan)), workers=1)

@@ -61,7 +61,7 @@ def test_reconstruct_without_kept_bases_matches(analysis):
 
 
 def test_parseval_error_is_the_decoded_vertex_error(analysis):
-    V, _ = codec.decode(codec.encode_analysis(analysis, 0.5, 2e-3))
+    V, _ = codec.decode(codec.encode_analysis(analysis, 0.5, 2e-3, outlier_factor=0))
     vrms = np.sqrt(np.mean(np.sum((V - analysis.vertices) ** 2, axis=1))) / analysis.diagonal
     assert rate_control.ParsevalError(analysis, 0.5)(2e-3) == pytest.approx(vrms, rel=1e-9)
 

@@ -167,12 +167,7 @@ def _bad_case(tmp_path, name):
     return source, out
 
 
-OUTPUT_DIR_BUG = pytest.mark.xfail(strict=True, reason=(
-    "cli/common.py: check_writable does not look at the output's directory and write_atomic lets "
-    "tempfile.mkstemp's OSError through, so after the whole encode the user gets 'internal error: "
-    "FileNotFoundError ...'"))
-BAD_CASES = ["nan", "index-1e9", "zero-bytes", "directory",
-             pytest.param("unwritable-dir", marks=OUTPUT_DIR_BUG), pytest.param("missing-parent", marks=OUTPUT_DIR_BUG)]
+BAD_CASES = ["nan", "index-1e9", "zero-bytes", "directory", "unwritable-dir", "missing-parent"]
 
 
 @pytest.mark.parametrize("name", BAD_CASES)

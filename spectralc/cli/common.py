@@ -92,9 +92,18 @@ def read_bytes(path: str) -> bytes:
 
 
 def check_writable(path: str, force: bool) -> None:
-    """Refuse to clobber an existing file before any work is done."""
-    if path != "-" and os.path.exists(path) and not force:
+    """Refuse, before any work is done, an output that exists (without ``force``) or cannot be created."""
+    if path == "-":
+        return
+    if os.path.exists(path) and not force:
         raise SpectralcError(f"{path} exists (use --force to overwrite)")
+    if os.path.isdir(path):
+        raise SpectralcError(f"{path} is a directory")
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise SpectralcError(f"{path}: directory {directory} does not exist")
+    if not os.access(directory, os.W_OK):
+        raise SpectralcError(f"{path}: directory {directory} is not writable")
 
 
 def write_atomic(path: str, data: bytes, force: bool = False) -> None:
@@ -108,16 +117,21 @@ def write_atomic(path: str, data: bytes, force: bool = False) -> None:
         return
     check_writable(path, force)
     directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".spectralc-", suffix=".tmp", dir=directory)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".spectralc-", suffix=".tmp", dir=directory)
+    except OSError as exc:
+        raise SpectralcError(f"{path}: cannot write ({exc.strerror or exc})") from None
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(exc, OSError):
+            raise SpectralcError(f"{path}: cannot write ({exc.strerror or exc})") from None
         raise
 
 

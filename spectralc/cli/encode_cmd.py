@@ -136,7 +136,7 @@ def encode_file(path, target, keep, bits, step, patch_size, laplacian, workers, 
     n_patches = -(-len(mesh.vertices) // max(patch_size, 1))
     with common.progress_bar(progress, n_patches, f"{os.path.basename(path)}: eigenbases") as bar:
         analysis = codec.analyse(mesh.vertices, mesh.faces, patch_size, laplacian, workers,
-                                 keep_bases="auto" if rate else False, progress=bar,
+                                 keep_bases="auto", progress=bar,
                                  preserve_order=preserve_order)
     t = time.perf_counter()
     report = {}
