@@ -13,10 +13,9 @@ corner table and emits one CLERS symbol per triangle after the first of each
 component. The decompressor (:func:`replay`) rebuilds the opposite table
 from the symbols alone by attaching triangles to the gate and "zipping"
 the edges that L, R and E declare glued; vertices are the corner orbits of
-the finished table (:func:`vertex_orbits`). The same :func:`replay` runs in
-the encoder (with known symbols, to code them with the decoder's contexts
-and to check the reconstruction) and in the decoder, so both sides always
-see identical contexts.
+the finished table (:func:`vertex_orbits`). The encoder runs the same
+:func:`replay` to check the reconstruction. The symbols themselves are
+entropy-coded separately (:mod:`._connectivity_symbols`).
 """
 
 from __future__ import annotations
@@ -24,27 +23,12 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ._connectivity_rangecoder import (
-    decode_bit,
-    decoder_state,
-    encode_bit,
-    encoder_finish,
-    encoder_state,
-)
-
 SYM_C, SYM_L, SYM_R, SYM_E, SYM_S = 0, 1, 2, 3, 4
 
 # Opposite-table markers used while decoding (all negative):
 _FREE = -1  # boundary edge waiting for a partner
 _GLUE = -2  # edge known to be glued, partner not found yet
 _GATE = -3  # edge not processed yet (a pending gate)
-
-# Contexts: last two symbols and the number of decoded triangles around each
-# end of the gate, capped.
-_COUNT_CAP = 8
-_N_NODES = 4  # binary decisions per CLERS symbol
-_SWING_LIMIT = 40  # longest walk around a vertex when guessing twins
-N_CONTEXTS = 25 * _COUNT_CAP * _COUNT_CAP * _N_NODES
 
 STATUS_OK = 0
 STATUS_CORRUPT = 1
@@ -212,123 +196,40 @@ def _glue(O, a, b, budget):
             _zip(O, c, budget)
 
 
-@numba.njit(cache=True, inline="always")
-def _twin(O, shadow, x):
-    """Twin of corner ``x``: glued, else guessed (shadow), else negative."""
-    return O[x] if O[x] >= 0 else shadow[x]
-
-
 @numba.njit(cache=True)
-def _swing_to_open(O, shadow, x, backwards):
-    """Swing from corner ``x`` through glued (or shadow-glued) edges to an open one.
-
-    Returns the open corner, or -1 after _SWING_LIMIT steps.
-    """
-    # Shadow twins are guesses, so the walk need not cycle back: cap it.
-    for _ in range(_SWING_LIMIT):
-        o = _twin(O, shadow, x)
-        if o < 0:
-            return x
-        x = prv(o) if backwards else nxt(o)
-    return -1
-
-
-@numba.njit(cache=True, inline="always")
-def _fan_size(O, shadow, c, backwards):
-    """Triangles met swinging from corner ``c`` through glued or shadow edges (capped)."""
-    x = c
-    for k in range(_COUNT_CAP):
-        o = _twin(O, shadow, x)
-        if o < 0:
-            return k
-        x = prv(o) if backwards else nxt(o)
-    return _COUNT_CAP
-
-
-@numba.njit(cache=True)
-def _guess_from(O, shadow, c, around_next_end):
-    """Shadow-link the open edge opposite ``c`` to the first free edge around one end."""
-    if around_next_end:
-        x = _swing_to_open(O, shadow, prv(c), True)
-    else:
-        x = _swing_to_open(O, shadow, nxt(c), False)
-    if x >= 0 and O[x] == _FREE and shadow[x] < 0:
-        shadow[c] = x
-        shadow[x] = c
-        return -1
-    return x
-
-
-@numba.njit(cache=True)
-def _guess_twin(O, shadow, c, right):
-    """Guess the twin of the unzipped edge opposite ``c`` (only for contexts).
-
-    The zips leave some glued edges open until later (R edges always), so
-    the fans around the gate ends would look smaller than they are. The
-    twin is the first free edge around one of the edge's ends, swinging
-    through glued edges and through the twins guessed before; the end whose
-    fan the triangle closes (``V[nxt(c)]`` for a right edge) is tried first,
-    and an older open edge in the way is resolved once. Only ``shadow``
-    changes, never ``O``: a wrong guess costs compression, not correctness.
-    """
-    if shadow[c] >= 0:
-        return
-    for attempt in range(2):
-        around_next_end = right == (attempt == 0)
-        blocker = _guess_from(O, shadow, c, around_next_end)
-        if blocker < 0:
-            return
-        if O[blocker] == _GLUE and shadow[blocker] < 0 and blocker != c:
-            if _guess_from(O, shadow, blocker, True) >= 0:
-                _guess_from(O, shadow, blocker, False)
-            if _guess_from(O, shadow, c, around_next_end) < 0:
-                return
-
-
-@numba.njit(cache=True)
-def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs):
-    """Rebuild the opposite table from CLERS symbols, coding them on the way.
+def replay(symbols, n_components, max_tris, skipped_pops):
+    """Rebuild the opposite table from CLERS symbols (Wrap&Zip).
 
     Parameters
     ----------
-    decoding : bool
-        True: read the symbols from the range-coded ``data``. False: take them
-        from ``symbols`` and range-code them.
     symbols : (s,) int8 array
-        Symbols to code (ignored when decoding).
+        CLERS symbols in traversal order (any values; unknown ones are
+        reported as corruption).
     n_components : int
     max_tris : int
         Upper bound on the number of triangles (allocation size).
     skipped_pops : (h, 2) int64 array
         Pop ordinals to skip (increasing) and the decoded corner to glue
         each skipped gate to (see :func:`traverse`).
-    data : uint8 array
-        Range-coded input when decoding; output buffer when encoding (must
-        hold at least ``4 * len(symbols) + 16`` bytes).
-    probs : (N_CONTEXTS,) int64 array
-        Fresh bit models.
 
     Returns
     -------
     status : int
-        STATUS_OK, STATUS_CORRUPT or STATUS_BUDGET.
+        STATUS_OK, STATUS_CORRUPT (symbols left over or missing, bad handle
+        gluing) or STATUS_BUDGET (zipping took too long).
     O : (3 t,) int64 array
         Rebuilt opposite table (negative where no partner was found).
     n_tris : int
-    n_bytes : int
-        Bytes written (encoding) or consumed (decoding).
+
+    Example
+    -------
+    >>> status, O, t = replay(np.array([3], dtype=np.int8), 1, 2, np.zeros((0, 2), np.int64))
+    >>> status == STATUS_OK, t, is_complete_involution(O)
+    (True, 2, True)
     """
     O = np.full(3 * max_tris, _GATE, dtype=np.int64)
-    # Guessed twins of edges the zips left open (contexts only).
-    shadow = np.full(3 * max_tris, -1, dtype=np.int64)
     stack = np.empty(max_tris + 1, dtype=np.int64)
     budget = np.array([64 * 3 * max_tris + 4096], dtype=np.int64)
-    if decoding:
-        dec = decoder_state(data)
-        enc = np.zeros(5, dtype=np.int64)
-    else:
-        enc = encoder_state()
-        dec = np.zeros(4, dtype=np.int64)
     n_tris = 0
     n_sym = 0
     n_pops = 0
@@ -344,9 +245,8 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
         O[3 * t0 + 2] = _FREE
         gate = 3 * t0 + 1
         sp = 0
-        history = SYM_E * 6  # as if after "EE"
         while True:
-            if n_tris >= max_tris:
+            if n_tris >= max_tris or n_sym >= symbols.shape[0]:
                 status = STATUS_CORRUPT
                 break
             t = n_tris
@@ -354,63 +254,26 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
             c = 3 * t
             O[gate] = c
             O[c] = gate
-            # Contexts: last two symbols and the decoded fan sizes at both
-            # gate ends (the fan a triangle closes is then nearly complete).
-            left_count = _fan_size(O, shadow, c, False) - 1
-            right_count = _fan_size(O, shadow, c, True) - 1
-            ctx = ((history * _COUNT_CAP + left_count) * _COUNT_CAP + right_count) * _N_NODES
-            if decoding:
-                if decode_bit(dec, data, probs, ctx) == 0:
-                    sym = SYM_C
-                elif decode_bit(dec, data, probs, ctx + 1) == 0:
-                    sym = SYM_R
-                elif decode_bit(dec, data, probs, ctx + 2) == 0:
-                    sym = SYM_L
-                elif decode_bit(dec, data, probs, ctx + 3) == 0:
-                    sym = SYM_E
-                else:
-                    sym = SYM_S
-                if dec[3] > 8:
-                    status = STATUS_CORRUPT
-                    break
-            else:
-                if n_sym >= symbols.shape[0]:
-                    status = STATUS_CORRUPT
-                    break
-                sym = symbols[n_sym]
-                encode_bit(enc, data, probs, ctx, 0 if sym == SYM_C else 1)
-                if sym != SYM_C:
-                    encode_bit(enc, data, probs, ctx + 1, 0 if sym == SYM_R else 1)
-                    if sym != SYM_R:
-                        encode_bit(enc, data, probs, ctx + 2, 0 if sym == SYM_L else 1)
-                        if sym != SYM_L:
-                            encode_bit(enc, data, probs, ctx + 3, 0 if sym == SYM_E else 1)
+            sym = symbols[n_sym]
             n_sym += 1
-            history = (history * 5 + sym) % 25
             if sym == SYM_C:
                 O[c + 2] = _FREE
                 gate = c + 1
             elif sym == SYM_L:
                 O[c + 2] = _GLUE
                 _zip(O, c + 2, budget)
-                if O[c + 2] == _GLUE:
-                    _guess_twin(O, shadow, c + 2, False)
                 gate = c + 1
             elif sym == SYM_R:
                 O[c + 1] = _GLUE
-                _guess_twin(O, shadow, c + 1, True)
                 gate = c + 2
             elif sym == SYM_S:
                 stack[sp] = c + 2
                 sp += 1
                 gate = c + 1
-            else:
+            elif sym == SYM_E:
                 O[c + 1] = _GLUE
                 O[c + 2] = _GLUE
                 _zip(O, c + 2, budget)
-                for edge in (c + 2, c + 1, c + 2):
-                    if O[edge] == _GLUE:
-                        _guess_twin(O, shadow, edge, edge == c + 1)
                 gate = -1
                 while sp > 0:
                     sp -= 1
@@ -427,18 +290,17 @@ def replay(decoding, symbols, n_components, max_tris, skipped_pops, data, probs)
                         break
                 if gate < 0:
                     break
+            else:
+                status = STATUS_CORRUPT
             if budget[0] < 0:
                 status = STATUS_BUDGET
+            if status != STATUS_OK:
                 break
         if status != STATUS_OK:
             break
-    if decoding:
-        n_bytes = min(dec[2], data.shape[0])
-    else:
-        n_bytes = encoder_finish(enc, data)
-        if n_sym != symbols.shape[0]:
-            status = STATUS_CORRUPT
-    return status, O[: 3 * n_tris], n_tris, n_bytes
+    if status == STATUS_OK and n_sym != symbols.shape[0]:
+        status = STATUS_CORRUPT
+    return status, O[: 3 * n_tris], n_tris
 
 
 @numba.njit(cache=True)
@@ -605,7 +467,7 @@ def corner_twins(V, n_vertices):
     Example
     -------
     >>> O, bad, lab = corner_twins(np.array([0, 1, 2, 0, 2, 3]), 4)
-    >>> O.tolist(), bad.any(), lab.tolist()
+    >>> O.tolist(), bool(bad.any()), lab.tolist()
     ([-1, 5, -1, -1, -1, 1], False, [0, 0])
     """
     n_corners = V.shape[0]

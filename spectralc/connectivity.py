@@ -2,8 +2,10 @@
 
 Triangles are coded with Edgebreaker (CLERS symbols on a corner table,
 :mod:`spectralc._connectivity_edgebreaker`) followed by an adaptive binary
-range coder whose contexts are the last two symbols and how many decoded
-triangles already surround each end of the gate. Boundaries are closed
+range coder (:mod:`spectralc._connectivity_symbols`) that codes the symbols
+last to first, so that its contexts -- the two previous symbols and how
+many already coded triangles touch each end of the gate -- are exact
+vertex valences, as in Draco's valence coder. Boundaries are closed
 with one dummy vertex per hole before coding and removed after decoding.
 Vertices where several fans meet (non-manifold "bowties") come out of the
 decoder split and are merged back from a short list of splits.
@@ -35,10 +37,11 @@ import numpy as np
 
 from . import _connectivity_edgebreaker as eb
 from ._connectivity_rangecoder import new_probs
+from ._connectivity_symbols import N_CONTEXTS, code_symbols
 from .errors import ContainerError, MeshError
 
 _MAGIC = b"SCEB"
-_VERSION = 1
+_VERSION = 2
 _FLAG_PRESERVE_ORDER = 1
 # Allocation limits derived from the payload: the decoder refuses streams
 # claiming more output per byte than this, and the encoder pads the rare
@@ -318,10 +321,7 @@ def _encode_edgebreaker(F, n, O=None):
     n_tris = len(tips)
     orig, dec_of_orig = eb.decoded_corner_map(tips)
     skipped[:, 1] = dec_of_orig[skipped[:, 1]]
-    buf = np.zeros(4 * len(symbols) + 64, dtype=np.uint8)
-    status, O_dec, n_dec, n_bytes = eb.replay(
-        False, symbols, n_comp, n_tris, skipped, buf, new_probs(eb.N_CONTEXTS)
-    )
+    status, O_dec, n_dec = eb.replay(symbols, n_comp, n_tris, skipped)
     if status != eb.STATUS_OK or n_dec != n_tris:
         result["failed_faces"] = np.arange(m)
         return result
@@ -349,9 +349,15 @@ def _encode_edgebreaker(F, n, O=None):
     result.update(
         n_components=int(n_comp), n_triangles=int(n_tris), skipped_pops=skipped,
         handle_pairs=pairs, dummies=dummies, splits=splits,
-        symbols=_padded_symbols(buf[:n_bytes], n_tris), order=vertex_of_dec[real[~is_split]],
+        symbols=_padded_symbols(_range_code(symbols), n_tris), order=vertex_of_dec[real[~is_split]],
     )
     return result
+
+
+def _range_code(symbols):
+    buf = np.zeros(4 * len(symbols) + 64, dtype=np.uint8)
+    _, n_bytes, _ = code_symbols(False, symbols, len(symbols), buf, new_probs(N_CONTEXTS))
+    return buf[:n_bytes]
 
 
 def _padded_symbols(coded, n_tris):
@@ -400,9 +406,12 @@ def _decode_edgebreaker(header, lists, symbols):
     if skipped.size and np.any(np.diff(skipped[:, 0]) <= 0):
         raise ContainerError("connectivity section is corrupted (handle list)")
     data = np.frombuffer(symbols, dtype=np.uint8).copy()
-    status, O, n_dec, _ = eb.replay(
-        True, np.zeros(0, dtype=np.int8), n_comp, n_tris, skipped, data, new_probs(eb.N_CONTEXTS)
+    clers, _, ok = code_symbols(
+        True, np.zeros(0, dtype=np.int8), n_tris - n_comp, data, new_probs(N_CONTEXTS)
     )
+    if not ok:
+        raise ContainerError("connectivity section is corrupted (symbol stream)")
+    status, O, n_dec = eb.replay(clers, n_comp, n_tris, skipped)
     if status != eb.STATUS_OK or n_dec != n_tris:
         raise ContainerError("connectivity section is corrupted (symbol stream)")
     pairs = lists["handle_pairs"].reshape(-1, 2)

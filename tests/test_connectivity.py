@@ -11,7 +11,10 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from spectralc import _connectivity_edgebreaker as eb
+from spectralc import _connectivity_symbols as symbol_coder
 from spectralc import connectivity, mesh_io
+from spectralc._connectivity_rangecoder import new_probs
 from spectralc.errors import ContainerError
 
 SAMPLES = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "..", "sample_meshes", "*.obj")))
@@ -89,6 +92,53 @@ def sphere_with_holes(n_holes):
     centres = [0, 3, 7, 10][:n_holes]
     keep = ~np.isin(F, centres).any(axis=1)
     return F[keep], n
+
+
+def traversal(F, n):
+    """CLERS symbols of a closed manifold mesh, decoded triangle tips, vertex of each corner."""
+    O, bad, _ = eb.corner_twins(F.ravel(), n)
+    assert not bad.any() and (O >= 0).all()
+    symbols, tips, n_components, _ = eb.traverse(F.ravel(), O, n)
+    assert n_components == 1
+    return symbols, tips, F.ravel()
+
+
+# --------------------------------------------------------------------------
+# symbol coder
+
+
+@pytest.mark.parametrize("mesh", ["sphere", "spot"])
+def test_contexts_of_c_symbols_are_tip_valences(mesh):
+    """Read backwards, the count at a C triangle's tip is its valence minus one."""
+    if mesh == "sphere":
+        F, n = sphere()
+    else:
+        m = mesh_io.read(os.path.join(os.path.dirname(SAMPLES[0]), "spot.obj"))
+        F, n = np.asarray(m.faces, dtype=np.int64), len(m.vertices)
+    symbols, tips, V = traversal(F, n)
+    counts = symbol_coder.gate_counts(symbols)
+    is_c = np.flatnonzero(symbols == eb.SYM_C)
+    # Symbol k belongs to decoded triangle k + 1 (the first has no symbol).
+    tip_vertex = V[tips[is_c + 1]]
+    valence = np.bincount(V, minlength=n)
+    assert len(is_c) > n // 2
+    np.testing.assert_array_equal(counts[is_c, 1], valence[tip_vertex] - 1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 4), max_size=300))
+def test_property_symbol_coder_round_trips_any_string(values):
+    """Any symbol string (valid traversal or not) survives the range coder."""
+    symbols = np.array(values, dtype=np.int8)
+    buf = np.zeros(4 * len(symbols) + 64, dtype=np.uint8)
+    _, n_bytes, _ = symbol_coder.code_symbols(
+        False, symbols, len(symbols), buf, new_probs(symbol_coder.N_CONTEXTS)
+    )
+    decoded, used, ok = symbol_coder.code_symbols(
+        True, symbols[:0], len(symbols), buf[:n_bytes].copy(), new_probs(symbol_coder.N_CONTEXTS)
+    )
+    assert ok and used <= n_bytes
+    np.testing.assert_array_equal(decoded, symbols)
 
 
 # --------------------------------------------------------------------------
@@ -269,7 +319,7 @@ def test_malicious_headers_raise():
         connectivity.decode(b"NOPE" + bytes(20))
     huge = connectivity._varints([2**31 - 1] * 5)
     # Claims billions of triangles from a tiny stream: refused before allocating.
-    blob = b"SCEB\x01\x00" + huge + bytes([0, 0, 0, 0, 1, 0, 0, 0])
+    blob = b"SCEB\x02\x00" + huge + bytes([0, 0, 0, 0, 1, 0, 0, 0])
     with pytest.raises(ContainerError):
         connectivity.decode(blob)
 
@@ -277,4 +327,4 @@ def test_malicious_headers_raise():
 @settings(max_examples=150, deadline=None)
 @given(st.binary(max_size=200))
 def test_property_random_bytes_are_safe(blob):
-    _valid_or_container_error(b"SCEB\x01\x00" + blob)
+    _valid_or_container_error(b"SCEB\x02\x00" + blob)

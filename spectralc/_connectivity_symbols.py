@@ -1,0 +1,222 @@
+"""Range coding of CLERS symbols with exact valence contexts (numba).
+
+The symbols are coded last to first. Read backwards, a CLERS string can be
+decoded without any look-ahead (Isenburg & Snoeyink's "Spirale Reversi"):
+each symbol adds its triangle to a growing set of disks whose boundary
+loops are known vertex by vertex. So before a symbol is coded, both sides
+know exactly how many of the *later* triangles touch each end of its
+successor's gate -- for a C triangle that is the valence of its tip minus
+one, the quantity Draco's valence coder predicts from. Those two counts
+and the two symbols coded before form the context of an adaptive binary
+model per decision (C?, R?, L?, E?).
+
+The reverse pass is only a context model: the triangles themselves are
+rebuilt afterwards by the forward zip decoder. Where the string is not a
+plain genus-0 traversal (handles, several components, corrupted data) the
+loops it tracks are merely wrong, never out of bounds, so both sides still
+agree and only compression suffers.
+
+Reverse steps, with the gate stored as the loop slot of its right end ``p``
+(its left end is ``next_slot[p]``, the tip of a C, L or S)::
+
+    C  the tip closes: unlink it             L  new slot between p and tip
+    R  new slot x between p and tip, gate x  E  new 3-slot loop, push gate
+    S  pop a gate and merge both loops at the tip
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ._connectivity_edgebreaker import SYM_C, SYM_E, SYM_L, SYM_R, SYM_S
+from ._connectivity_rangecoder import (
+    decode_bit,
+    decoder_state,
+    encode_bit,
+    encoder_finish,
+    encoder_state,
+)
+
+_COUNT_CAP = 10
+_N_NODES = 4  # binary decisions per CLERS symbol: C?, R?, L?, E?
+N_CONTEXTS = 25 * _COUNT_CAP * _COUNT_CAP * _N_NODES
+
+
+@numba.njit(cache=True, inline="always")
+def _new_loop(next_slot, count, first):
+    """Three fresh slots in a loop, each touched by one triangle; returns the first."""
+    next_slot[first] = first + 1
+    next_slot[first + 1] = first + 2
+    next_slot[first + 2] = first
+    count[first] = 1
+    count[first + 1] = 1
+    count[first + 2] = 1
+    return first
+
+
+@numba.njit(cache=True)
+def _new_loops(n_symbols):
+    """Empty reverse-decoding state for ``n_symbols`` symbols.
+
+    ``next_slot``/``count`` hold the loops and the triangles seen at each
+    slot, ``stack`` the gates of the loops set aside, ``state`` is
+    ``[gate, n_slots, stack size]``. Before the last symbol (an E in a valid
+    string) there is no loop yet; a dummy one keeps every step defined
+    whatever the string.
+    """
+    next_slot = np.empty(3 * n_symbols + 3, dtype=np.int64)
+    count = np.zeros(3 * n_symbols + 3, dtype=np.int64)
+    stack = np.empty(n_symbols + 1, dtype=np.int64)
+    state = np.array([_new_loop(next_slot, count, 0), 3, 0], dtype=np.int64)
+    return next_slot, count, stack, state
+
+
+@numba.njit(cache=True, inline="always")
+def _add_triangle(sym, next_slot, count, stack, state):
+    """Reverse step: add the triangle of ``sym`` at the current gate."""
+    p = state[0]
+    tip = next_slot[p]
+    if sym == SYM_S and state[2] == 0:
+        sym = SYM_L  # no loop to merge with (not a valid traversal)
+    if sym == SYM_C:
+        after = next_slot[tip]
+        count[p] += 1
+        count[after] += 1
+        next_slot[p] = after
+    elif sym == SYM_L or sym == SYM_R:
+        x = state[1]
+        state[1] += 1
+        count[x] = 1
+        count[p] += 1
+        count[tip] += 1
+        next_slot[p] = x
+        next_slot[x] = tip
+        if sym == SYM_R:
+            state[0] = x
+    elif sym == SYM_E:
+        stack[state[2]] = p
+        state[2] += 1
+        state[0] = _new_loop(next_slot, count, state[1])
+        state[1] += 3
+    else:
+        # The popped loop's gate starts at the same tip: one vertex.
+        state[2] -= 1
+        other = stack[state[2]]
+        left = next_slot[other]
+        count[other] += count[tip] + 1
+        count[p] += 1
+        count[left] += 1
+        next_slot[other] = next_slot[tip]
+        next_slot[p] = left
+
+
+@numba.njit(cache=True)
+def gate_counts(symbols):
+    """Triangles after each symbol's triangle that touch the ends of the next gate.
+
+    For a symbol other than E of a genus-0 traversal, the next triangle is
+    attached to the gate of the symbol's triangle; the two counts are then
+    exactly how many triangles from that next one on touch its gate's right
+    and left end. These are the coding contexts of :func:`code_symbols`.
+
+    Parameters
+    ----------
+    symbols : (s,) int8 array
+        CLERS symbols in traversal order.
+
+    Returns
+    -------
+    (s, 2) int64 array
+        Counts at the right and the left end of the gate.
+
+    Example
+    -------
+    >>> gate_counts(np.array([0, 2, 3], dtype=np.int8)).tolist()  # a tetrahedron
+    [[1, 2], [1, 1], [1, 1]]
+    """
+    next_slot, count, stack, state = _new_loops(symbols.shape[0])
+    out = np.empty((symbols.shape[0], 2), dtype=np.int64)
+    for k in range(symbols.shape[0] - 1, -1, -1):
+        out[k, 0] = count[state[0]]
+        out[k, 1] = count[next_slot[state[0]]]
+        _add_triangle(symbols[k], next_slot, count, stack, state)
+    return out
+
+
+@numba.njit(cache=True)
+def code_symbols(decoding, symbols, n_symbols, data, probs):
+    """Range-code (or decode) ``n_symbols`` CLERS symbols, last to first.
+
+    Parameters
+    ----------
+    decoding : bool
+        True: read the symbols from ``data``. False: code ``symbols`` into it.
+    symbols : (n_symbols,) int8 array
+        Symbols in traversal order (ignored when decoding).
+    n_symbols : int
+    data : uint8 array
+        Range-coded input when decoding; output buffer when encoding (at
+        least ``4 * n_symbols + 16`` bytes).
+    probs : (N_CONTEXTS,) int64 array
+        Fresh bit models (see :func:`.new_probs`).
+
+    Returns
+    -------
+    symbols : (n_symbols,) int8 array
+        The symbols in traversal order.
+    n_bytes : int
+        Bytes written (encoding) or consumed (decoding).
+    ok : bool
+        False if decoding ran past the end of ``data``.
+
+    Example
+    -------
+    >>> from spectralc._connectivity_rangecoder import new_probs
+    >>> s = np.array([0, 0, 2, 3], dtype=np.int8)
+    >>> buf = np.zeros(64, dtype=np.uint8)
+    >>> _, k, _ = code_symbols(False, s, 4, buf, new_probs(N_CONTEXTS))
+    >>> code_symbols(True, s[:0], 4, buf[:k].copy(), new_probs(N_CONTEXTS))[0].tolist()
+    [0, 0, 2, 3]
+    """
+    out = np.empty(n_symbols, dtype=np.int8)
+    next_slot, count, stack, state = _new_loops(n_symbols)
+    if decoding:
+        dec = decoder_state(data)
+        enc = np.zeros(5, dtype=np.int64)
+    else:
+        enc = encoder_state()
+        dec = np.zeros(4, dtype=np.int64)
+    history = SYM_E * 6
+    for k in range(n_symbols - 1, -1, -1):
+        right_count = min(count[state[0]], _COUNT_CAP - 1)
+        left_count = min(count[next_slot[state[0]]], _COUNT_CAP - 1)
+        ctx = ((history * _COUNT_CAP + right_count) * _COUNT_CAP + left_count) * _N_NODES
+        if decoding:
+            if decode_bit(dec, data, probs, ctx) == 0:
+                sym = SYM_C
+            elif decode_bit(dec, data, probs, ctx + 1) == 0:
+                sym = SYM_R
+            elif decode_bit(dec, data, probs, ctx + 2) == 0:
+                sym = SYM_L
+            elif decode_bit(dec, data, probs, ctx + 3) == 0:
+                sym = SYM_E
+            else:
+                sym = SYM_S
+            if dec[3] > 8:
+                return out, min(dec[2], data.shape[0]), False
+        else:
+            sym = symbols[k]
+            encode_bit(enc, data, probs, ctx, 0 if sym == SYM_C else 1)
+            if sym != SYM_C:
+                encode_bit(enc, data, probs, ctx + 1, 0 if sym == SYM_R else 1)
+                if sym != SYM_R:
+                    encode_bit(enc, data, probs, ctx + 2, 0 if sym == SYM_L else 1)
+                    if sym != SYM_L:
+                        encode_bit(enc, data, probs, ctx + 3, 0 if sym == SYM_E else 1)
+        out[k] = sym
+        history = (history * 5 + sym) % 25
+        _add_triangle(sym, next_slot, count, stack, state)
+    if decoding:
+        return out, min(dec[2], data.shape[0]), True
+    return out, encoder_finish(enc, data), True
