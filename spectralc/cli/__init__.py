@@ -22,15 +22,9 @@ def main():
 
 
 def _register():
-    import importlib
+    from . import compare_cmd, decode_cmd, encode_cmd, filter_cmd, info_cmd, smooth_cmd
 
-    for name in ("encode", "decode", "smooth", "filter", "compare", "info"):
-        try:
-            module = importlib.import_module(f".{name}_cmd", __name__)
-        except ModuleNotFoundError as exc:
-            if exc.name == f"{__name__}.{name}_cmd":
-                continue  # subcommand not built yet
-            raise
+    for module in (encode_cmd, decode_cmd, info_cmd, compare_cmd, smooth_cmd, filter_cmd):
         main.add_command(module.command)
 
 
