@@ -16,6 +16,7 @@ import numpy as np
 from . import connectivity, container, entropy, outliers, partition, quantization, transform
 from .errors import ContainerError, ParameterError
 from .mesh_io import validate
+from .metrics import bbox_diagonal
 
 DEFAULT_PATCH_SIZE = 600
 # The dead-zone quantizer zeroes what does not pay for itself, so nothing is
@@ -60,14 +61,6 @@ class Analysis:
     @property
     def n_vertices(self):
         return len(self.vertices)
-
-
-def bounding_box_diagonal(vertices):
-    """Length of the axis-aligned bounding box's diagonal (1.0 for a degenerate box)."""
-    if len(vertices) == 0:
-        return 1.0
-    d = float(np.linalg.norm(np.ptp(vertices, axis=0)))
-    return d if d > 0 else 1.0
 
 
 def _checksum_probes(n):
@@ -138,7 +131,9 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     jobs = [(laplacian, e, X[idx], R[idx], keep_bases) for idx, e in zip(members, local_edges)]
     patches = transform.run_patches(transform.analyse_patch, jobs, workers, progress)
     timings["transform"] = time.perf_counter() - t
-    return Analysis(V, F, conn, origin, bounding_box_diagonal(V), int(patch_size), laplacian,
+    # A mesh collapsed to a point still needs a unit for the step.
+    diagonal = bbox_diagonal(V) or 1.0
+    return Analysis(V, F, conn, origin, diagonal, int(patch_size), laplacian,
                     members, patches, timings)
 
 

@@ -132,7 +132,7 @@ def test_decode_agrees_across_blas_thread_counts(spot, tmp_path):
         out = tmp_path / f"v{threads}.npy"
         subprocess.run([sys.executable, "-c", DECODE_SCRIPT, str(path), str(out)], env=env, check=True)
         outs.append(np.load(out))
-    diag = codec.bounding_box_diagonal(outs[0])
+    diag = spectralc.metrics.bbox_diagonal(outs[0])
     assert np.abs(outs[0] - outs[1]).max() <= 1e-9 * diag
 
 

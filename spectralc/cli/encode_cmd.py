@@ -9,6 +9,7 @@ import click
 
 from .. import codec, quantization
 from ..errors import ParameterError, SpectralcError
+from ..metrics import bbox_diagonal
 from . import common
 
 HELP = f"""Compress triangle meshes (OBJ, PLY, OFF, STL) into .spc files.
@@ -132,7 +133,7 @@ def encode_file(path, target, keep, bits, step, patch_size, laplacian, workers, 
     t_read = time.perf_counter() - t0
     rel_step = step
     if bits is not None:
-        rel_step = quantization.step_from_bits(bits, mesh.vertices) / codec.bounding_box_diagonal(mesh.vertices)
+        rel_step = quantization.step_from_bits(bits, mesh.vertices) / (bbox_diagonal(mesh.vertices) or 1.0)
     n_patches = -(-len(mesh.vertices) // max(patch_size, 1))
     with common.progress_bar(progress, n_patches, f"{os.path.basename(path)}: eigenbases") as bar:
         analysis = codec.analyse(mesh.vertices, mesh.faces, patch_size, laplacian, workers,
