@@ -62,8 +62,9 @@ def main():
     connectivity.decode(connectivity.encode(np.array([[0, 1, 2], [0, 2, 1]]), 3)[0])
 
     print("# Connectivity coder vs Draco\n")
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"Machine: {platform.machine()}, {os.cpu_count()} cores, shared with other jobs "
-          f"(timings are medians of {args.repeats} runs on a loaded machine).\n")
+          f"(load average {load} at the start; timings are medians of {args.repeats} runs).\n")
     print("| mesh | vertices | faces | spectralc bpv | Draco bpv | ratio | preserve-order bpv | coded as |")
     print("|---|---:|---:|---:|---:|---:|---:|---|")
     for name in MESHES:
@@ -86,6 +87,8 @@ def main():
     n = len(V)
     t_enc, (payload, _) = timed(lambda: connectivity.encode(F, n), args.repeats)
     t_dec, (G, _) = timed(lambda: connectivity.decode(payload), args.repeats)
+    if G.shape != F.shape:
+        raise SystemExit("large mesh did not round-trip")
     t_draco, _ = timed(lambda: DracoPy.encode(V, F, quantization_bits=1), 1)
     print(f"\nLarge mesh: horse subdivided twice, {n} vertices, {len(F)} faces, "
           f"{8 * len(payload) / n:.3f} bpv.\n")
@@ -94,6 +97,17 @@ def main():
     print(f"| spectralc encode | {t_enc:.2f} |")
     print(f"| spectralc decode | {t_dec:.2f} |")
     print(f"| Draco encode (1 run, for scale) | {t_draco:.2f} |")
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"\nLoad average at the end: {load}.\n")
+    print("Notes:\n")
+    print("- bpv = 8 x payload bytes / vertices; the spectralc payload is self-describing "
+          "(header, handle/hole/split lists, range-coded CLERS symbols, fallback section).")
+    print("- Draco is `DracoPy.encode(V, F, quantization_bits=1, compression_level=L)`, the "
+          "smaller of L = 1 and 10, so its figure includes a few bytes of header and 1-bit "
+          "positions.")
+    print("- preserve-order adds the input permutation (delta + lzma).")
+    print(f"\nCommand: `python bench/bench_connectivity.py --repeats {args.repeats} "
+          "> bench/results/connectivity.md`")
 
 
 if __name__ == "__main__":

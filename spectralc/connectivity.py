@@ -491,9 +491,12 @@ def _lzma_pack(values):
     """Zigzag int32 little-endian values, byte planes split, lzma compressed.
 
     Padded with zero bytes (ignored by the reader) so that the blob is never
-    smaller than ``4 * len(values) / _MAX_LZMA_EXPANSION``.
+    smaller than ``4 * len(values) / _MAX_LZMA_EXPANSION``. No values give
+    an empty blob (an empty xz stream would still cost some 60 bytes).
     """
     z = _zigzag(values).astype("<u4")
+    if z.size == 0:
+        return b""
     planes = z.view(np.uint8).reshape(-1, 4).T.copy()
     blob = lzma.compress(planes.tobytes(), preset=9 | lzma.PRESET_EXTREME)
     return blob + bytes(max(0, -(-4 * z.size // _MAX_LZMA_EXPANSION) - len(blob)))
@@ -503,6 +506,10 @@ def _lzma_unpack(blob, count):
     """Inverse of :func:`_lzma_pack` for exactly ``count`` values (bounded)."""
     if 4 * count > _MAX_LZMA_EXPANSION * len(blob):
         raise ContainerError("connectivity section is corrupted (count too large for its data)")
+    if count == 0:
+        if len(blob):
+            raise ContainerError("connectivity section is corrupted (lzma length)")
+        return np.zeros(0, dtype=np.int64)
     try:
         dec = lzma.LZMADecompressor()
         raw = dec.decompress(bytes(blob), max_length=4 * count + 1)
