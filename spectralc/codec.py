@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import connectivity, container, entropy, outliers, partition, quantization, transform
+from . import connectivity, container, entropy, outliers, partition, quantization, transform, varint
 from .errors import ContainerError, ParameterError
 from .mesh_io import validate
 from .metrics import bbox_diagonal
@@ -490,37 +490,13 @@ def read_params(data):
     return _unpack_params(container.unpack(data)["PARM"])
 
 
-def _zigzag(x):
-    x = np.asarray(x, dtype=np.int64)
-    return ((x << 1) ^ (x >> 63)).astype(np.uint64)
-
-
 def _pack_counts(deltas):
-    """Per-patch deviations of the kept count from the target, as zigzag LEB128 varints."""
-    out = bytearray()
-    for v in _zigzag(deltas).tolist():
-        while True:
-            byte = v & 0x7F
-            v >>= 7
-            out.append(byte | (0x80 if v else 0))
-            if not v:
-                break
-    return bytes(out)
+    """Per-patch deviations of the kept count from the target, as zigzag varints."""
+    return varint.pack(varint.zigzag(deltas))
 
 
 def _unpack_counts(payload, n):
-    values, v, shift = [], 0, 0
-    for byte in payload:
-        v |= (byte & 0x7F) << shift
-        shift += 7
-        if shift > 63:
-            raise ContainerError("kept-coefficient table is corrupted")
-        if not byte & 0x80:
-            values.append((v >> 1) ^ -(v & 1))
-            v, shift = 0, 0
-    if len(values) != n or shift:
-        raise ContainerError("kept-coefficient table is corrupted")
-    return np.array(values, dtype=np.int64)
+    return varint.unzigzag(varint.unpack(payload, n, "kept-coefficient table"))
 
 
 _SEED = struct.Struct("<IIB")
