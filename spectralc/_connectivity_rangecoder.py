@@ -15,9 +15,9 @@ young, then with shift 5 as in LZMA, so that rarely used contexts learn
 fast.
 
 Note: numba's on-disk cache keys a compiled function on its own source
-file only, and the kernels of :mod:`._connectivity_edgebreaker` inline
+file only, and the kernels of :mod:`._connectivity_symbols` inline
 these ones: after editing this file, delete the ``_connectivity_*`` cache
-files in ``__pycache__`` (or touch the Edgebreaker module).
+files in ``__pycache__`` (or touch the symbol coder module).
 """
 
 from __future__ import annotations

@@ -4,11 +4,16 @@ The symbols are coded last to first. Read backwards, a CLERS string can be
 decoded without any look-ahead (Isenburg & Snoeyink's "Spirale Reversi"):
 each symbol adds its triangle to a growing set of disks whose boundary
 loops are known vertex by vertex. So before a symbol is coded, both sides
-know exactly how many of the *later* triangles touch each end of its
-successor's gate -- for a C triangle that is the valence of its tip minus
-one, the quantity Draco's valence coder predicts from. Those two counts
-and the two symbols coded before form the context of an adaptive binary
-model per decision (C?, R?, L?, E?).
+know how many of the *later* triangles touch each end of its successor's
+gate -- for a C triangle the count at its tip is exactly the tip's valence
+minus one, the quantity Draco's valence coder predicts from (other counts
+can fall short at a vertex that still has slots on several loops). Those
+two counts, capped, and the two symbols coded before form the context of
+an adaptive binary model per decision (C?, R?, L?, E?).
+
+Numba's cache keys these kernels on this file only: after changing the
+symbol values in :mod:`._connectivity_edgebreaker` or the range coder,
+delete the ``_connectivity_*`` cache files in ``__pycache__``.
 
 The reverse pass is only a context model: the triangles themselves are
 rebuilt afterwards by the forward zip decoder. Where the string is not a

@@ -24,7 +24,7 @@ Payload layout (all integers are LEB128 varints)::
     n_vertices n_faces
     n_eb_components n_eb_triangles n_fallback_components
     skipped pops, handle gluings, dummy vertices, vertex splits  (counted lists)
-    range-coded CLERS symbols                                    (counted bytes)
+    range-coded CLERS symbols, last to first                     (counted bytes)
     fallback faces (lzma)                                        (count, bytes)
     permutation (lzma, only with preserve_order)                 (bytes)
 """

@@ -158,6 +158,8 @@ def test_sample_meshes_beat_index_lists():
     info = connectivity.describe(payload)
     assert info["fallback_faces"] == 0
     assert 8 * len(payload) / len(mesh.vertices) < 3.0
+    # Without fallback faces, the header and lists are all that is not symbols.
+    assert len(payload) - info["symbol_bytes"] < 40
 
 
 @pytest.mark.parametrize("genus", [1, 3])
