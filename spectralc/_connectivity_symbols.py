@@ -162,7 +162,8 @@ def code_symbols(decoding, symbols, n_symbols, data, probs):
     n_symbols : int
     data : uint8 array
         Range-coded input when decoding; output buffer when encoding (at
-        least ``4 * n_symbols + 16`` bytes).
+        least ``6 * n_symbols + 16`` bytes: a symbol takes at most four
+        decisions of at most 11 bits each).
     probs : (N_CONTEXTS,) int64 array
         Fresh bit models (see :func:`.new_probs`).
 

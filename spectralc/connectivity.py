@@ -355,7 +355,7 @@ def _encode_edgebreaker(F, n, O=None):
 
 
 def _range_code(symbols):
-    buf = np.zeros(4 * len(symbols) + 64, dtype=np.uint8)
+    buf = np.zeros(6 * len(symbols) + 64, dtype=np.uint8)
     _, n_bytes, _ = code_symbols(False, symbols, len(symbols), buf, new_probs(N_CONTEXTS))
     return buf[:n_bytes]
 

@@ -130,14 +130,14 @@ def test_contexts_of_c_symbols_are_tip_valences(mesh):
 def test_property_symbol_coder_round_trips_any_string(values):
     """Any symbol string (valid traversal or not) survives the range coder."""
     symbols = np.array(values, dtype=np.int8)
-    buf = np.zeros(4 * len(symbols) + 64, dtype=np.uint8)
+    buf = np.zeros(6 * len(symbols) + 64, dtype=np.uint8)
     _, n_bytes, _ = symbol_coder.code_symbols(
         False, symbols, len(symbols), buf, new_probs(symbol_coder.N_CONTEXTS)
     )
     decoded, used, ok = symbol_coder.code_symbols(
         True, symbols[:0], len(symbols), buf[:n_bytes].copy(), new_probs(symbol_coder.N_CONTEXTS)
     )
-    assert ok and used <= n_bytes
+    assert ok and used <= n_bytes <= 6 * len(symbols) + 16
     np.testing.assert_array_equal(decoded, symbols)
 
 
