@@ -105,6 +105,9 @@ def main():
     print("- Draco is `DracoPy.encode(V, F, quantization_bits=1, compression_level=L)`, the "
           "smaller of L = 1 and 10, so its figure includes a few bytes of header and 1-bit "
           "positions.")
+    print("- spectralc codes the CLERS symbols last to first, with the valences at the gate "
+          "(exact at the tip of a C when decoding backwards) as contexts: "
+          "`spectralc/_connectivity_symbols.py`.")
     print("- preserve-order adds the input permutation (delta + lzma).")
     print(f"\nCommand: `python bench/bench_connectivity.py --repeats {args.repeats} "
           "> bench/results/connectivity.md`")
