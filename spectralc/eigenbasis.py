@@ -213,13 +213,32 @@ def canonical_basis(lam, E, k, scale, seeds=None, M=None):
 
     for c in np.flatnonzero((sizes > 1) | np.isin(starts, list(seeds))):
         a, m = starts[c], sizes[c]
-        G = probe_vectors(n, m, seeds.get(int(a), 0))
-        Ec = E[:, a : a + m]
-        P = Ec @ (inner(Ec).T @ G)  # probes projected on the eigenspace
-        Q, R = _gram_schmidt(P, M)
-        B[:, a : a + m] = Q
-        margins[c] = np.min(np.abs(np.diag(R)) / np.linalg.norm(G, axis=0))
+        B[:, a : a + m], margins[c] = cluster_basis(E[:, a : a + m], seeds.get(int(a), 0), M)
     return B, margins, starts
+
+
+def cluster_basis(Ec, seed=0, M=None):
+    """Canonical basis of one eigenspace from probe set ``seed``, and its margin.
+
+    Parameters
+    ----------
+    Ec : (n, m) float array
+        Any (``M``-)orthonormal basis of the eigenspace.
+    seed : int
+    M : mass matrix, optional
+
+    Returns
+    -------
+    Q : (n, m) float array
+    margin : float
+        Smallest pivot of the Gram–Schmidt over the probe's norm.
+    """
+    n, m = Ec.shape
+    G = probe_vectors(n, m, seed)
+    MEc = M @ Ec if M is not None else Ec
+    P = Ec @ (MEc.T @ G)  # probes projected on the eigenspace
+    Q, R = _gram_schmidt(P, M)
+    return Q, float(np.min(np.abs(np.diag(R)) / np.linalg.norm(G, axis=0)))
 
 
 def _gram_schmidt(P, M=None):

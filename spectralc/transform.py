@@ -121,14 +121,12 @@ def _probe_seeds(lam, E, scale, M):
     """Canonical basis plus seed overrides for clusters whose margin is thin."""
     n = len(lam)
     B, margins, starts = eigenbasis.canonical_basis(lam, E, n, scale, M=M)
+    bounds = np.append(starts, n)
     seeds = {}
     for c in np.flatnonzero(margins < eigenbasis.SAFE_MARGIN):
-        a = int(starts[c])
-        best = max(
-            range(1, MAX_PROBE_SEED + 1),
-            key=lambda s: eigenbasis.canonical_basis(lam, E, n, scale, seeds={a: s}, M=M)[1][c],
-        )
-        seeds[a] = best
+        a, b = int(bounds[c]), int(bounds[c + 1])
+        seeds[a] = max(range(1, MAX_PROBE_SEED + 1),
+                       key=lambda s: eigenbasis.cluster_basis(E[:, a:b], s, M)[1])
     if seeds:
         B, _, _ = eigenbasis.canonical_basis(lam, E, n, scale, seeds=seeds, M=M)
     return B, seeds
