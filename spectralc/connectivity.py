@@ -37,6 +37,7 @@ import numpy as np
 
 from . import _connectivity_edgebreaker as eb
 from ._connectivity_rangecoder import new_probs
+from . import varint
 from ._connectivity_symbols import N_CONTEXTS, code_symbols
 from .errors import ContainerError, MeshError
 
@@ -114,13 +115,13 @@ def encode(faces, n_vertices, preserve_order=False):
     parts = [
         _MAGIC,
         bytes([_VERSION, _FLAG_PRESERVE_ORDER if preserve_order else 0]),
-        _varints(list(header.values())),
+        varint.pack(list(header.values())),
         _counted_list(coded["skipped_pops"].ravel()),
         _counted_list(coded["handle_pairs"].ravel()),
         _counted_list(np.diff(coded["dummies"], prepend=0)),
         _counted_list(coded["splits"].ravel()),
         _counted_bytes(coded["symbols"]),
-        _varints([len(fallback)]),
+        varint.pack([len(fallback)]),
         _counted_bytes(fallback_blob),
     ]
     if preserve_order:
@@ -454,37 +455,13 @@ def _compaction(dummies, splits, n_dec_vertices):
 # byte-level helpers
 
 
-def _varints(values):
-    out = bytearray()
-    for v in values:
-        v = int(v)
-        if v < 0:
-            raise ValueError("varints are unsigned")
-        while True:
-            byte = v & 0x7F
-            v >>= 7
-            out.append(byte | (0x80 if v else 0))
-            if not v:
-                break
-    return bytes(out)
-
-
 def _counted_list(values):
     values = np.asarray(values, dtype=np.int64).ravel()
-    return _varints([len(values)]) + _varints(values.tolist())
+    return varint.pack([len(values)]) + varint.pack(values.tolist())
 
 
 def _counted_bytes(blob):
-    return _varints([len(blob)]) + bytes(blob)
-
-
-def _zigzag(x):
-    x = np.asarray(x, dtype=np.int64)
-    return np.where(x < 0, -2 * x - 1, 2 * x)
-
-
-def _unzigzag(z):
-    return np.where(z & 1, -((z + 1) >> 1), z >> 1)
+    return varint.pack([len(blob)]) + bytes(blob)
 
 
 def _lzma_pack(values):
@@ -494,7 +471,7 @@ def _lzma_pack(values):
     smaller than ``4 * len(values) / _MAX_LZMA_EXPANSION``. No values give
     an empty blob (an empty xz stream would still cost some 60 bytes).
     """
-    z = _zigzag(values).astype("<u4")
+    z = varint.zigzag(values).astype("<u4")
     if z.size == 0:
         return b""
     planes = z.view(np.uint8).reshape(-1, 4).T.copy()
@@ -519,7 +496,7 @@ def _lzma_unpack(blob, count):
         raise ContainerError("connectivity section is corrupted (lzma length)")
     planes = np.frombuffer(raw, dtype=np.uint8).reshape(4, count)
     z = planes.T.copy().view("<u4").ravel().astype(np.int64)
-    return _unzigzag(z)
+    return varint.unzigzag(z)
 
 
 class _Reader:

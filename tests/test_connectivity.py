@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from spectralc import _connectivity_edgebreaker as eb
 from spectralc import _connectivity_symbols as symbol_coder
-from spectralc import connectivity, mesh_io
+from spectralc import connectivity, mesh_io, varint
 from spectralc._connectivity_rangecoder import new_probs
 from spectralc.errors import ContainerError
 
@@ -319,7 +319,7 @@ def test_malicious_headers_raise():
         connectivity.decode(b"")
     with pytest.raises(ContainerError):
         connectivity.decode(b"NOPE" + bytes(20))
-    huge = connectivity._varints([2**31 - 1] * 5)
+    huge = varint.pack([2**31 - 1] * 5)
     # Claims billions of triangles from a tiny stream: refused before allocating.
     blob = b"SCEB\x02\x00" + huge + bytes([0, 0, 0, 0, 1, 0, 0, 0])
     with pytest.raises(ContainerError):
