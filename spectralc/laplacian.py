@@ -24,37 +24,46 @@ import numpy as np
 import scipy.sparse as sp
 
 
-def edges(faces, n_vertices=None):
+def edges(faces, return_counts=False):
     """Unique undirected edges of a triangle mesh.
 
     Parameters
     ----------
     faces : (m, 3) int array
-    n_vertices : int, optional
-        Unused except for validation symmetry with the other functions.
+    return_counts : bool
+        Also return how many face sides use each edge (1 on a boundary,
+        2 inside a manifold, more on a non-manifold edge).
 
     Returns
     -------
     (e, 2) int64 array
         Each edge once, as ``(i, j)`` with ``i < j``, sorted lexicographically.
         Degenerate face sides (``i == j``) are left out.
+    counts : (e,) int64 array
+        Only with ``return_counts``.
 
     Examples
     --------
     >>> edges(np.array([[0, 1, 2]])).tolist()
     [[0, 1], [0, 2], [1, 2]]
+    >>> edges(np.array([[0, 1, 2], [0, 2, 3]]), return_counts=True)[1].tolist()
+    [1, 2, 1, 1, 1]
     """
     F = np.asarray(faces, dtype=np.int64)
     E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     E = np.sort(E, axis=1)
     E = E[E[:, 0] != E[:, 1]]
     if len(E) == 0:
-        return E.reshape(0, 2)
+        E = E.reshape(0, 2)
+        return (E, np.zeros(0, dtype=np.int64)) if return_counts else E
     # One int64 key per edge: sorting keys is several times faster than np.unique(axis=0).
     n = int(F.max()) + 1
     key = np.sort(E[:, 0] * n + E[:, 1])
-    key = key[np.concatenate([[True], key[1:] != key[:-1]])]
-    return np.stack([key // n, key % n], axis=1)
+    first = np.concatenate([[True], key[1:] != key[:-1]])
+    unique = np.stack([key[first] // n, key[first] % n], axis=1)
+    if not return_counts:
+        return unique
+    return unique, np.diff(np.append(np.flatnonzero(first), len(key)))
 
 
 def adjacency_matrix(faces, n_vertices):

@@ -44,14 +44,9 @@ def boundary_vertices(faces, n_vertices):
     >>> boundary_vertices(np.array([[0, 1, 2], [0, 2, 3]]), 5).tolist()
     [True, True, True, True, False]
     """
-    F = np.asarray(faces, dtype=np.int64)
-    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-    # One int64 key per undirected edge: a 1-D unique is much faster than unique(axis=0).
-    keys, counts = np.unique(E[:, 0] * np.int64(n_vertices) + E[:, 1], return_counts=True)
-    lone = keys[counts == 1]
+    E, counts = lap.edges(faces, return_counts=True)
     mask = np.zeros(n_vertices, dtype=bool)
-    mask[lone // n_vertices] = True
-    mask[lone % n_vertices] = True
+    mask[E[counts == 1].ravel()] = True
     return mask
 
 
