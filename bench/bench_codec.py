@@ -11,6 +11,7 @@ Usage::
 
     python bench/bench_codec.py                 # RD sweep + speed, writes bench/results/codec.{json,md}
     python bench/bench_codec.py --speed-only
+    python bench/bench_codec.py --meshes stanford-bunny.obj --patch-sizes 300 600 1000 --keeps 1 --name patch_sizes
 """
 
 from __future__ import annotations
@@ -57,12 +58,12 @@ def pareto(points):
             if not any(q["geometry_bpv"] <= p["geometry_bpv"] and q["rms"] < p["rms"] for q in points)]
 
 
-def sweep(mesh, patch_size):
+def sweep(mesh, patch_size, keeps=KEEPS):
     t = time.perf_counter()
     analysis = codec.analyse(mesh.vertices, mesh.faces, patch_size)
     t_analyse = time.perf_counter() - t
     points = []
-    for keep in KEEPS:
+    for keep in keeps:
         for step in STEPS:
             blob = codec.encode_analysis(analysis, keep, step)
             V, F = codec.decode(blob)
@@ -105,6 +106,8 @@ def main():
     ap.add_argument("--meshes", nargs="*", default=list(MESHES))
     ap.add_argument("--patch-sizes", nargs="*", type=int, default=[codec.DEFAULT_PATCH_SIZE])
     ap.add_argument("--speed-only", action="store_true")
+    ap.add_argument("--name", default="codec", help="Results go to bench/results/NAME.{json,md}.")
+    ap.add_argument("--keeps", nargs="*", type=float, default=list(KEEPS))
     args = ap.parse_args()
     draco = load_results()
     out = {"command": "python bench/bench_codec.py " + " ".join(sys.argv[1:]), "machine": platform.machine(),
@@ -123,7 +126,7 @@ def main():
         dd = next(p for p in d["levels"][str(draco["default"]["level"])]["points"]
                   if p["bits"] == draco["default"]["bits"])
         entry["default"] = default_point(mesh, dd)
-        entry["sweeps"] = [sweep(mesh, P) for P in args.patch_sizes]
+        entry["sweeps"] = [sweep(mesh, P, args.keeps) for P in args.patch_sizes]
         entry["at"] = {}
         for target in TARGETS:
             ours = {str(s["patch_size"]): interpolate_bpv(pareto(s["points"]), target) for s in entry["sweeps"]}
@@ -133,8 +136,8 @@ def main():
                 theirs = None
             entry["at"][f"{target:g}"] = {"spectralc": ours, "draco": theirs}
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "codec.json").write_text(json.dumps(out, indent=1))
-    (RESULTS / "codec.md").write_text(render(out))
+    (RESULTS / f"{args.name}.json").write_text(json.dumps(out, indent=1))
+    (RESULTS / f"{args.name}.md").write_text(render(out))
     print(render(out))
 
 

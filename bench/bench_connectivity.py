@@ -19,6 +19,7 @@ import argparse
 import os
 import platform
 import time
+from pathlib import Path
 
 import DracoPy
 import numpy as np
@@ -54,7 +55,7 @@ def timed(fn, repeats):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--meshes", default="/work/shared/meshes")
+    parser.add_argument("--meshes", default=str(Path(__file__).resolve().parents[2] / "shared" / "meshes"))
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
 

@@ -2,7 +2,7 @@
 
 Usage (one BLAS thread: threaded BLAS oversubscribes a shared 2-core machine)::
 
-    OPENBLAS_NUM_THREADS=1 python bench/bench_smooth_filter.py [--repeats 3] [--horse /work/shared/meshes/horse.ply]
+    OPENBLAS_NUM_THREADS=1 python bench/bench_smooth_filter.py [--repeats 3] [--horse ../shared/meshes/horse.ply]
                                         [--out bench/results/smooth_filter.md]
 
 Each eigensolve runs in a fresh subprocess so that its peak resident memory
@@ -20,6 +20,7 @@ import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -28,7 +29,7 @@ from spectralc.filtering import apply_response, lowpass_response, spectral_basis
 from spectralc.quiet import native_stdout_to_stderr
 from spectralc.smoothing import laplacian_smooth, taubin_smooth, umbrella_operator
 
-HORSE = "/work/shared/meshes/horse.ply"
+HORSE = str(Path(__file__).resolve().parents[2] / "shared" / "meshes" / "horse.ply")
 LOWPASS_K = 300
 ITERATIONS = 10
 
