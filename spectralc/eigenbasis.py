@@ -90,7 +90,12 @@ def sparse_lowest_eigenpairs(L, k, M=None, sigma=None):
         if M is not None:
             scale /= max(abs(M.diagonal()).max(), 1e-300)
         sigma = -1e-6 * scale
-    lam, E = spla.eigsh(L.tocsc(), k=int(k), M=None if M is None else M.tocsc(), sigma=sigma, which="LM")
+    # ARPACK's default basis of 2k+1 Lanczos vectors makes each restart cost
+    # O(n·(2k)²); about 4k/3 vectors and a 1e-10 tolerance (far below what a
+    # filter can show) measured 19 s instead of 24 s for k = 300 on horse.
+    ncv = min(n - 1, int(k) + max(100, int(k) // 3))
+    lam, E = spla.eigsh(L.tocsc(), k=int(k), M=None if M is None else M.tocsc(), sigma=sigma, which="LM",
+                        ncv=ncv, tol=1e-10)
     order = np.argsort(lam)
     return lam[order], E[:, order]
 
