@@ -1,8 +1,8 @@
 """Benchmark of `filter` (sparse lowpass on horse) and `smooth` (10 iterations on ~1M vertices vs pymeshlab).
 
-Usage (one BLAS thread: threaded BLAS oversubscribes a shared 2-core machine)::
+Usage (on an otherwise idle machine: the eigensolver uses both cores through BLAS)::
 
-    OPENBLAS_NUM_THREADS=1 python bench/bench_smooth_filter.py [--repeats 3] [--horse ../shared/meshes/horse.ply]
+    python bench/bench_smooth_filter.py [--repeats 3] [--horse ../shared/meshes/horse.ply]
                                         [--out bench/results/smooth_filter.md]
 
 Each eigensolve runs in a fresh subprocess so that its peak resident memory
