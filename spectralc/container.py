@@ -96,8 +96,3 @@ def unpack(data, verify=True):
     if pos != len(data):
         raise ContainerError(f"{len(data) - pos} unexpected bytes after the last section")
     return sections
-
-
-def section_sizes(data):
-    """``{tag: bytes on disk}`` including each section's 12-byte header."""
-    return {tag: len(p) + SECTION_HEADER_SIZE for tag, p in unpack(data).items()}
