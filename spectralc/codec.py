@@ -313,7 +313,7 @@ def _probe_sums(analysis, counts, levels, abs_step):
     return sums
 
 
-def encode(vertices, faces, keep=DEFAULT_KEEP, step=None, max_error=None, patch_size=DEFAULT_PATCH_SIZE,
+def encode(vertices, faces, keep=None, step=None, max_error=None, patch_size=DEFAULT_PATCH_SIZE,
            laplacian="kirchhoff", workers=None, preserve_order=False):
     """Compress a triangle mesh into ``.spc`` container bytes.
 
@@ -321,8 +321,10 @@ def encode(vertices, faces, keep=DEFAULT_KEEP, step=None, max_error=None, patch_
     ----------
     vertices : (n, 3) float array
     faces : (m, 3) int array
-    keep : float or int
-        Fraction of each patch's spectral coefficients kept, or a count per patch.
+    keep : float or int, optional
+        Fraction of each patch's spectral coefficients kept, or a count per
+        patch. Unset: searched by rate control with ``max_error``, else all
+        (:data:`DEFAULT_KEEP`).
     step : float, optional
         Quantization step relative to the bounding-box diagonal.
     max_error : float, optional
@@ -352,7 +354,10 @@ def encode(vertices, faces, keep=DEFAULT_KEEP, step=None, max_error=None, patch_
     """
     if step is not None and max_error is not None:
         raise ParameterError("give a quantization step or a maximum error, not both")
-    _parse_keep(keep)
+    if keep is not None:
+        _parse_keep(keep)
+    elif step is not None or max_error is None:
+        keep = DEFAULT_KEEP
     if step is not None and not (np.isfinite(step) and step > 0):
         raise ParameterError(f"quantization step must be positive, got {step}")
     analysis = analyse(vertices, faces, patch_size, laplacian, workers, preserve_order=preserve_order)

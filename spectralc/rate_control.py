@@ -30,6 +30,8 @@ SAFETY = 0.98
 #: A step is accepted once its measured error is within [ACCEPT_BELOW, SAFETY] × bound.
 ACCEPT_BELOW = 0.92
 MAX_MEASUREMENTS = 6
+#: Kept fractions rate control tries when the caller does not fix one.
+KEEP_CANDIDATES = (1.0, 0.6, 0.4)
 STEP_RANGE = (1e-7, 0.5)
 
 
@@ -83,6 +85,8 @@ class ParsevalError:
         self.dropped_sq = float(sum(np.sum(p.coefficients[k:] ** 2) for p, k in zip(analysis.patches, counts)))
         self.diagonal = analysis.diagonal
         self.n = max(analysis.n_vertices, 1)
+        #: The error of dropping the truncated coefficients alone (infinitely fine step).
+        self.floor = float(np.sqrt(self.dropped_sq / self.n)) / self.diagonal
 
     def __call__(self, step):
         abs_step = float(step) * self.diagonal
@@ -118,20 +122,21 @@ def _step_for_proxy(proxy, target_proxy, lo=STEP_RANGE[0], hi=STEP_RANGE[1]):
     return lo
 
 
-def encode_for_error(analysis, max_error, kind="rms", keep=1.0, progress=None):
+def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
     """Smallest container whose measured surface error is at most ``max_error``.
 
     Parameters
     ----------
     analysis : codec.Analysis
-        Made with ``keep_bases=True``.
+        Made with ``keep_bases=True`` (otherwise each measurement re-solves the patches).
     max_error : float
         Bound on the relative surface error (fraction of the bbox diagonal).
     kind : {"rms", "hausdorff"}
         Which figure of :func:`metrics.surface_error` is bounded: ``rms`` or ``max``.
-    keep : float or int
-        Passed to the codec; the dead-zone quantizer does the truncation, so
-        the default keeps everything it does not zero.
+    keep : float or int, optional
+        Fix the kept coefficients; by default each of :data:`KEEP_CANDIDATES`
+        is tried (truncating the spectrum beats the dead zone alone near 1e-4
+        on smooth meshes) and the smallest file wins.
     progress : callable, optional
         Called with a short status string after each measurement.
 
@@ -151,29 +156,75 @@ def encode_for_error(analysis, max_error, kind="rms", keep=1.0, progress=None):
     if not (np.isfinite(max_error) and 0 < max_error < 1):
         raise ParameterError(f"--max-error must be in (0, 1) (a fraction of the bbox diagonal), got {max_error}")
     ratio = 0.4 if kind == "rms" else 2.5  # first guess of metric / Parseval error
-    proxy = ParsevalError(analysis, keep)
-    trials, best = [], None
+    best, trials = None, []
+    for k in (KEEP_CANDIDATES if keep is None else (keep,)):
+        proxy = ParsevalError(analysis, k)
+        # Truncation error is more tangential than quantization noise, so its
+        # metric/Parseval ratio runs lower: skip a fraction only when even half
+        # the learnt ratio puts its floor over the bound.
+        if keep is None and 0.5 * ratio * proxy.floor > SAFETY * max_error:
+            continue
+        found = _search_step(analysis, max_error, kind, k, proxy, ratio, trials, progress)
+        if found is None:
+            continue
+        ratio = found.trials[-1]["measured"] / max(found.trials[-1]["proxy"], 1e-300)
+        if best is None or len(found.blob) < len(best.blob):
+            best = found
+    if best is None:
+        measured = [t["measured"] for t in trials]
+        raise ParameterError(f"could not reach a {kind} error of {max_error:g}"
+                             + (f" (best measured {min(measured):.3g})" if measured else ""))
+    best.trials = trials
+    return best
+
+
+def _search_step(analysis, max_error, kind, keep, proxy, ratio, trials, progress):
+    """Coarsest step for one ``keep`` that measures under the bound, or None; appends to ``trials``."""
+    best = None
+    mine = []
+    aim = 0.5 * (ACCEPT_BELOW + SAFETY) * max_error
+    # Below the step where quantization adds 2 % to the truncation error,
+    # a finer step only costs bits: no search goes there.
+    finest = _step_for_proxy(proxy, 1.02 * proxy.floor) if proxy.floor > 0 else STEP_RANGE[0]
     for _ in range(MAX_MEASUREMENTS):
-        step = _step_for_proxy(proxy, SAFETY * max_error / ratio)
+        step = _bracketed_step(mine, aim) or _step_for_proxy(proxy, SAFETY * max_error / ratio, lo=finest)
         predicted = ratio * proxy(step)
-        if any(t["step"] == step for t in trials):
+        if any(t["step"] == step for t in mine):
             break
         err = _measure(analysis, keep, step, kind)
         measured = _metric_value(err, kind)
-        trials.append({"step": step, "predicted": predicted, "measured": measured, "proxy": proxy(step)})
+        mine.append({"keep": keep, "step": step, "predicted": predicted, "measured": measured,
+                     "proxy": proxy(step)})
         if progress:
-            progress(f"step {step:.3g}: predicted {predicted:.3g}, measured {measured:.3g}")
+            progress(f"keep {keep:g} step {step:.3g}: predicted {predicted:.3g}, measured {measured:.3g}")
         if measured <= SAFETY * max_error and (best is None or step > best[0]):
             best = (step, err, predicted)
         if ACCEPT_BELOW * max_error <= measured <= SAFETY * max_error:
             break
-        ratio = _refit_ratio(trials, SAFETY * max_error)
+        ratio = _refit_ratio(mine, SAFETY * max_error)
+    trials.extend(mine)
     if best is None:
-        raise ParameterError(f"could not reach a {kind} error of {max_error:g} (best measured "
-                             f"{min(t['measured'] for t in trials):.3g}); the bound may be below round-off")
+        return None
     step, err, predicted = best
-    blob = codec.encode_analysis(analysis, keep, step)
-    return RateControlResult(blob, step, keep, err, predicted, trials)
+    return RateControlResult(codec.encode_analysis(analysis, keep, step), step, keep, err, predicted, mine)
+
+
+def _bracketed_step(trials, aim):
+    """Log-log interpolation between the measured steps nearest ``aim`` from both sides, if any."""
+    below = [t for t in trials if t["measured"] <= aim]
+    above = [t for t in trials if t["measured"] > aim]
+    if not below or not above:
+        return None
+    lo = max(below, key=lambda t: t["step"])
+    hi = min(above, key=lambda t: t["step"])
+    x0, x1 = np.log(lo["step"]), np.log(hi["step"])
+    y0, y1 = np.log(lo["measured"]), np.log(hi["measured"])
+    if not x0 < x1 or y1 <= y0:
+        return None
+    # Clipped regula falsi: the error curve is flat where truncation dominates
+    # and steep after, so an unclipped secant can crawl along one end.
+    t = np.clip((np.log(aim) - y0) / (y1 - y0), 0.25, 0.75)
+    return float(np.exp(x0 + t * (x1 - x0)))
 
 
 def _refit_ratio(trials, target):
@@ -184,23 +235,35 @@ def _refit_ratio(trials, target):
     return ratio / (0.5 * (ACCEPT_BELOW / SAFETY + 1))
 
 
-def encode_for_size(analysis, max_bytes, keep=1.0, progress=None, kind="rms"):
-    """Least-error container of at most ``max_bytes`` bytes (the finest step that fits).
+def encode_for_size(analysis, max_bytes, keep=None, progress=None, kind="rms"):
+    """Least-error container of at most ``max_bytes`` bytes.
+
+    For each kept fraction (``keep``, or each of :data:`KEEP_CANDIDATES`),
+    the finest step that fits; the one with the least measured error wins.
 
     Parameters
     ----------
     analysis : codec.Analysis
         Made with ``keep_bases=True``.
     max_bytes : int
-    keep : float or int
+    keep : float or int, optional
     progress : callable, optional
     kind : {"rms", "hausdorff"}
-        Which error to measure and report for the result.
+        Which error decides and is reported.
 
     Returns
     -------
     RateControlResult
     """
+    results = [_fit_size(analysis, max_bytes, k, progress, kind)
+               for k in (KEEP_CANDIDATES if keep is None else (keep,))]
+    best = min(results, key=lambda r: _metric_value(r.error, kind))
+    best.trials = [t for r in results for t in r.trials]
+    return best
+
+
+def _fit_size(analysis, max_bytes, keep, progress, kind):
+    """The finest step for one ``keep`` whose file fits in ``max_bytes``, measured."""
     coarsest = codec.encode_analysis(analysis, keep, STEP_RANGE[1])
     if len(coarsest) > max_bytes:
         raise ParameterError(f"no setting fits in {max_bytes} bytes (the smallest file is {len(coarsest)} bytes, "
@@ -240,5 +303,6 @@ def encode_for_size(analysis, max_bytes, keep=1.0, progress=None, kind="rms"):
     hi, blob_hi = fits
     err = _measure(analysis, keep, hi, kind)
     predicted = (0.4 if kind == "rms" else 2.5) * ParsevalError(analysis, keep)(hi)
-    trial = {"step": hi, "bytes": len(blob_hi), "measured": _metric_value(err, kind), "predicted": predicted}
+    trial = {"keep": keep, "step": hi, "bytes": len(blob_hi), "measured": _metric_value(err, kind),
+             "predicted": predicted}
     return RateControlResult(blob_hi, hi, keep, err, predicted, [trial])

@@ -80,3 +80,14 @@ def test_cli_max_error_and_target_bpv(tmp_path):
     r = CliRunner().invoke(main, ["encode", str(SAMPLES / "fandisk.obj"), "-o", str(out), "--force",
                                   "--step", "1e-3", "--max-error", "1e-3"])
     assert r.exit_code == 2 and "only one of" in r.stderr
+
+
+def test_searching_the_kept_fraction_never_loses_to_keeping_everything(analysis):
+    bound = 1.5e-4
+    joint = rate_control.encode_for_error(analysis, bound)
+    full = rate_control.encode_for_error(analysis, bound, keep=1.0)
+    assert {t["keep"] for t in joint.trials} >= {1.0}
+    assert len({t["keep"] for t in joint.trials}) > 1  # truncated spectra were tried
+    assert len(joint.blob) <= len(full.blob)
+    V, F = codec.decode(joint.blob)
+    assert surface_error(analysis.vertices, analysis.faces, V, F, with_max=False)["rms"] <= bound

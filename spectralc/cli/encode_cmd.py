@@ -35,7 +35,7 @@ Exit codes: 0 success, 1 some of several inputs failed, 2 usage or input error.
 
 def _parse_keep(value):
     if value is None:
-        return codec.DEFAULT_KEEP
+        return None
     if value.lower() == "all":
         return 1.0
     return codec._parse_keep(value)
@@ -45,7 +45,8 @@ def _parse_keep(value):
 @click.argument("inputs", nargs=-1, required=True)
 @click.option("-o", "--output", help="Output file (- for stdout); one input only.")
 @click.option("-d", "--output-dir", type=click.Path(file_okay=False), help="Directory for outputs named INPUT.spc.")
-@click.option("--keep", help="Coefficients kept per patch: a fraction in (0, 1], a count, or 'all'.")
+@click.option("--keep", help="Coefficients kept per patch: a fraction in (0, 1], a count, or 'all' "
+              "[all; searched by --max-error/--target-*].")
 @click.option("--bits", type=int, help="Quantization like an N-bit vertex grid over the longest bbox side.")
 @click.option("--step", type=float, help="Quantization step relative to the bbox diagonal.")
 @click.option("--patch-size", type=int, default=codec.DEFAULT_PATCH_SIZE, show_default=True,
@@ -86,7 +87,13 @@ def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian,
         rate = ("bpv", target_bpv)
     elif target_size is not None:
         rate = ("size", target_size)
-    settings = dict(keep=_parse_keep(keep), bits=bits, step=step,
+    keep = _parse_keep(keep)
+    if keep is None and not (max_error is not None or target_bpv is not None or target_size is not None):
+        # Rate control searches the kept fraction too when asked for a bound or
+        # a size; the plain default and fixed steps keep everything (half the
+        # maximum error of a truncated spectrum, for a few % more bytes).
+        keep = codec.DEFAULT_KEEP
+    settings = dict(keep=keep, bits=bits, step=step,
                     patch_size=patch_size, laplacian=laplacian, workers=workers, metrics=metrics,
                     input_format=input_format, rate=rate, error_kind=max_error_kind, force=force,
                     quiet=quiet, progress=not quiet and common.stderr_is_terminal(),
@@ -146,6 +153,7 @@ def encode_file(path, target, keep, bits, step, patch_size, laplacian, workers, 
     else:
         result = _rate_controlled(analysis, rate, keep, error_kind, len(mesh.vertices), progress)
         blob, rel_step = result.blob, result.step
+        keep = result.keep
         report["rate_control"] = {"target": rate[0], "bound": rate[1], "kind": error_kind,
                                   "predicted": result.predicted, "trials": result.trials}
         report["error"] = {k: result.error[k] for k in ("rms", "max", "mean")}
@@ -200,5 +208,6 @@ def _report_line(r):
         line += f"; surface error rms {e['rms']:.3g} max {e['max']:.3g} (of bbox diagonal)"
     if "rate_control" in r:
         rc = r["rate_control"]
-        line += f"; rate control chose step {r['step']:.3g} after {len(rc['trials'])} measurement(s)"
+        line += (f"; rate control chose keep {r['keep']:g}, step {r['step']:.3g} after "
+                 f"{len(rc['trials'])} measurement(s)")
     return line
