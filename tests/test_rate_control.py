@@ -83,7 +83,7 @@ def test_cli_max_error_and_target_bpv(tmp_path):
 
 
 def test_searching_the_kept_fraction_never_loses_to_keeping_everything(analysis):
-    bound = 1.5e-4
+    bound = 1e-3
     joint = rate_control.encode_for_error(analysis, bound)
     full = rate_control.encode_for_error(analysis, bound, keep=1.0)
     assert {t["keep"] for t in joint.trials} >= {1.0}
