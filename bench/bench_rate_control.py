@@ -29,8 +29,10 @@ def main():
     lines = ["# Rate control: predicted against measured error", "",
              "Command: `python bench/bench_rate_control.py`. Each trial's prediction is made before it is "
              "measured (the first with the fixed guess 0.4 × Parseval error for RMS, 2.5× for the maximum; "
-             "later ones with the ratio learnt from the trials before). Search time excludes the analysis.", "",
-             "| mesh | bound | trials: predicted → measured | measurements | chosen bytes | search s |",
+             "later ones with the ratio learnt from the trials before, or between two measured steps). Each kept "
+             "fraction 1, 0.6, 0.4 is searched in turn, starting from the ratio learnt on the one before; the "
+             "smallest file wins. Search time excludes the analysis.", "",
+             "| mesh | bound | trials (kept fraction: predicted → measured) | measurements | chosen | search s |",
              "|---|---|---|---|---|---|"]
     for name in MESHES:
         mesh = spectralc.read(MESH_DIR / name)
@@ -39,9 +41,9 @@ def main():
             t = time.perf_counter()
             r = rate_control.encode_for_error(analysis, bound, kind=kind)
             seconds = time.perf_counter() - t
-            trials = "; ".join(f"{x['predicted']:.3g} → {x['measured']:.3g}" for x in r.trials)
+            trials = "; ".join(f"k{x['keep']:g}: {x['predicted']:.3g} → {x['measured']:.3g}" for x in r.trials)
             lines.append(f"| {Path(name).stem} | {kind} ≤ {bound:g} | {trials} | {len(r.trials)} | "
-                         f"{len(r.blob)} | {seconds:.1f} |")
+                         f"keep {r.keep:g}, {len(r.blob)} | {seconds:.1f} |")
             print(lines[-1], file=sys.stderr, flush=True)
     out = HERE / "results" / "rate_control.md"
     out.write_text("\n".join(lines) + "\n")
