@@ -47,6 +47,33 @@ def format_from_name(name: str) -> str | None:
     return ext if ext in FORMATS else None
 
 
+def sniff_format(data: bytes) -> str | None:
+    r"""Tell the mesh format from a file's first bytes, for input without a name (stdin).
+
+    Examples
+    --------
+    >>> sniff_format(b"ply\nformat ascii 1.0\n"), sniff_format(b"OFF\n3 1 0\n"), sniff_format(b"v 0 0 0\n")
+    ('ply', 'off', 'obj')
+    """
+    head = data[:4096]
+    if head.startswith(b"ply"):
+        return "ply"
+    stripped = head.lstrip()
+    if stripped.startswith((b"OFF", b"COFF", b"NOFF")):
+        return "off"
+    if len(data) >= 84 and 84 + 50 * int.from_bytes(data[80:84], "little") == len(data):
+        return "stl"  # binary STL: the size is exactly what the triangle count says
+    if stripped.startswith(b"solid"):
+        return "stl"
+    for line in head.splitlines():
+        token = line.split(b"#", 1)[0].split()
+        if token and token[0] in (b"v", b"vn", b"vt", b"f", b"o", b"g", b"mtllib", b"usemtl", b"s"):
+            return "obj"
+        if token:
+            break
+    return None
+
+
 def merge_duplicate_vertices(vertices, faces):
     """Merge vertices with bit-identical positions, keeping first-occurrence order.
 

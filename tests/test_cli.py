@@ -83,8 +83,11 @@ def test_stdin_and_stdout_pipeline(tmp_path):
     assert dec.stdout_bytes.startswith(b"ply\n")
 
 
-def test_stdin_without_format_is_a_usage_error():
-    assert_one_line_error(CliRunner().invoke(main, ["encode", "-", "-o", "-"], input=b"v 0 0 0\n"))
+def test_stdin_format_is_sniffed_or_a_clear_error():
+    data = (SAMPLES / "spot.obj").read_bytes()
+    result = CliRunner().invoke(main, ["encode", "-", "-o", "-", "-q", "--step", "1e-3"], input=data)
+    assert result.exit_code == 0 and result.stdout_bytes.startswith(container.MAGIC)
+    assert_one_line_error(CliRunner().invoke(main, ["encode", "-", "-o", "-"], input=b"\x00\x01garbage"))
 
 
 def test_existing_output_needs_force(encoded, tmp_path):
