@@ -138,7 +138,8 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
 
 
 def kept_counts(analysis, keep):
-    """Coefficients kept per patch for ``keep`` (fraction in (0, 1] or count ≥ 1), cluster-aligned."""
+    """Coefficients kept per patch for ``keep`` (fraction in (0, 1] or a count > 1), cluster-aligned."""
+    keep = _parse_keep(keep)
     counts = []
     for p in analysis.patches:
         n = len(p.eigenvalues)
