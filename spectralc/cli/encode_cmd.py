@@ -69,7 +69,8 @@ def _parse_keep(value):
 @click.option("-v", "--verbose", is_flag=True, help="Print the time spent in each stage.")
 @common.guarded
 def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian, workers, max_error,
-            max_error_kind, target_bpv, target_size, preserve_order, jobs, metrics, input_format, force, as_json, quiet, verbose):
+            max_error_kind, target_bpv, target_size, preserve_order, jobs, metrics, input_format, force, as_json,
+            quiet, verbose):
     chosen = [name for name, v in (("--bits", bits), ("--step", step), ("--max-error", max_error),
                                    ("--target-bpv", target_bpv), ("--target-size", target_size)) if v is not None]
     if len(chosen) > 1:
@@ -80,19 +81,17 @@ def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian,
         raise ParameterError("name the output with -o FILE (or -d DIR)")
     if jobs < 1:
         raise ParameterError("--jobs must be at least 1")
-    rate = None
-    if max_error is not None or not chosen:
-        rate = ("error", codec.DEFAULT_MAX_ERROR if max_error is None else max_error)
-    elif target_bpv is not None:
-        rate = ("bpv", target_bpv)
-    elif target_size is not None:
-        rate = ("size", target_size)
+    requested = [(kind, v) for kind, v in (("error", max_error), ("bpv", target_bpv), ("size", target_size))
+                 if v is not None]
     keep = _parse_keep(keep)
-    if keep is None and not (max_error is not None or target_bpv is not None or target_size is not None):
-        # Rate control searches the kept fraction too when asked for a bound or
-        # a size; the plain default and fixed steps keep everything (half the
-        # maximum error of a truncated spectrum, for a few % more bytes).
+    if keep is None and not requested:
+        # Asked for a bound or a size, rate control searches the kept fraction
+        # too; otherwise everything is kept (half the maximum error of a
+        # truncated spectrum, for a few % more bytes).
         keep = codec.DEFAULT_KEEP
+    rate = requested[0] if requested else None
+    if rate is None and bits is None and step is None:
+        rate = ("error", codec.DEFAULT_MAX_ERROR)
     settings = dict(keep=keep, bits=bits, step=step,
                     patch_size=patch_size, laplacian=laplacian, workers=workers, metrics=metrics,
                     input_format=input_format, rate=rate, error_kind=max_error_kind, force=force,
