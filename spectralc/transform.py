@@ -17,7 +17,6 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 
 from . import eigenbasis
 from .errors import ContainerError
@@ -109,14 +108,6 @@ def patch_operator(kind, local_edges, n):
     raise ValueError(f"unknown patch Laplacian {kind!r}")
 
 
-def _eigh(K, M):
-    # Divide and conquer on the whole spectrum: measured on 600-vertex patches
-    # it beats LAPACK's subset drivers (evr, evx) unless fewer than ~10 % of
-    # the eigenpairs are wanted, and the decoder needs the gap after the last
-    # kept one anyway.
-    return sla.eigh(K, M, driver="evd" if M is None else "gvd", check_finite=False)
-
-
 def _probe_seeds(lam, E, scale, M):
     """Canonical basis plus seed overrides for clusters whose margin is thin."""
     n = len(lam)
@@ -152,7 +143,10 @@ def analyse_patch(kind, local_edges, X, R, keep_basis=False):
     """
     n = len(X)
     K, M, scale = patch_operator(kind, local_edges, n)
-    lam, E = _eigh(K, M)
+    # The whole spectrum, by divide and conquer: on 600-vertex patches it beat
+    # LAPACK's subset drivers (evr, evx) unless fewer than ~10 % of the pairs
+    # are wanted, and the decoder needs the gap after the last kept one anyway.
+    lam, E = eigenbasis.dense_eigenpairs(K, M)
     B, seeds = _probe_seeds(lam, E, scale, M)
     BtM = (B.T @ M) if M is not None else B.T
     return PatchAnalysis(
@@ -185,7 +179,7 @@ def synthesise_patch(kind, local_edges, n, coefficients, seeds):
     """
     k = len(coefficients)
     K, M, scale = patch_operator(kind, local_edges, n)
-    lam, E = _eigh(K, M)
+    lam, E = eigenbasis.dense_eigenpairs(K, M)
     # The encoder only cuts at cluster boundaries, so k must be one here too.
     if k not in eigenbasis.eigenvalue_clusters(lam, scale):
         raise ContainerError("basis mismatch: a kept coefficient count cuts an eigenvalue cluster")
