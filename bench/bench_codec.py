@@ -12,6 +12,7 @@ Usage::
     python bench/bench_codec.py                 # RD sweep + speed, writes bench/results/codec.{json,md}
     python bench/bench_codec.py --speed-only
     python bench/bench_codec.py --meshes stanford-bunny.obj --patch-sizes 300 600 1000 --keeps 1 --name patch_sizes
+    python bench/bench_codec.py --meshes stanford-bunny.obj horse.ply --keeps 1 --laplacian tutte --name laplacian_tutte
 """
 
 from __future__ import annotations
@@ -58,9 +59,9 @@ def pareto(points):
             if not any(q["geometry_bpv"] <= p["geometry_bpv"] and q["rms"] < p["rms"] for q in points)]
 
 
-def sweep(mesh, patch_size, keeps=KEEPS):
+def sweep(mesh, patch_size, keeps=KEEPS, laplacian="kirchhoff"):
     t = time.perf_counter()
-    analysis = codec.analyse(mesh.vertices, mesh.faces, patch_size)
+    analysis = codec.analyse(mesh.vertices, mesh.faces, patch_size, laplacian)
     t_analyse = time.perf_counter() - t
     points = []
     for keep in keeps:
@@ -108,6 +109,7 @@ def main():
     ap.add_argument("--speed-only", action="store_true")
     ap.add_argument("--name", default="codec", help="Results go to bench/results/NAME.{json,md}.")
     ap.add_argument("--keeps", nargs="*", type=float, default=list(KEEPS))
+    ap.add_argument("--laplacian", default="kirchhoff", choices=["kirchhoff", "tutte"])
     args = ap.parse_args()
     draco = load_results()
     out = {"command": "python bench/bench_codec.py " + " ".join(sys.argv[1:]), "machine": platform.machine(),
@@ -126,7 +128,7 @@ def main():
         dd = next(p for p in d["levels"][str(draco["default"]["level"])]["points"]
                   if p["bits"] == draco["default"]["bits"])
         entry["default"] = default_point(mesh, dd)
-        entry["sweeps"] = [sweep(mesh, P, args.keeps) for P in args.patch_sizes]
+        entry["sweeps"] = [sweep(mesh, P, args.keeps, args.laplacian) for P in args.patch_sizes]
         entry["at"] = {}
         for target in TARGETS:
             ours = {str(s["patch_size"]): interpolate_bpv(pareto(s["points"]), target) for s in entry["sweeps"]}
