@@ -226,3 +226,17 @@ def test_several_inputs_one_bad_gives_exit_1_and_the_rest_done(tmp_path):
     assert result.exit_code == 1
     assert (outdir / "spot.spc").exists() and not (outdir / "bad.spc").exists()
     assert sum("error" in l and "bad.obj" in l for l in result.stderr.splitlines()) == 1
+
+
+def test_parallel_batch_matches_serial(tmp_path):
+    inputs = [SAMPLES / "spot.obj", SAMPLES / "suzanne.obj"]
+    serial, parallel = tmp_path / "serial", tmp_path / "parallel"
+    serial.mkdir()
+    parallel.mkdir()
+    assert run("encode", *inputs, "-d", serial, "--step", "1e-3", "-q").exit_code == 0
+    result = run("encode", *inputs, "-d", parallel, "--step", "1e-3", "--jobs", "2", "--json")
+    assert result.exit_code == 0
+    reports = [json.loads(line) for line in result.stdout.splitlines()]
+    assert [r["input"] for r in reports] == [str(p) for p in inputs]  # in input order
+    for name in ("spot.spc", "suzanne.spc"):
+        assert (parallel / name).read_bytes() == (serial / name).read_bytes()

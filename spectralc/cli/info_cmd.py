@@ -31,6 +31,11 @@ def command(input, as_json):
             ("pymetis", info["metis"]), ("bytes", info["bytes"]),
             ("bits per vertex", f"{info['bpv']:.3f} (geometry {info['geometry_bpv']:.3f}, "
                                 f"connectivity {info['connectivity_bpv']:.3f})")]
+    conn = info.get("connectivity") or {}
+    if conn:
+        rows.append(("connectivity coder", f"{conn['edgebreaker_components']} Edgebreaker component(s), "
+                                           f"{conn['fallback_components']} in the simple fallback, "
+                                           f"{conn['holes']} hole(s), {conn['handles']} handle(s)"))
     for tag, size in info["sections"].items():
         rows.append((f"section {tag}", f"{size} bytes"))
     width = max(len(k) for k, _ in rows)
