@@ -146,22 +146,14 @@ def validate(vertices, faces):
 
 
 def _dropped_attributes(tm) -> list:
-    dropped = []
-    try:
-        if "vertex_normals" in tm._cache.cache or getattr(tm, "_vertex_normals_loaded", False):
-            dropped.append("normals")
-    except AttributeError:
-        pass
+    """UVs and colours trimesh found (normals are told from the file itself, see :func:`_has_normals`)."""
     visual = getattr(tm, "visual", None)
     kind = getattr(visual, "kind", None)
     if kind == "texture" and getattr(visual, "uv", None) is not None:
-        dropped.append("uv")
-    elif kind in ("vertex", "face"):
-        dropped.append("colors")
-    meta = getattr(tm, "metadata", {}) or {}
-    if "vertex_normals" in str(meta.get("_ply_raw", "")):
-        dropped.append("normals")
-    return sorted(set(dropped))
+        return ["uv"]
+    if kind in ("vertex", "face"):
+        return ["colors"]
+    return []
 
 
 def _has_normals(data: bytes, fmt: str) -> bool:
@@ -181,7 +173,7 @@ def read(source, file_type: str | None = None, merge: bool = True) -> Mesh:
     source : str, os.PathLike, bytes or binary file object
         A path, the file's bytes, or an open binary stream.
     file_type : {"obj", "ply", "off", "stl"}, optional
-        Format; required when ``source`` has no telling extension.
+        Format; by default from the extension, else from the first bytes.
     merge : bool
         Merge vertices that share a position (see :func:`merge_duplicate_vertices`).
 
@@ -208,6 +200,7 @@ def read(source, file_type: str | None = None, merge: bool = True) -> Mesh:
         data = bytes(source)
     else:
         data = source.read()
+    file_type = file_type or sniff_format(data)
     if file_type is None:
         raise MeshError("cannot tell the mesh format; name it (obj, ply, off, stl)")
     file_type = file_type.lower()
@@ -230,9 +223,7 @@ def read(source, file_type: str | None = None, merge: bool = True) -> Mesh:
         raise MeshError(f"not a {file_type.upper()} mesh (no vertices or faces found)")
     faces = faces.reshape(-1, 3) if faces.size else np.empty((0, 3), np.int64)
     vertices, faces = validate(vertices, faces)
-    dropped = _dropped_attributes(loaded)
-    if _has_normals(data, file_type) and "normals" not in dropped:
-        dropped = sorted(dropped + ["normals"])
+    dropped = sorted(_dropped_attributes(loaded) + (["normals"] if _has_normals(data, file_type) else []))
     merged = 0
     if merge:
         n_before = len(vertices)

@@ -62,11 +62,7 @@ def guarded(func):
 def read_mesh(path: str, file_type: str | None) -> mesh_io.Mesh:
     """Read a mesh from a path or ``-`` (stdin, which needs ``file_type``)."""
     if path == "-":
-        data = sys.stdin.buffer.read()
-        file_type = file_type or mesh_io.sniff_format(data)
-        if not file_type:
-            raise SpectralcError("cannot tell the format of the mesh on stdin; name it with --format (obj, ply, off or stl)")
-        return mesh_io.read(data, file_type=file_type)
+        return mesh_io.read(sys.stdin.buffer.read(), file_type=file_type)
     if not os.path.exists(path):
         raise SpectralcError(f"{path}: no such file")
     if os.path.isdir(path):
