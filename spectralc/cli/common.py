@@ -12,7 +12,6 @@ import json
 import os
 import sys
 import tempfile
-import time
 
 import click
 
@@ -149,17 +148,6 @@ def emit_json(obj) -> None:
 def report_dropped(mesh: mesh_io.Mesh, name: str) -> None:
     if mesh.dropped:
         warn(f"{name}: dropped {', '.join(mesh.dropped)} (the output carries positions and triangles only)")
-
-
-class Timer:
-    """Collects wall-clock time per named stage, for ``--verbose``."""
-
-    def __init__(self):
-        self.stages = {}
-        self._t0 = time.perf_counter()
-
-    def total(self) -> float:
-        return time.perf_counter() - self._t0
 
 
 format_option = click.option(
