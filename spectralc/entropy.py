@@ -61,6 +61,7 @@ import zlib
 import constriction
 import numpy as np
 
+from . import varint
 from .errors import ContainerError, ParameterError
 
 FORMAT_TAG = 1
@@ -265,17 +266,6 @@ def _shift_for(d):
     return int(min(62, max(0, math.floor(math.log2(max(q90, 1.0))) - 6)))
 
 
-# --------------------------------------------------------------------------- integers
-
-
-def _zigzag(x):
-    return 2 * x if x >= 0 else -2 * x - 1
-
-
-def _unzigzag(z):
-    return (z >> 1) ^ -(z & 1)
-
-
 # --------------------------------------------------------------------------- raw bits
 
 
@@ -342,7 +332,7 @@ def _encode_header(encoder, reuse, medians, shifts, families, codes):
     encoder.encode((np.diff(shifts, prepend=0) + 62).astype(np.int32), shift_model)
     predicted = np.minimum(np.r_[0, codes[:-1]] + _CODE_STEP, 255)
     encoder.encode((codes - predicted + 255).astype(np.int32), code_model)
-    zigzag = np.array([_zigzag(int(m)) for m in medians[medians != 0]], dtype=np.uint64) + np.uint64(1)
+    zigzag = varint.zigzag(medians[medians != 0]) + np.uint64(1)
     if zigzag.size:
         length = _bit_length(zigzag)
         encoder.encode((length - 1).astype(np.int32), constriction.stream.model.Uniform(64))
@@ -375,8 +365,8 @@ def _decode_header(decoder, n_used):
     if with_median.size:
         length = decoder.decode(constriction.stream.model.Uniform(64), with_median.size).astype(np.int64) + 1
         zigzag = _decode_raw(decoder, length - 1, with_median.size) | (np.uint64(1) << (length - 1).astype(np.uint64))
-        for i, z in zip(with_median.tolist(), (zigzag - np.uint64(1)).tolist()):
-            medians[i] = _unzigzag(z)
+        for i, m in zip(with_median.tolist(), varint.unzigzag(zigzag - np.uint64(1)).tolist()):
+            medians[i] = m
             if not 0 < abs(medians[i]) <= 2**62:
                 raise ContainerError("entropy-coded section is corrupted (median)")
     own_params = iter(zip(medians, shifts.tolist(), families, codes))
