@@ -29,6 +29,8 @@ import numpy as np
 
 import spectralc
 from spectralc import codec, container
+from spectralc.analysis import DEFAULT_PATCH_SIZE, analyse
+from spectralc.encoder import encode_analysis
 from spectralc.metrics import surface_error
 
 HERE = Path(__file__).resolve().parent
@@ -61,12 +63,12 @@ def pareto(points):
 
 def sweep(mesh, patch_size, keeps=KEEPS, laplacian="kirchhoff"):
     t = time.perf_counter()
-    analysis = codec.analyse(mesh.vertices, mesh.faces, patch_size, laplacian)
+    analysis = analyse(mesh.vertices, mesh.faces, patch_size, laplacian)
     t_analyse = time.perf_counter() - t
     points = []
     for keep in keeps:
         for step in STEPS:
-            blob = codec.encode_analysis(analysis, keep, step)
+            blob = encode_analysis(analysis, keep, step)
             V, F = codec.decode(blob)
             err = surface_error(analysis.vertices, analysis.faces, V, F)
             info = codec.describe(blob)
@@ -96,7 +98,7 @@ def speed(mesh, runs=3):
         t = time.perf_counter()
         codec.decode(blob, timings=stages)
         dec.append(time.perf_counter() - t)
-    a = codec.analyse(mesh.vertices, mesh.faces)
+    a = analyse(mesh.vertices, mesh.faces)
     return {"encode_s": statistics.median(enc), "decode_s": statistics.median(dec), "encode_runs": enc,
             "decode_runs": dec, "encode_stages": a.timings, "decode_stages": stages,
             "vertices": len(mesh.vertices)}
@@ -105,7 +107,7 @@ def speed(mesh, runs=3):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--meshes", nargs="*", default=list(MESHES))
-    ap.add_argument("--patch-sizes", nargs="*", type=int, default=[codec.DEFAULT_PATCH_SIZE])
+    ap.add_argument("--patch-sizes", nargs="*", type=int, default=[DEFAULT_PATCH_SIZE])
     ap.add_argument("--speed-only", action="store_true")
     ap.add_argument("--name", default="codec", help="Results go to bench/results/NAME.{json,md}.")
     ap.add_argument("--keeps", nargs="*", type=float, default=list(KEEPS))
@@ -114,7 +116,7 @@ def main():
     draco = load_results()
     out = {"command": "python bench/bench_codec.py " + " ".join(sys.argv[1:]), "machine": platform.machine(),
            "defaults": {"keep": codec.DEFAULT_KEEP, "max_error": codec.DEFAULT_MAX_ERROR,
-                        "patch_size": codec.DEFAULT_PATCH_SIZE}, "meshes": {}}
+                        "patch_size": DEFAULT_PATCH_SIZE}, "meshes": {}}
     for name in args.meshes:
         stem = Path(name).stem
         mesh = spectralc.read(MESH_DIR / name)

@@ -17,7 +17,8 @@ import time
 from pathlib import Path
 
 import spectralc
-from spectralc import codec, rate_control
+from spectralc import rate_control
+from spectralc.analysis import analyse
 
 HERE = Path(__file__).resolve().parent
 MESH_DIR = HERE.parent.parent / "shared" / "meshes"
@@ -36,7 +37,7 @@ def main():
              "|---|---|---|---|---|---|"]
     for name in MESHES:
         mesh = spectralc.read(MESH_DIR / name)
-        analysis = codec.analyse(mesh.vertices, mesh.faces)
+        analysis = analyse(mesh.vertices, mesh.faces)
         for kind, bound in BOUNDS:
             t = time.perf_counter()
             r = rate_control.encode_for_error(analysis, bound, kind=kind)

@@ -11,7 +11,7 @@ Plain ``(V, F)`` numpy arrays in and out::
 
 __version__ = "0.1.0"
 
-from .codec import decode, encode  # noqa: E402
+from .codec import decode, encode_bytes as encode  # noqa: E402  (bytes; codec.encode gives the full result)
 from .filtering import spectral_filter as filter  # noqa: E402,A001  (the API the CLI mirrors)
 from .mesh_io import read, write  # noqa: E402
 from .smoothing import smooth  # noqa: E402

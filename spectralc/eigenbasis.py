@@ -15,7 +15,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .errors import SpectralcError
+from .errors import ParameterError, SpectralcError
 
 # Eigenvalues closer than this (relative to the largest in the patch) are one
 # cluster: their eigenvectors mix under round-off, so only their span is stable.
@@ -260,13 +260,90 @@ def _gram_schmidt(P, M=None):
     return Q * s, R * s[:, None]
 
 
-def cluster_aligned_count(lam, k, scale):
+def cluster_aligned_count(bounds, k):
     """Smallest count ``>= k`` that does not split a cluster of near-equal eigenvalues.
+
+    Parameters
+    ----------
+    bounds : (c + 1,) int array
+        Cluster boundaries from :func:`eigenvalue_clusters`.
+    k : int
 
     Examples
     --------
-    >>> cluster_aligned_count(np.array([0.0, 1.0, 1.0, 2.0]), 2, 2.0)
+    >>> cluster_aligned_count(eigenvalue_clusters(np.array([0.0, 1.0, 1.0, 2.0]), 2.0), 2)
     3
     """
-    bounds = eigenvalue_clusters(lam, scale)
     return int(bounds[np.searchsorted(bounds, k)])
+
+
+# --- how many of the lowest eigenpairs ----------------------------------------
+#
+# One rule for "keep K coefficients" everywhere (codec --keep, filter --lowpass):
+# a number in (0, 1] is a fraction of the spectrum, so 1 means all of it; a
+# whole number above 1 is a count. A fraction is rounded up in float64,
+# ceil(fraction * n), at least 1: the codec's KEEP table stores deviations
+# from this target, so the rule is part of the container format (0.07 of 100
+# is 7.000000000000001 in float64, hence 8) and cannot change without a
+# version bump.
+
+
+def parse_count(value, what="keep"):
+    """Check a kept-coefficient request: a fraction in (0, 1] or a whole count above 1.
+
+    Parameters
+    ----------
+    value : int or float
+    what : str
+        Names the option in the error message.
+
+    Returns
+    -------
+    float or int
+        The fraction as a float, or the count as an int.
+
+    Raises
+    ------
+    ParameterError
+        Not a number, not positive, or above 1 but not whole.
+
+    Examples
+    --------
+    >>> parse_count(1), parse_count(0.25), parse_count(300.0)
+    (1.0, 0.25, 300)
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ParameterError(f"{what} must be a fraction in (0, 1] or a count, got {value!r}")
+    value = float(value)
+    if not np.isfinite(value) or value <= 0:
+        raise ParameterError(f"{what} must be positive, got {value:g}")
+    if value > 1:
+        if value != int(value):
+            raise ParameterError(f"{what} above 1 is a count and must be whole, got {value:g}")
+        return int(value)
+    return value
+
+
+def requested_count(keep, n):
+    """Eigenpairs ``keep`` asks for out of ``n`` (see :func:`parse_count`), not capped at ``n``.
+
+    Examples
+    --------
+    >>> requested_count(1, 10), requested_count(0.25, 10), requested_count(4, 3)
+    (10, 3, 4)
+    """
+    keep = parse_count(keep)
+    if isinstance(keep, int):
+        return keep
+    return max(int(np.ceil(keep * n)), 1)
+
+
+def resolve_count(keep, n):
+    """Eigenpairs ``keep`` keeps out of ``n``: :func:`requested_count` capped at ``n``.
+
+    Examples
+    --------
+    >>> resolve_count(0.07, 100), resolve_count(1000, 600)
+    (8, 600)
+    """
+    return int(min(requested_count(keep, n), n))

@@ -32,11 +32,11 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import laplacian as lap
-from .eigenbasis import dense_eigenpairs, sparse_lowest_eigenpairs
+from .eigenbasis import dense_eigenpairs, parse_count, requested_count, sparse_lowest_eigenpairs
 from .errors import ParameterError
 from .mesh_io import validate
 
-LAPLACIANS = ("kirchhoff", "tutte", "cotangent")
+LAPLACIANS = tuple(lap.OPERATORS)
 # Largest mesh for a dense LAPACK solve (O(n³) time, 8n² bytes: ~130 MB and tens of seconds at 4000).
 DENSE_LIMIT = 4000
 # Most eigenpairs asked of shift-invert Lanczos; its workspace is ≈ 2k vectors of length n.
@@ -72,12 +72,11 @@ class Response:
 
 
 def _resolve_count(count, n, description):
-    """A count, or a fraction of ``n`` rounded up, checked against ``n``."""
-    # The tolerance keeps 0.07 × 100 = 7.000000000000001 from becoming 8.
-    k = int(count) if isinstance(count, (int, np.integer)) else int(math.ceil(count * n - 1e-9))
+    """:func:`eigenbasis.requested_count` (the codec's rule), checked against ``n``."""
+    k = requested_count(count, n)
     if k > n:
         raise ParameterError(f"{description} needs {k} coefficients but the mesh has {n} vertices")
-    return max(k, 1)
+    return k
 
 
 def lowpass_response(keep):
@@ -86,7 +85,9 @@ def lowpass_response(keep):
     Parameters
     ----------
     keep : int or float
-        A count ``>= 1``, or a fraction in ``(0, 1]`` of the vertex count.
+        A fraction in ``(0, 1]`` of the vertex count (so 1 keeps everything),
+        or a whole count above 1: :func:`eigenbasis.parse_count`, the rule of
+        the codec's ``--keep`` too.
 
     Returns
     -------
@@ -100,16 +101,8 @@ def lowpass_response(keep):
     >>> r.needed(8)
     4
     """
-    if isinstance(keep, (bool, np.bool_)) or not isinstance(keep, (int, float, np.integer, np.floating)):
-        raise ParameterError(f"lowpass needs a count or a fraction, got {keep!r}")
-    if isinstance(keep, (int, np.integer)):
-        if keep < 1:
-            raise ParameterError(f"lowpass must keep at least 1 coefficient, got {keep}")
-        count, text = int(keep), f"lowpass {int(keep)}"
-    else:
-        if not 0 < keep <= 1:
-            raise ParameterError(f"a lowpass fraction must be in (0, 1], got {keep}")
-        count, text = float(keep), f"lowpass {keep:g} of the spectrum"
+    count = parse_count(keep, "lowpass")
+    text = f"lowpass {count}" if isinstance(count, int) else f"lowpass {count:g} of the spectrum"
 
     def gains(lam, i, n):
         return (np.asarray(i) <= _resolve_count(count, n, text)).astype(np.float64)
@@ -361,38 +354,6 @@ class SpectralBasis:
         return self.vectors.T @ (self.mass[:, None] * X)
 
 
-def operator_pair(vertices, faces, laplacian="tutte"):
-    """The symmetric pair ``(L, m)`` of ``L e = λ diag(m) e`` for the named operator.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float array
-    faces : (m, 3) int array
-    laplacian : {"kirchhoff", "tutte", "cotangent"}
-
-    Returns
-    -------
-    L : (n, n) scipy.sparse.csr_matrix, symmetric positive semi-definite
-    mass : (n,) float array, positive
-
-    Examples
-    --------
-    >>> L, m = operator_pair(np.eye(3), np.array([[0, 1, 2]]), "tutte")
-    >>> m.tolist()
-    [2.0, 2.0, 2.0]
-    """
-    n = len(vertices)
-    if laplacian == "kirchhoff":
-        return lap.kirchhoff_laplacian(faces, n), np.ones(n)
-    if laplacian == "tutte":
-        K = lap.kirchhoff_laplacian(faces, n)
-        # An isolated vertex has K's row zero; mass 1 keeps D invertible and gives it λ = 0, as T does.
-        return K, np.maximum(K.diagonal(), 1.0)
-    if laplacian == "cotangent":
-        return lap.cotangent_laplacian(vertices, faces), lap.mass_matrix(vertices, faces).diagonal()
-    raise ParameterError(f"unknown Laplacian {laplacian!r} (use {', '.join(LAPLACIANS)})")
-
-
 def plan_eigenpairs(n, response, k=None, dense_limit=DENSE_LIMIT, sparse_limit=SPARSE_LIMIT):
     """Decide how many eigenpairs to compute and with which solver.
 
@@ -464,7 +425,7 @@ def spectral_basis(vertices, faces, laplacian="tutte", k=None, solver="dense"):
     >>> B.eigenvalues.round(12).tolist()
     [0.0, 3.0, 3.0]
     """
-    L, mass = operator_pair(vertices, faces, laplacian)
+    L, mass = lap.operator_pair(laplacian, vertices, faces)
     M = sp.diags(mass)
     k = L.shape[0] if k is None else int(k)
     if solver == "dense":

@@ -16,12 +16,21 @@ cotangent_laplacian
     ``L = D_cot - W_cot`` with ``w_ij = ½(cot α_ij + cot β_ij)``; needs geometry.
 mass_matrix
     Lumped (barycentric) vertex areas, for the generalised problem ``L e = λ M e``.
+
+:data:`OPERATORS` names the operators the other stages may ask for, and
+:func:`operator_pair` builds any of them as the symmetric pair ``(L, mass)``
+that the filter solves; :func:`graph_operator_pair` builds the
+connectivity-only ones from an edge list, as the codec does per patch.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
+
+from .errors import ParameterError
 
 
 def edges(faces, return_counts=False):
@@ -219,17 +228,104 @@ def mass_matrix(vertices, faces):
     return sp.diags(np.maximum(m, floor))
 
 
-def laplacian(kind, faces, n_vertices, vertices=None):
-    """Build the named operator: ``"kirchhoff"``, ``"tutte"`` or ``"cotangent"``.
+# --- the operator registry ----------------------------------------------------
 
-    ``"cotangent"`` needs ``vertices``.
+
+@dataclass(frozen=True)
+class Operator:
+    """A Laplacian as the spectral stages use it: the symmetric pair of ``L e = λ M e``.
+
+    Attributes
+    ----------
+    name : str
+    needs_geometry : bool
+        False when connectivity alone defines it, so a decoder can rebuild it
+        (only those can be codec operators; their format codes are
+        :data:`spectralc.bitstream.LAPLACIAN_CODES`).
+    description : str
     """
-    if kind == "kirchhoff":
-        return kirchhoff_laplacian(faces, n_vertices)
-    if kind == "tutte":
-        return tutte_laplacian(faces, n_vertices)
-    if kind == "cotangent":
-        if vertices is None:
-            raise ValueError("the cotangent Laplacian needs vertex positions")
-        return cotangent_laplacian(vertices, faces)
-    raise ValueError(f"unknown Laplacian {kind!r}")
+
+    name: str
+    needs_geometry: bool
+    description: str
+
+
+#: Every operator the filter, the smoother and the codec know, by name.
+OPERATORS = {
+    "kirchhoff": Operator("kirchhoff", False, "graph Laplacian K = D - W, identity mass"),
+    "tutte": Operator("tutte", False, "K with mass D: the eigenproblem of T = I - D^-1 W"),
+    "cotangent": Operator("cotangent", True, "cotangent Laplacian with lumped mass (manifold harmonics)"),
+}
+
+
+def operator(name):
+    """The registered :class:`Operator` called ``name``, or :class:`ParameterError`."""
+    try:
+        return OPERATORS[name]
+    except (KeyError, TypeError):
+        raise ParameterError(f"unknown Laplacian {name!r} (use {', '.join(OPERATORS)})") from None
+
+
+def graph_operator_pair(name, edge_list, n_vertices):
+    """``(K, mass)`` of a connectivity-only operator from a unique undirected edge list.
+
+    Parameters
+    ----------
+    name : {"kirchhoff", "tutte"}
+    edge_list : (e, 2) int array
+        Each edge once (as :func:`edges` returns them).
+    n_vertices : int
+
+    Returns
+    -------
+    K : (n, n) scipy.sparse.csr_matrix
+        ``D - W``.
+    mass : (n,) float array or None
+        None for Kirchhoff (the identity); the degrees for Tutte, with 1 for
+        an isolated vertex, which keeps ``D`` invertible and gives it ``λ = 0``
+        as ``T`` does.
+
+    Examples
+    --------
+    >>> K, m = graph_operator_pair("tutte", np.array([[0, 1], [1, 2]]), 3)
+    >>> K.toarray()[1].tolist(), m.tolist()
+    ([-1.0, 2.0, -1.0], [1.0, 2.0, 1.0])
+    """
+    op = operator(name)
+    if op.needs_geometry:
+        raise ParameterError(f"the {name} Laplacian needs vertex positions")
+    E = np.asarray(edge_list, dtype=np.int64).reshape(-1, 2)
+    i = np.concatenate([E[:, 0], E[:, 1]])
+    j = np.concatenate([E[:, 1], E[:, 0]])
+    W = sp.csr_matrix((np.ones(i.size), (i, j)), shape=(n_vertices, n_vertices))
+    d = np.asarray(W.sum(axis=1)).ravel()
+    K = (sp.diags(d) - W).tocsr()
+    return K, (None if name == "kirchhoff" else np.maximum(d, 1.0))
+
+
+def operator_pair(name, vertices, faces):
+    """The symmetric pair ``(L, mass)`` of ``L e = λ diag(mass) e`` for a registered operator.
+
+    Parameters
+    ----------
+    name : {"kirchhoff", "tutte", "cotangent"}
+    vertices : (n, 3) float array
+        Only the cotangent operator reads the positions.
+    faces : (m, 3) int array
+
+    Returns
+    -------
+    L : (n, n) scipy.sparse.csr_matrix, symmetric positive semi-definite
+    mass : (n,) float array, positive
+
+    Examples
+    --------
+    >>> L, m = operator_pair("tutte", np.eye(3), np.array([[0, 1, 2]]))
+    >>> m.tolist()
+    [2.0, 2.0, 2.0]
+    """
+    n = len(vertices)
+    if operator(name).needs_geometry:
+        return cotangent_laplacian(vertices, faces), mass_matrix(vertices, faces).diagonal()
+    K, mass = graph_operator_pair(name, edges(faces), n)
+    return K, (np.ones(n) if mass is None else mass)

@@ -18,7 +18,7 @@ import struct
 
 import numpy as np
 
-from . import entropy, quantization
+from . import entropy
 from .errors import ContainerError
 
 #: Vertices displaced more than this many times the RMS displacement are corrected.
@@ -59,14 +59,14 @@ def select(displacement, factor=DEFAULT_FACTOR, max_fraction=MAX_FRACTION):
     return np.sort(candidates).astype(np.int64)
 
 
-def corrections(original, reconstructed, abs_step, factor=DEFAULT_FACTOR):
+def corrections(original, reconstructed, quantizer, factor=DEFAULT_FACTOR):
     """Indices and quantized residuals that bring the worst vertices back.
 
     Parameters
     ----------
     original, reconstructed : (n, 3) float arrays
-    abs_step : float
-        Quantization step of the residuals (the coefficients' step).
+    quantizer : quantization.Quantizer
+        Quantizes the residuals (the coefficients' quantizer).
     factor : float
         See :func:`select`.
 
@@ -77,14 +77,14 @@ def corrections(original, reconstructed, abs_step, factor=DEFAULT_FACTOR):
     """
     residual = np.asarray(original) - np.asarray(reconstructed)
     idx = select(np.linalg.norm(residual, axis=1), factor)
-    levels = quantization.quantize(residual[idx], abs_step)
+    levels = quantizer.quantize(residual[idx])
     keep = np.any(levels != 0, axis=1)  # a residual below the step is not worth its index
     return idx[keep], levels[keep]
 
 
-def apply(X, indices, levels, abs_step):
-    """Add the decoded residuals to the reconstruction, in place; returns ``X``."""
-    X[indices] += quantization.dequantize(levels, abs_step)
+def apply(X, indices, levels, quantizer):
+    """Add the decoded residuals (dequantized by ``quantizer``) to the reconstruction, in place; returns ``X``."""
+    X[indices] += quantizer.dequantize(levels)
     return X
 
 

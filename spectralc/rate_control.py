@@ -1,6 +1,6 @@
 """Rate control: the smallest file under an error bound, or the least error under a size.
 
-Everything reuses one :class:`codec.Analysis` (made with ``keep_bases=True``):
+Everything reuses one :class:`analysis.Analysis` (made with ``keep_bases=True``):
 no eigendecomposition is repeated. The search runs on a prediction and
 checks with the real metric only a few times:
 
@@ -19,8 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import codec, quantization
+from .analysis import kept_counts, reconstruct
+from .encoder import encode_analysis
 from .errors import ParameterError
+from .quantization import Quantizer
 
 ERROR_KINDS = ("rms", "hausdorff")
 #: The metric samples the surfaces, so a re-measurement (other face order,
@@ -33,6 +35,21 @@ MAX_MEASUREMENTS = 6
 #: Kept fractions rate control tries when the caller does not fix one.
 KEEP_CANDIDATES = (1.0, 0.6, 0.4)
 STEP_RANGE = (1e-7, 0.5)
+#: First guess of the ratio measured surface error / Parseval error, per error
+#: kind, before the search has measured anything (surface RMS runs below the
+#: per-vertex RMS displacement, the maximum far above it).
+INITIAL_RATIO = {"rms": 0.4, "hausdorff": 2.5}
+#: Keeps a ratio finite when the Parseval error of a trial is zero (lossless steps).
+MIN_PROXY = 1e-300
+#: The finest step searched is where quantization adds this factor to the truncation error.
+FLOOR_FACTOR = 1.02
+#: Bisection on the Parseval error stops after this many halvings or within this ratio of steps.
+PROXY_BISECTIONS = 40
+PROXY_STEP_RTOL = 1.002
+#: The size search accepts a file that fills at least this fraction of the budget...
+SIZE_FILL = 0.99
+#: ... or stops once its step bracket is narrower than this ratio.
+SIZE_STEP_RTOL = 1.01
 
 
 @dataclass
@@ -80,7 +97,7 @@ class ParsevalError:
     """
 
     def __init__(self, analysis, keep):
-        counts = codec.kept_counts(analysis, keep)
+        counts = kept_counts(analysis, keep)
         self.kept = np.concatenate([p.coefficients[:k].ravel() for p, k in zip(analysis.patches, counts)])
         self.dropped_sq = float(sum(np.sum(p.coefficients[k:] ** 2) for p, k in zip(analysis.patches, counts)))
         self.diagonal = analysis.diagonal
@@ -89,15 +106,15 @@ class ParsevalError:
         self.floor = float(np.sqrt(self.dropped_sq / self.n)) / self.diagonal
 
     def __call__(self, step):
-        abs_step = float(step) * self.diagonal
-        err = self.kept - quantization.dequantize(quantization.quantize(self.kept, abs_step), abs_step)
+        quantizer = Quantizer(step, self.diagonal)
+        err = self.kept - quantizer.dequantize(quantizer.quantize(self.kept))
         return float(np.sqrt((err @ err + self.dropped_sq) / self.n)) / self.diagonal
 
 
 def _measure(analysis, keep, step, kind):
     from .metrics import surface_error
 
-    V = codec.reconstruct(analysis, keep, step)
+    V = reconstruct(analysis, keep, step)
     return surface_error(analysis.vertices, analysis.faces, V, analysis.faces, with_max=(kind == "hausdorff"))
 
 
@@ -111,13 +128,13 @@ def _step_for_proxy(proxy, target_proxy, lo=STEP_RANGE[0], hi=STEP_RANGE[1]):
         return lo
     if proxy(hi) <= target_proxy:
         return hi
-    for _ in range(40):
+    for _ in range(PROXY_BISECTIONS):
         mid = np.sqrt(lo * hi)
         if proxy(mid) <= target_proxy:
             lo = mid
         else:
             hi = mid
-        if hi / lo < 1.002:
+        if hi / lo < PROXY_STEP_RTOL:
             break
     return lo
 
@@ -127,7 +144,7 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
 
     Parameters
     ----------
-    analysis : codec.Analysis
+    analysis : analysis.Analysis
         Made with ``keep_bases=True`` (otherwise each measurement re-solves the patches).
     max_error : float
         Bound on the relative surface error (fraction of the bbox diagonal).
@@ -146,7 +163,7 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
 
     Examples
     --------
-    >>> a = codec.analyse(V, F, keep_bases=True)            # doctest: +SKIP
+    >>> a = analyse(V, F, keep_bases=True)                  # doctest: +SKIP
     >>> r = encode_for_error(a, 1e-3)                       # doctest: +SKIP
     >>> r.error["rms"] <= 1e-3                              # doctest: +SKIP
     True
@@ -155,7 +172,7 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
         raise ParameterError(f"unknown error kind {kind!r} (use {', '.join(ERROR_KINDS)})")
     if not (np.isfinite(max_error) and 0 < max_error < 1):
         raise ParameterError(f"--max-error must be in (0, 1) (a fraction of the bbox diagonal), got {max_error}")
-    ratio = 0.4 if kind == "rms" else 2.5  # first guess of metric / Parseval error
+    ratio = INITIAL_RATIO[kind]
     best, trials = None, []
     for k in (KEEP_CANDIDATES if keep is None else (keep,)):
         proxy = ParsevalError(analysis, k)
@@ -167,7 +184,7 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
         found = _search_step(analysis, max_error, kind, k, proxy, ratio, trials, progress)
         if found is None:
             continue
-        ratio = found.trials[-1]["measured"] / max(found.trials[-1]["proxy"], 1e-300)
+        ratio = found.trials[-1]["measured"] / max(found.trials[-1]["proxy"], MIN_PROXY)
         if best is None or len(found.blob) < len(best.blob):
             best = found
     if best is None:
@@ -185,7 +202,7 @@ def _search_step(analysis, max_error, kind, keep, proxy, ratio, trials, progress
     aim = 0.5 * (ACCEPT_BELOW + SAFETY) * max_error
     # Below the step where quantization adds 2 % to the truncation error,
     # a finer step only costs bits: no search goes there.
-    finest = _step_for_proxy(proxy, 1.02 * proxy.floor) if proxy.floor > 0 else STEP_RANGE[0]
+    finest = _step_for_proxy(proxy, FLOOR_FACTOR * proxy.floor) if proxy.floor > 0 else STEP_RANGE[0]
     for _ in range(MAX_MEASUREMENTS):
         step = _bracketed_step(mine, aim) or _step_for_proxy(proxy, SAFETY * max_error / ratio, lo=finest)
         predicted = ratio * proxy(step)
@@ -206,7 +223,7 @@ def _search_step(analysis, max_error, kind, keep, proxy, ratio, trials, progress
     if best is None:
         return None
     step, err, predicted = best
-    return RateControlResult(codec.encode_analysis(analysis, keep, step), step, keep, err, predicted, mine)
+    return RateControlResult(encode_analysis(analysis, keep, step), step, keep, err, predicted, mine)
 
 
 def _bracketed_step(trials, aim):
@@ -230,7 +247,7 @@ def _bracketed_step(trials, aim):
 def _refit_ratio(trials, target):
     """Metric/proxy ratio to aim with next: from the measured point nearest the target in log error."""
     nearest = min(trials, key=lambda t: abs(np.log(t["measured"] / target)))
-    ratio = nearest["measured"] / max(nearest["proxy"], 1e-300)
+    ratio = nearest["measured"] / max(nearest["proxy"], MIN_PROXY)
     # Aim at the middle of the acceptance window.
     return ratio / (0.5 * (ACCEPT_BELOW / SAFETY + 1))
 
@@ -243,7 +260,7 @@ def encode_for_size(analysis, max_bytes, keep=None, progress=None, kind="rms"):
 
     Parameters
     ----------
-    analysis : codec.Analysis
+    analysis : analysis.Analysis
         Made with ``keep_bases=True``.
     max_bytes : int
     keep : float or int, optional
@@ -264,7 +281,7 @@ def encode_for_size(analysis, max_bytes, keep=None, progress=None, kind="rms"):
 
 def _fit_size(analysis, max_bytes, keep, progress, kind):
     """The finest step for one ``keep`` whose file fits in ``max_bytes``, measured."""
-    coarsest = codec.encode_analysis(analysis, keep, STEP_RANGE[1])
+    coarsest = encode_analysis(analysis, keep, STEP_RANGE[1])
     if len(coarsest) > max_bytes:
         raise ParameterError(f"no setting fits in {max_bytes} bytes (the smallest file is {len(coarsest)} bytes, "
                              "most of it connectivity)")
@@ -275,7 +292,7 @@ def _fit_size(analysis, max_bytes, keep, progress, kind):
     points = []
     step = 1e-3
     for _ in range(12):
-        blob = codec.encode_analysis(analysis, keep, step)
+        blob = encode_analysis(analysis, keep, step)
         if progress:
             progress(f"step {step:.3g}: {len(blob)} bytes")
         if len(blob) <= max_bytes:
@@ -284,10 +301,10 @@ def _fit_size(analysis, max_bytes, keep, progress, kind):
         elif too_big is None or step > too_big:
             too_big = step
         points.append((np.log(step), np.log(max(len(blob) - base, 1))))
-        if len(blob) <= max_bytes and len(blob) >= 0.99 * max_bytes:
+        if len(blob) <= max_bytes and len(blob) >= SIZE_FILL * max_bytes:
             break
         lo = too_big if too_big is not None else STEP_RANGE[0]
-        if fits[0] / lo < 1.01:
+        if fits[0] / lo < SIZE_STEP_RTOL:
             break
         if len(points) >= 2 and points[-1][0] != points[-2][0]:
             (x0, y0), (x1, y1) = points[-2], points[-1]
@@ -302,7 +319,7 @@ def _fit_size(analysis, max_bytes, keep, progress, kind):
         step = float(np.exp(guess))
     hi, blob_hi = fits
     err = _measure(analysis, keep, hi, kind)
-    predicted = (0.4 if kind == "rms" else 2.5) * ParsevalError(analysis, keep)(hi)
+    predicted = INITIAL_RATIO[kind] * ParsevalError(analysis, keep)(hi)
     trial = {"keep": keep, "step": hi, "bytes": len(blob_hi), "measured": _metric_value(err, kind),
              "predicted": predicted}
     return RateControlResult(blob_hi, hi, keep, err, predicted, [trial])

@@ -18,11 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import eigenbasis
+from . import eigenbasis, partition
 from .errors import ContainerError
-from .laplacian import edges
+from .laplacian import edges, graph_operator_pair
 
-LAPLACIANS = ("kirchhoff", "tutte")
 # Seeds tried for a cluster whose default probes have a thin margin.
 MAX_PROBE_SEED = 15
 
@@ -82,30 +81,24 @@ def patch_edges(faces, patch_ids, members):
 
 
 def patch_operator(kind, local_edges, n):
-    """Dense ``(K, M)`` of a patch: Kirchhoff ``K = D − W`` (``M = None``) or Tutte (``M = D``).
+    """Dense ``(K, M, scale)`` of a patch for a connectivity-only operator of :data:`laplacian.OPERATORS`.
 
-    The Tutte operator ``I − D⁻¹W`` is solved as ``K e = λ D e``, which has its
-    eigenvalues and a D-orthonormal eigenbasis with a constant first vector.
+    Kirchhoff is ``K = D − W`` with ``M = None``; the Tutte operator
+    ``I − D⁻¹W`` is solved as ``K e = λ D e``, which has its eigenvalues and a
+    D-orthonormal eigenbasis with a constant first vector.
 
     Returns
     -------
     K : (n, n) float array
     M : (n, n) float array or None
     scale : float
-        A bound on the spectrum, known to both encoder and decoder.
+        A bound on the spectrum, known to both encoder and decoder:
+        Gershgorin's ``2·max degree`` for ``K``, 2 for the normalised ``D⁻¹K``.
     """
-    K = np.zeros((n, n))
-    if len(local_edges):
-        i, j = local_edges[:, 0], local_edges[:, 1]
-        K[i, j] = -1.0
-        K[j, i] = -1.0
-    d = -K.sum(axis=1)
-    K[np.diag_indices(n)] = d
-    if kind == "kirchhoff":
-        return K, None, 2.0 * max(d.max(initial=0.0), 1.0)
-    if kind == "tutte":
-        return K, np.diag(np.maximum(d, 1.0)), 2.0
-    raise ValueError(f"unknown patch Laplacian {kind!r}")
+    K, mass = graph_operator_pair(kind, local_edges, n)
+    if mass is None:
+        return K.toarray(), None, 2.0 * max(K.diagonal().max(initial=0.0), 1.0)
+    return K.toarray(), np.diag(mass), 2.0
 
 
 def _probe_seeds(lam, E, scale, M):
@@ -129,6 +122,7 @@ def analyse_patch(kind, local_edges, X, R, keep_basis=False):
     Parameters
     ----------
     kind : {"kirchhoff", "tutte"}
+        A connectivity-only operator of :data:`laplacian.OPERATORS`.
     local_edges : (e, 2) int array
     X : (n, 3) float array
         Patch coordinates (already centred).
@@ -165,6 +159,7 @@ def synthesise_patch(kind, local_edges, n, coefficients, seeds):
     Parameters
     ----------
     kind : {"kirchhoff", "tutte"}
+        A connectivity-only operator of :data:`laplacian.OPERATORS`.
     local_edges : (e, 2) int array
     n : int
         Patch vertex count.
@@ -185,6 +180,47 @@ def synthesise_patch(kind, local_edges, n, coefficients, seeds):
         raise ContainerError("basis mismatch: a kept coefficient count cuts an eigenvalue cluster")
     B, _, _ = eigenbasis.canonical_basis(lam, E, k, scale, seeds=seeds, M=M)
     return B @ coefficients, lam[:k]
+
+
+def patch_layout(faces, n_vertices, patch_size):
+    """The patches of a mesh, as encoder and decoder both compute them from the connectivity.
+
+    Returns
+    -------
+    members : list of (n_p,) int arrays
+        Vertices of each patch (:func:`partition.patch_members`).
+    local_edges : list of (e_p, 2) int arrays
+        Each patch's inner edges in its local indices (:func:`patch_edges`).
+    """
+    ids = partition.partition(faces, n_vertices, patch_size)
+    members = partition.patch_members(ids)
+    return members, patch_edges(faces, ids, members)
+
+
+def synthesise(kind, members, local_edges, coefficients, seeds, workers=None, progress=None):
+    """Positions of a whole mesh from every patch's kept coefficients (decoder side).
+
+    Parameters
+    ----------
+    kind : str
+        The patch operator.
+    members, local_edges : lists from :func:`patch_layout`
+    coefficients : list of (k_p, 3) float arrays
+    seeds : list of dicts, per patch (see :func:`synthesise_patch`)
+    workers : int, optional
+    progress : callable, optional
+
+    Returns
+    -------
+    (n, 3) float array
+        Centred positions.
+    """
+    n = sum(len(idx) for idx in members)
+    jobs = [(kind, e, len(idx), c, s) for idx, e, c, s in zip(members, local_edges, coefficients, seeds)]
+    X = np.empty((n, 3))
+    for idx, (Xp, _) in zip(members, run_patches(synthesise_patch, jobs, workers, progress)):
+        X[idx] = Xp
+    return X
 
 
 def _limit_blas_threads():

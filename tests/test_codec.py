@@ -10,7 +10,9 @@ import pytest
 import scipy.linalg as sla
 
 import spectralc
-from spectralc import codec, container, eigenbasis, transform
+from spectralc import bitstream, codec, container, eigenbasis, transform
+from spectralc.analysis import DEFAULT_PATCH_SIZE, analyse
+from spectralc.encoder import encode_analysis
 from spectralc.errors import ContainerError
 
 import meshgen
@@ -28,8 +30,8 @@ def canonical_triangles(F):
 
 
 def roundtrip(V, F, **kw):
-    a = codec.analyse(V, F, kw.pop("patch_size", codec.DEFAULT_PATCH_SIZE), kw.pop("laplacian", "kirchhoff"))
-    blob = codec.encode_analysis(a, **kw)
+    a = analyse(V, F, kw.pop("patch_size", DEFAULT_PATCH_SIZE), kw.pop("laplacian", "kirchhoff"))
+    blob = encode_analysis(a, **kw)
     Vd, Fd = codec.decode(blob)
     return a, blob, Vd, Fd
 
@@ -48,7 +50,7 @@ def test_spot_default_roundtrip_keeps_topology_and_meets_the_default_error(spot)
     from spectralc.metrics import surface_error
 
     V, F = spot
-    a = codec.analyse(V, F)
+    a = analyse(V, F)
     Vd, Fd = codec.decode(spectralc.encode(V, F))
     assert len(Vd) == len(V) == 2930 and len(Fd) == len(F)
     assert np.array_equal(canonical_triangles(Fd), canonical_triangles(a.faces))
@@ -97,10 +99,10 @@ def test_tutte_laplacian_roundtrip(spot):
 
 def test_more_coefficients_and_finer_steps_cost_more_and_err_less(spot):
     V, F = spot
-    a = codec.analyse(V, F)
+    a = analyse(V, F)
     sizes, errs = [], []
     for keep, step in [(0.1, 1e-3), (0.3, 3e-4), (1.0, 1e-5)]:
-        blob = codec.encode_analysis(a, keep, step)
+        blob = encode_analysis(a, keep, step)
         sizes.append(len(blob))
         errs.append(vertex_rms(a, codec.decode(blob)[0]))
     assert sizes[0] < sizes[1] < sizes[2]
@@ -171,14 +173,14 @@ def test_thin_margin_clusters_get_recorded_probe_seeds(spot, monkeypatch):
     V, F = spot
     # Pretend every margin is thin: every cluster gets an explicit seed, and decoding must honour them.
     monkeypatch.setattr(eigenbasis, "SAFE_MARGIN", 0.02)
-    a = codec.analyse(V, F, workers=1)
+    a = analyse(V, F, workers=1)
     assert sum(len(p.seeds) for p in a.patches) > 10
-    blob = codec.encode_analysis(a, 0.5, 1e-5)
+    blob = encode_analysis(a, 0.5, 1e-5)
     Vd, _ = codec.decode(blob, workers=1)
     assert vertex_rms(a, Vd) < 2e-3
     # Without the recorded seeds the decoder builds another basis: the checksum must catch it.
     sections = container.unpack(blob)
-    no_seeds = dict(sections, SEED=codec._pack_seeds([{} for _ in a.patches]))
+    no_seeds = dict(sections, SEED=bitstream.pack_seeds([{} for _ in a.patches]))
     with pytest.raises(ContainerError, match="checksum"):
         codec.decode(container.pack(no_seeds), workers=1)
 

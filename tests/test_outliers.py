@@ -7,6 +7,8 @@ import pytest
 
 import spectralc
 from spectralc import codec, container, outliers
+from spectralc.analysis import analyse
+from spectralc.encoder import encode_analysis
 from spectralc.errors import ContainerError
 from spectralc.metrics import surface_error
 
@@ -39,10 +41,10 @@ def test_unpack_rejects_indices_past_the_mesh():
 
 def test_corrections_cut_the_maximum_error_for_few_bits():
     m = spectralc.read(SAMPLES / "fandisk.obj")
-    a = codec.analyse(m.vertices, m.faces)
+    a = analyse(m.vertices, m.faces)
     step = 2e-3
-    plain = codec.encode_analysis(a, 1.0, step, outlier_factor=0)
-    fixed = codec.encode_analysis(a, 1.0, step)
+    plain = encode_analysis(a, 1.0, step, outlier_factor=0)
+    fixed = encode_analysis(a, 1.0, step)
     err_plain = surface_error(a.vertices, a.faces, *codec.decode(plain))
     err_fixed = surface_error(a.vertices, a.faces, *codec.decode(fixed))
     assert err_fixed["max"] < 0.85 * err_plain["max"]

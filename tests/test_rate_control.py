@@ -9,6 +9,8 @@ from click.testing import CliRunner
 
 import spectralc
 from spectralc import codec, rate_control
+from spectralc.analysis import analyse, reconstruct
+from spectralc.encoder import encode_analysis
 from spectralc.cli import main
 from spectralc.metrics import surface_error
 
@@ -18,7 +20,7 @@ SAMPLES = Path(__file__).resolve().parent.parent / "sample_meshes"
 @pytest.fixture(scope="module")
 def analysis():
     m = spectralc.read(SAMPLES / "fandisk.obj")
-    return codec.analyse(m.vertices, m.faces, keep_bases=True)
+    return analyse(m.vertices, m.faces, keep_bases=True)
 
 
 @pytest.mark.parametrize("bound", [1e-3, 2e-4])
@@ -44,7 +46,7 @@ def test_target_size_is_met_and_nearly_filled(analysis):
     r = rate_control.encode_for_size(analysis, target)
     assert len(r.blob) <= target
     # a step 3 % finer no longer fits: the search did not stop early
-    assert len(codec.encode_analysis(analysis, 1.0, r.step / 1.03)) > target
+    assert len(encode_analysis(analysis, 1.0, r.step / 1.03)) > target
 
 
 def test_impossible_size_is_a_clear_error(analysis):
@@ -54,14 +56,14 @@ def test_impossible_size_is_a_clear_error(analysis):
 
 def test_reconstruct_without_kept_bases_matches(analysis):
     m = spectralc.read(SAMPLES / "fandisk.obj")
-    lean = codec.analyse(m.vertices, m.faces, keep_bases=False)
-    a = codec.reconstruct(analysis, 1.0, 1e-3)
-    b = codec.reconstruct(lean, 1.0, 1e-3)
+    lean = analyse(m.vertices, m.faces, keep_bases=False)
+    a = reconstruct(analysis, 1.0, 1e-3)
+    b = reconstruct(lean, 1.0, 1e-3)
     assert np.abs(a - b).max() < 1e-9 * analysis.diagonal
 
 
 def test_parseval_error_is_the_decoded_vertex_error(analysis):
-    V, _ = codec.decode(codec.encode_analysis(analysis, 0.5, 2e-3, outlier_factor=0))
+    V, _ = codec.decode(encode_analysis(analysis, 0.5, 2e-3, outlier_factor=0))
     vrms = np.sqrt(np.mean(np.sum((V - analysis.vertices) ** 2, axis=1))) / analysis.diagonal
     assert rate_control.ParsevalError(analysis, 0.5)(2e-3) == pytest.approx(vrms, rel=1e-9)
 

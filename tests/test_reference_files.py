@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 import spectralc
-from spectralc import codec
 
 HERE = Path(__file__).resolve().parent / "reference_files"
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_meshes"
@@ -47,4 +46,4 @@ FIXED_STEP_CASES = {
 def test_fixed_step_encode_still_writes_the_reference_bytes(name):
     mesh_name, kwargs = FIXED_STEP_CASES[name]
     mesh = spectralc.read(SAMPLES / mesh_name)
-    assert codec.encode(mesh.vertices, mesh.faces, **kwargs) == (HERE / f"{name}.spc").read_bytes()
+    assert spectralc.encode(mesh.vertices, mesh.faces, **kwargs) == (HERE / f"{name}.spc").read_bytes()

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 
 import click
 
-from .. import codec, quantization
+from .. import codec
 from ..errors import ParameterError, SpectralcError
-from ..metrics import bbox_diagonal
+from ..metrics import surface_error
 from . import common
 
 HELP = f"""Compress triangle meshes (OBJ, PLY, OFF, STL) into .spc files.
@@ -33,12 +34,16 @@ Exit codes: 0 success, 1 some of several inputs failed, 2 usage or input error.
 """
 
 
-def _parse_keep(value):
-    if value is None:
+def _parse_keep(text):
+    """``--keep`` as a number for :class:`codec.Settings` ("all" is 1, everything)."""
+    if text is None:
         return None
-    if value.lower() == "all":
+    if text.strip().lower() == "all":
         return 1.0
-    return codec._parse_keep(value)
+    try:
+        return float(text)
+    except ValueError:
+        raise ParameterError(f"--keep must be a fraction in (0, 1], a count or 'all', got {text!r}") from None
 
 
 @click.command("encode", help=HELP)
@@ -51,11 +56,11 @@ def _parse_keep(value):
 @click.option("--step", type=float, help="Quantization step relative to the bbox diagonal.")
 @click.option("--patch-size", type=int, default=codec.DEFAULT_PATCH_SIZE, show_default=True,
               help="Target vertices per patch (bigger: smaller files, slower).")
-@click.option("--laplacian", type=click.Choice(["kirchhoff", "tutte"]), default="kirchhoff", show_default=True)
+@click.option("--laplacian", type=click.Choice(codec.LAPLACIANS), default="kirchhoff", show_default=True)
 @click.option("--workers", type=int, default=None, help="Processes for the eigendecompositions [all CPUs].")
 @click.option("--max-error", type=float, help="Rate control: smallest file whose surface error is at most this "
               "(fraction of the bbox diagonal).")
-@click.option("--max-error-kind", type=click.Choice(["rms", "hausdorff"]), default="rms", show_default=True,
+@click.option("--max-error-kind", type=click.Choice(codec.ERROR_KINDS), default="rms", show_default=True,
               help="Which error --max-error bounds.")
 @click.option("--target-bpv", type=float, help="Rate control: least error in at most this many bits per vertex.")
 @click.option("--target-size", type=int, help="Rate control: least error in at most this many bytes.")
@@ -71,37 +76,23 @@ def _parse_keep(value):
 def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian, workers, max_error,
             max_error_kind, target_bpv, target_size, preserve_order, jobs, metrics, input_format, force, as_json,
             quiet, verbose):
-    chosen = [name for name, v in (("--bits", bits), ("--step", step), ("--max-error", max_error),
-                                   ("--target-bpv", target_bpv), ("--target-size", target_size)) if v is not None]
-    if len(chosen) > 1:
-        raise ParameterError(f"give only one of {', '.join(chosen)}")
     if len(inputs) > 1 and output:
         raise ParameterError("several inputs need -d/--output-dir, not -o")
     if not output and not output_dir:
         raise ParameterError("name the output with -o FILE (or -d DIR)")
     if jobs < 1:
         raise ParameterError("--jobs must be at least 1")
-    requested = [(kind, v) for kind, v in (("error", max_error), ("bpv", target_bpv), ("size", target_size))
-                 if v is not None]
-    keep = _parse_keep(keep)
-    if keep is None and not requested:
-        # Asked for a bound or a size, rate control searches the kept fraction
-        # too; otherwise everything is kept (half the maximum error of a
-        # truncated spectrum, for a few % more bytes).
-        keep = codec.DEFAULT_KEEP
-    rate = requested[0] if requested else None
-    if rate is None and bits is None and step is None:
-        rate = ("error", codec.DEFAULT_MAX_ERROR)
-    settings = dict(keep=keep, bits=bits, step=step,
-                    patch_size=patch_size, laplacian=laplacian, workers=workers, metrics=metrics,
-                    input_format=input_format, rate=rate, error_kind=max_error_kind, force=force,
-                    quiet=quiet, progress=not quiet and common.stderr_is_terminal(),
-                    preserve_order=preserve_order)
+    settings = codec.Settings(keep=_parse_keep(keep), step=step, bits=bits, max_error=max_error,
+                              error_kind=max_error_kind, target_bpv=target_bpv, target_size=target_size,
+                              patch_size=patch_size, laplacian=laplacian, workers=workers,
+                              preserve_order=preserve_order)
+    options = dict(settings=settings, workers=workers, metrics=metrics, input_format=input_format, force=force,
+                   quiet=quiet, progress=not quiet and common.stderr_is_terminal())
     if output_dir:
         os.makedirs(output_dir, exist_ok=True)
     targets = [output or os.path.join(output_dir, _output_name(path)) for path in inputs]
     failures = 0
-    for path, result in common.map_inputs(_encode_one, list(zip(inputs, targets)), settings, jobs):
+    for path, result in common.map_inputs(_encode_one, list(zip(inputs, targets)), options, jobs):
         if isinstance(result, SpectralcError):
             if len(inputs) == 1:
                 raise SpectralcError(common.naming(path, result))
@@ -118,10 +109,13 @@ def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian,
         raise SystemExit(common.EXIT_SOME_FAILED)
 
 
-def _encode_one(item, settings):
+def _encode_one(item, options):
     path, target = item
-    common.check_writable(target, settings["force"])
-    return encode_file(path, target, **settings)
+    common.check_writable(target, options["force"])
+    # map_inputs gives each of several parallel files one eigensolver worker.
+    settings = dataclasses.replace(options["settings"], workers=options["workers"])
+    return encode_file(path, target, settings, options["metrics"], options["input_format"], options["force"],
+                       options["quiet"], options["progress"])
 
 
 def _output_name(path):
@@ -129,66 +123,43 @@ def _output_name(path):
     return base + ".spc"
 
 
-def encode_file(path, target, keep, bits, step, patch_size, laplacian, workers, metrics, input_format,
-                rate=None, error_kind="rms", force=False, quiet=False, progress=False, preserve_order=False):
-    """Encode one file; return the report dict (also what ``--json`` prints)."""
+def encode_file(path, target, settings, metrics=False, input_format=None, force=False, quiet=False,
+                progress=False):
+    """Encode one file with :class:`codec.Settings`; return the report dict (also what ``--json`` prints)."""
     t0 = time.perf_counter()
     mesh = common.read_mesh(path, input_format)
     if not quiet:
         common.report_dropped(mesh, path)
     t_read = time.perf_counter() - t0
-    rel_step = step
-    if bits is not None:
-        rel_step = quantization.step_from_bits(bits, mesh.vertices) / (bbox_diagonal(mesh.vertices) or 1.0)
-    n_patches = -(-len(mesh.vertices) // max(patch_size, 1))
+    n_patches = -(-len(mesh.vertices) // settings.patch_size)
     with common.progress_bar(progress, n_patches, f"{os.path.basename(path)}: eigenbases") as bar:
-        analysis = codec.analyse(mesh.vertices, mesh.faces, patch_size, laplacian, workers,
-                                 keep_bases="auto", progress=bar,
-                                 preserve_order=preserve_order)
-    t = time.perf_counter()
+        status = (lambda text: bar.set_postfix_str(text)) if bar else None
+        result = codec.encode(mesh.vertices, mesh.faces, settings, progress=bar, status=status)
+    stages = {"read": t_read, **result.timings}
+    common.write_atomic(target, result.blob, force=force)
+    info = codec.describe(result.blob)
     report = {}
-    if rate is None:
-        blob = codec.encode_analysis(analysis, keep, rel_step)
-    else:
-        result = _rate_controlled(analysis, rate, keep, error_kind, len(mesh.vertices), progress)
-        blob, rel_step = result.blob, result.step
-        keep = result.keep
-        report["rate_control"] = {"target": rate[0], "bound": rate[1], "kind": error_kind,
-                                  "predicted": result.predicted, "trials": result.trials}
-        report["error"] = {k: result.error[k] for k in ("rms", "max", "mean")}
-    stages = {"read": t_read, **analysis.timings,
-              ("rate control" if rate else "quantize+entropy"): time.perf_counter() - t}
-    common.write_atomic(target, blob, force=force)
-    info = codec.describe(blob)
+    if result.rate_control is not None:
+        kind, bound = settings.rate
+        rc = result.rate_control
+        report["rate_control"] = {"target": kind, "bound": bound, "kind": settings.error_kind,
+                                  "predicted": rc.predicted, "trials": rc.trials}
+        report["error"] = {k: rc.error[k] for k in ("rms", "max", "mean")}
     report.update({
         "input": path, "output": target, "vertices": len(mesh.vertices), "faces": len(mesh.faces),
         "merged_vertices": mesh.merged, "dropped": mesh.dropped, "bytes": info["bytes"],
         "bpv": info["bpv"], "geometry_bpv": info["geometry_bpv"], "connectivity_bpv": info["connectivity_bpv"],
-        "keep": keep, "step": rel_step, "patch_size": patch_size, "patches": info["n_patches"],
-        "laplacian": laplacian, "connectivity": info.get("connectivity"),
+        "keep": result.keep, "step": result.step, "patch_size": settings.patch_size, "patches": info["n_patches"],
+        "laplacian": settings.laplacian, "connectivity": info.get("connectivity"),
         "seconds": time.perf_counter() - t0, "stages": stages,
     })
     if metrics and "error" not in report:
-        from .. import metrics as metrics_mod
-
         t = time.perf_counter()
-        V, F = codec.decode(blob, workers=workers)
-        err = metrics_mod.surface_error(analysis.vertices, analysis.faces, V, F)
+        V, F = codec.decode(result.blob, workers=settings.workers)
+        err = surface_error(result.vertices, result.faces, V, F)
         report["error"] = {k: err[k] for k in ("rms", "max", "mean")}
         stages["metrics"] = time.perf_counter() - t
     return report
-
-
-def _rate_controlled(analysis, rate, keep, error_kind, n_vertices, progress):
-    from .. import rate_control
-
-    kind, value = rate
-    with common.progress_bar(progress, None, "rate control") as bar:
-        status = (lambda text: bar.set_postfix_str(text)) if bar else None
-        if kind == "error":
-            return rate_control.encode_for_error(analysis, value, error_kind, keep, progress=status)
-        max_bytes = int(value * n_vertices / 8) if kind == "bpv" else int(value)
-        return rate_control.encode_for_size(analysis, max_bytes, keep, progress=status, kind=error_kind)
 
 
 def _connectivity_note(c):

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 
 import spectralc
-from spectralc import codec
 
 HERE = Path(__file__).resolve().parent
 SAMPLES = HERE.parent.parent / "sample_meshes"
@@ -33,8 +32,8 @@ CASES = {
 def main():
     for name, (mesh_name, kwargs) in CASES.items():
         mesh = spectralc.read(SAMPLES / mesh_name)
-        blob = codec.encode(mesh.vertices, mesh.faces, **kwargs)
-        V, F = codec.decode(blob)
+        blob = spectralc.encode(mesh.vertices, mesh.faces, **kwargs)
+        V, F = spectralc.decode(blob)
         (HERE / f"{name}.spc").write_bytes(blob)
         np.savez_compressed(HERE / f"{name}.npz", vertices=V, faces=F)
         print(f"{name}: {len(blob)} bytes")

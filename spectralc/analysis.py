@@ -1,0 +1,223 @@
+"""Analysis stage: a mesh taken apart once, for any number of encodings.
+
+:func:`analyse` runs the encoder's expensive stages (connectivity coding,
+partition, per-patch eigendecomposition and projection) once; everything
+that depends on the kept coefficients and the step (:func:`kept_counts`,
+:func:`quantize_analysis`, :func:`probe_sums`, :func:`reconstruct`) reuses
+it, which is what lets rate control try many settings on one
+eigendecomposition.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import bitstream, connectivity, outliers, transform
+from .eigenbasis import cluster_aligned_count, parse_count, resolve_count
+from .mesh_io import validate
+from .quantization import Quantizer, step_unit
+
+#: Target vertices per patch (cost grows as its square per vertex).
+DEFAULT_PATCH_SIZE = 600
+#: :func:`analyse` keeps the patch bases in memory up to this many bytes.
+KEEP_BASES_LIMIT = 1 << 30
+
+
+@dataclass
+class Analysis:
+    """A mesh in the decoder's vertex order, partitioned and spectrally analysed.
+
+    Everything :func:`spectralc.encoder.encode_analysis` needs to write a
+    container for any ``keep`` and ``step`` without another eigendecomposition.
+    """
+
+    vertices: np.ndarray  # decoder order, not centred
+    faces: np.ndarray  # decoder order
+    connectivity: bytes
+    origin: np.ndarray
+    diagonal: float
+    patch_size: int
+    laplacian: str
+    members: list
+    patches: list  # of transform.PatchAnalysis
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def n_vertices(self):
+        return len(self.vertices)
+
+    def quantizer(self, step):
+        """The :class:`Quantizer` of relative ``step`` on this mesh."""
+        return Quantizer(step, self.diagonal)
+
+
+def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff", workers=None,
+            keep_bases="auto", progress=None, preserve_order=False):
+    """Run the encoder's expensive stages once: connectivity, partition, eigenbases, projection.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    patch_size : int
+        Target vertices per patch (cost grows as its square per vertex).
+    laplacian : {"kirchhoff", "tutte"}
+        A codec operator (:data:`bitstream.LAPLACIAN_CODES`).
+    workers : int, optional
+        Processes for the per-patch eigendecompositions (default: all CPUs).
+    keep_bases : bool or "auto"
+        Keep every patch basis (8·Σn_p² bytes) so that :func:`reconstruct`
+        needs no second eigendecomposition; "auto" keeps them when they fit
+        in :data:`KEEP_BASES_LIMIT`.
+    progress : callable, optional
+        Called with the number of patches done after each one (for a progress bar).
+    preserve_order : bool
+        Keep the input vertex order in the decoded mesh (the connectivity
+        coder then stores a permutation, which costs bits).
+
+    Returns
+    -------
+    Analysis
+    """
+    V, F = validate(vertices, faces)
+    bitstream.check_laplacian(laplacian)
+    patch_size = bitstream.check_patch_size(patch_size)
+    bitstream.check_mesh_size(len(V), len(F))
+    timings = {}
+    t = time.perf_counter()
+    conn, order = connectivity.encode(F, len(V), preserve_order=preserve_order)
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(len(order))
+    V, F = V[order], inverse[F]
+    timings["connectivity"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    members, local_edges = transform.patch_layout(F, len(V), patch_size)
+    timings["partition"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    origin = (lo + hi) / 2.0
+    X = V - origin
+    R = bitstream.checksum_probes(len(V))
+    if keep_bases == "auto":
+        keep_bases = 8 * sum(len(idx) ** 2 for idx in members) <= KEEP_BASES_LIMIT
+    jobs = [(laplacian, e, X[idx], R[idx], keep_bases) for idx, e in zip(members, local_edges)]
+    patches = transform.run_patches(transform.analyse_patch, jobs, workers, progress)
+    timings["transform"] = time.perf_counter() - t
+    return Analysis(V, F, conn, origin, step_unit(V), patch_size, laplacian, members, patches, timings)
+
+
+def kept_counts(analysis, keep):
+    """Coefficients kept per patch for ``keep`` (:func:`eigenbasis.parse_count`), cluster-aligned.
+
+    Returns
+    -------
+    (n_patches,) int array
+    """
+    keep = parse_count(keep)
+    return np.array([cluster_aligned_count(p.cluster_bounds, resolve_count(keep, len(p.eigenvalues)))
+                     for p in analysis.patches], dtype=np.int64)
+
+
+def quantize_analysis(analysis, keep, step):
+    """Kept coefficient counts and integer levels of every patch for ``keep`` and ``step``.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    keep : float or int
+        Fraction of each patch's coefficients to keep (``0 < keep <= 1``) or
+        a count per patch (a whole number > 1). Rounded up to whole
+        eigenvalue clusters; all-zero high-frequency tails are dropped.
+    step : float
+        Quantization step relative to the bounding-box diagonal.
+
+    Returns
+    -------
+    counts : (n_patches,) int array
+    levels : list of (counts[p], 3) int arrays
+    """
+    quantizer = analysis.quantizer(step)
+    counts = kept_counts(analysis, keep)
+    levels = [quantizer.quantize(p.coefficients[:k]) for p, k in zip(analysis.patches, counts)]
+    return trim_trailing_zeros(analysis, levels)
+
+
+def trim_trailing_zeros(analysis, levels):
+    """Drop each patch's all-zero high-frequency tail (kept cluster-aligned, at least one coefficient).
+
+    The dead-zone quantizer zeroes most high frequencies; not storing them
+    saves their bits, and the cut is recorded in the KEEP table.
+
+    Returns
+    -------
+    counts : (n_patches,) int array
+    levels : list of (counts[p], 3) int arrays
+    """
+    trimmed_counts, trimmed = [], []
+    for p, q in zip(analysis.patches, levels):
+        nz = np.flatnonzero(np.any(q != 0, axis=1))
+        k = cluster_aligned_count(p.cluster_bounds, int(nz[-1]) + 1 if nz.size else 1)
+        trimmed_counts.append(k)
+        trimmed.append(q[:k])
+    return np.array(trimmed_counts, dtype=np.int64), trimmed
+
+
+def probe_sums(analysis, counts, levels, quantizer):
+    """The CHCK sums of the centred reconstruction, computed in coefficient space.
+
+    ``probe_projection[:, 3j + a] = Bᵀ R[:, 3j + a]``, so
+    ``Σ R[:, 3j + a] · X_a = Σ_a (Bᵀ R_a)ᵀ c_a`` with no basis in memory.
+    """
+    sums = np.zeros(bitstream.CHECKSUM_PROBES)
+    for p, k, q in zip(analysis.patches, counts, levels):
+        P = p.probe_projection[:k].reshape(k, bitstream.CHECKSUM_PROBES, 3)
+        sums += np.einsum("kja,ka->j", P, quantizer.dequantize(q))
+    return sums
+
+
+def outlier_corrections(analysis, counts, levels, quantizer, factor, workers=None):
+    """Indices and residual levels of :mod:`spectralc.outliers` for this reconstruction (none for ``factor <= 0``)."""
+    if factor <= 0:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int64)
+    X = spectral_positions(analysis, counts, levels, quantizer, workers)
+    return outliers.corrections(analysis.vertices - analysis.origin, X, quantizer, factor)
+
+
+def reconstruct(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR, workers=None):
+    """The positions the decoder would return for these settings, without a container.
+
+    Uses the bases kept by :func:`analyse` (``keep_bases``); without them it
+    rebuilds each patch basis the way the decoder does.
+
+    Returns
+    -------
+    (n, 3) float array, in the analysis's (decoder's) vertex order
+    """
+    quantizer = analysis.quantizer(step)
+    counts, levels = quantize_analysis(analysis, keep, step)
+    X = spectral_positions(analysis, counts, levels, quantizer, workers)
+    if outlier_factor > 0:
+        idx, fix = outliers.corrections(analysis.vertices - analysis.origin, X, quantizer, outlier_factor)
+        outliers.apply(X, idx, fix, quantizer)
+    return X + analysis.origin
+
+
+def spectral_positions(analysis, counts, levels, quantizer, workers=None):
+    """Centred reconstruction from integer levels, with kept bases or by re-solving each patch."""
+    coeffs = [quantizer.dequantize(q) for q in levels]
+    if all(p.basis is not None for p in analysis.patches):
+        X = np.empty((analysis.n_vertices, 3))
+        for idx, p, k, c in zip(analysis.members, analysis.patches, counts, coeffs):
+            X[idx] = p.basis[:, :k] @ c
+        return X
+    ids = np.empty(analysis.n_vertices, dtype=np.int64)
+    for p, idx in enumerate(analysis.members):
+        ids[idx] = p
+    local_edges = transform.patch_edges(analysis.faces, ids, analysis.members)
+    return transform.synthesise(analysis.laplacian, analysis.members, local_edges, coeffs,
+                                [p.seeds for p in analysis.patches], workers)

@@ -1,0 +1,287 @@
+"""Bitstream stage: the codec's parameters and its own sections, assembled into a container.
+
+The format is specified in ``docs/container.md``. This module owns what is
+the format's business rather than a stage's: the parameters object
+(:class:`Params`, the ``PARM`` section) with its explicit code tables and
+limits, the kept-count table (``KEEP``), the probe-seed table (``SEED``) and
+the basis checksum (``CHCK``). Stages that own a payload write and read it
+themselves: connectivity (``CONN``), entropy (``GEOM``), outliers (``OUTL``);
+:func:`assemble` and :func:`read_sections` put them together and take them
+apart in :data:`SECTION_TAGS` order.
+
+Every reader raises :class:`ContainerError` on a payload the writer cannot
+have produced; every writer raises :class:`ParameterError` on values the
+format cannot hold.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import connectivity, container, varint
+from .eigenbasis import probe_vectors, resolve_count
+from .errors import ContainerError, ParameterError
+from .quantization import Quantizer
+
+#: The sections of format version 1, in the order they are written. All are required.
+SECTION_TAGS = ("PARM", "CONN", "KEEP", "SEED", "GEOM", "CHCK", "OUTL")
+
+#: PARM's Laplacian byte. Explicit: a reordered tuple must never change the format.
+LAPLACIAN_CODES = {"kirchhoff": 0, "tutte": 1}
+LAPLACIAN_NAMES = {code: name for name, code in LAPLACIAN_CODES.items()}
+
+#: Upper bounds on PARM's counts: far beyond any mesh this codec can solve, low
+#: enough that a corrupted header cannot make the decoder allocate without bound.
+MAX_VERTICES = 200_000_000
+MAX_FACES = 400_000_000
+#: Target vertices per patch: at least an edge, at most what a dense eigensolver takes.
+PATCH_SIZE_RANGE = (2, 20000)
+
+#: PARM's fixed part: n_vertices, n_faces, n_patches, patch_size (u32), Laplacian
+#: code, flags (u8), 2 padding bytes, relative step, origin x y z, diagonal, keep
+#: code (f64), length of the partitioner version string (u8). The string follows.
+PARM_FIELDS = struct.Struct("<IIIIBBxxd3dddB")
+#: PARM's flags byte: no flag is defined in version 1; writers write 0, readers ignore it.
+PARM_FLAGS = 0
+
+#: One SEED record: patch index, first index of the eigenvalue cluster (u32), probe seed (u8).
+SEED_RECORD = struct.Struct("<IIB")
+SEED_COUNT = struct.Struct("<I")
+
+#: CHCK: this many checksum sums, each over 3 probe fields (x, y, z).
+CHECKSUM_PROBES = 2
+#: Seed of the checksum's probe fields (:func:`eigenbasis.probe_vectors`).
+CHECKSUM_SEED = 0x5EC7
+#: Decoded positions whose checksum is off by more than this (× diagonal × √(3n + 1))
+#: come from a different basis than the encoder's; round-off is ~1e-15.
+CHECKSUM_RTOL = 1e-10
+
+
+def check_laplacian(name):
+    """``name`` if it is a codec operator (one of :data:`LAPLACIAN_CODES`), else :class:`ParameterError`."""
+    if name not in LAPLACIAN_CODES:
+        raise ParameterError(f"unknown codec Laplacian {name!r} (use {', '.join(LAPLACIAN_CODES)})")
+    return name
+
+
+def check_patch_size(patch_size):
+    """``patch_size`` as an int within :data:`PATCH_SIZE_RANGE`, else :class:`ParameterError`."""
+    lo, hi = PATCH_SIZE_RANGE
+    if isinstance(patch_size, bool) or int(patch_size) != patch_size or not lo <= int(patch_size) <= hi:
+        raise ParameterError(f"patch size must be between {lo} and {hi}, got {patch_size}")
+    return int(patch_size)
+
+
+def check_mesh_size(n_vertices, n_faces):
+    """:class:`ParameterError` when the counts do not fit the format's limits."""
+    if n_vertices > MAX_VERTICES or n_faces > MAX_FACES:
+        raise ParameterError(f"mesh too large for the container format (at most {MAX_VERTICES} vertices "
+                             f"and {MAX_FACES} faces)")
+
+
+# --- PARM -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Params:
+    """The PARM section: what the decoder must know before it reads anything else.
+
+    Attributes
+    ----------
+    n_vertices, n_faces, n_patches, patch_size : int
+    laplacian : str
+        A key of :data:`LAPLACIAN_CODES`.
+    quantizer : Quantizer
+        Its relative step and diagonal are PARM fields.
+    origin : (3,) float array
+        Bounding-box centre, subtracted before the transform.
+    keep : float or int
+        Kept coefficients per patch that the KEEP table is relative to
+        (:func:`eigenbasis.parse_count`).
+    metis : str
+        The partitioner's version (the decoder re-runs it).
+    """
+
+    n_vertices: int
+    n_faces: int
+    n_patches: int
+    patch_size: int
+    laplacian: str
+    quantizer: Quantizer
+    origin: np.ndarray
+    keep: object
+    metis: str
+
+    def as_dict(self):
+        """The JSON-ready fields ``spectralc info`` prints."""
+        return {"n_vertices": self.n_vertices, "n_faces": self.n_faces, "n_patches": self.n_patches,
+                "patch_size": self.patch_size, "laplacian": self.laplacian, "step": self.quantizer.step,
+                "origin": self.origin.tolist(), "diagonal": self.quantizer.diagonal, "keep": self.keep,
+                "metis": self.metis}
+
+
+def pack_params(params):
+    """PARM payload of :class:`Params`.
+
+    The keep code is the fraction itself when in (0, 1], minus the count when
+    it is a count (> 1).
+    """
+    check_mesh_size(params.n_vertices, params.n_faces)
+    keep_code = float(params.keep) if isinstance(params.keep, float) else -float(params.keep)
+    metis = params.metis.encode("ascii")
+    q = params.quantizer
+    return PARM_FIELDS.pack(params.n_vertices, params.n_faces, params.n_patches, check_patch_size(params.patch_size),
+                            LAPLACIAN_CODES[check_laplacian(params.laplacian)], PARM_FLAGS, q.step,
+                            *np.asarray(params.origin, dtype=np.float64), q.diagonal, keep_code, len(metis)) + metis
+
+
+def unpack_params(payload):
+    """Inverse of :func:`pack_params`, range-checked: a :class:`Params`."""
+    if len(payload) < PARM_FIELDS.size:
+        raise ContainerError("parameter section is truncated")
+    n, m, n_patches, patch_size, lap, _flags, step, ox, oy, oz, diag, keep_code, mlen = PARM_FIELDS.unpack_from(payload)
+    metis = payload[PARM_FIELDS.size : PARM_FIELDS.size + mlen].decode("ascii", "replace")
+    lo, hi = PATCH_SIZE_RANGE
+    if n > MAX_VERTICES or m > MAX_FACES or n_patches > n or not lo <= patch_size <= hi:
+        raise ContainerError("header counts are out of range (corrupted?)")
+    if lap not in LAPLACIAN_NAMES:
+        raise ContainerError(f"unknown Laplacian code {lap}")
+    values = np.array([step, ox, oy, oz, diag, keep_code])
+    if not np.all(np.isfinite(values)) or step <= 0 or diag <= 0 or not _valid_keep_code(keep_code):
+        raise ContainerError("header parameters are out of range (corrupted?)")
+    keep = keep_code if keep_code > 0 else int(-keep_code)
+    return Params(n, m, n_patches, patch_size, LAPLACIAN_NAMES[lap], Quantizer(step, diag),
+                  np.array([ox, oy, oz]), keep, metis)
+
+
+def _valid_keep_code(code):
+    """A fraction in (0, 1], or minus a whole count of at least 2: all :func:`pack_params` writes."""
+    return 0 < code <= 1 or (code <= -2 and code == int(code))
+
+
+# --- KEEP ---------------------------------------------------------------------
+
+
+def target_counts(keep, sizes):
+    """Per patch, the count KEEP deltas are relative to: :func:`eigenbasis.resolve_count` of ``keep``."""
+    return np.array([resolve_count(keep, int(s)) for s in sizes], dtype=np.int64)
+
+
+def pack_keep(counts, sizes, keep):
+    """KEEP payload: per patch, ``count − target`` as a zigzag LEB128 varint."""
+    return varint.pack(varint.zigzag(np.asarray(counts, dtype=np.int64) - target_counts(keep, sizes)))
+
+
+def unpack_keep(payload, sizes, keep):
+    """Kept counts per patch, checked to be within ``1..size``."""
+    sizes = np.asarray(sizes, dtype=np.int64)
+    counts = target_counts(keep, sizes) + varint.unzigzag(varint.unpack(payload, len(sizes), "kept-coefficient table"))
+    if np.any(counts < 1) or np.any(counts > sizes):
+        raise ContainerError("kept-coefficient table is corrupted")
+    return counts
+
+
+# --- SEED ---------------------------------------------------------------------
+
+
+def pack_seeds(seed_dicts):
+    """SEED payload: the count, then (patch, cluster start, seed) records in patch, start order."""
+    rows = [(p, a, s) for p, d in enumerate(seed_dicts) for a, s in sorted(d.items())]
+    return SEED_COUNT.pack(len(rows)) + b"".join(SEED_RECORD.pack(*r) for r in rows)
+
+
+def unpack_seeds(payload, n_patches):
+    """Inverse of :func:`pack_seeds`: one ``{cluster start: seed}`` dict per patch."""
+    if len(payload) < SEED_COUNT.size:
+        raise ContainerError("seed table is truncated")
+    (count,) = SEED_COUNT.unpack_from(payload)
+    if len(payload) != SEED_COUNT.size + count * SEED_RECORD.size:
+        raise ContainerError("seed table is corrupted")
+    seeds = [dict() for _ in range(n_patches)]
+    for p, a, s in SEED_RECORD.iter_unpack(payload[SEED_COUNT.size :]):
+        if p >= n_patches:
+            raise ContainerError("seed table is corrupted")
+        seeds[p][a] = s
+    return seeds
+
+
+# --- CHCK ---------------------------------------------------------------------
+
+
+def checksum_probes(n):
+    """The ``(n, 3·CHECKSUM_PROBES)`` probe fields: column ``3j + a`` is probe ``j`` on axis ``a``."""
+    return probe_vectors(n, 3 * CHECKSUM_PROBES, CHECKSUM_SEED)
+
+
+def pack_checksum(sums):
+    """CHCK payload: the :data:`CHECKSUM_PROBES` sums as f64."""
+    return np.asarray(sums, dtype="<f8").tobytes()
+
+
+def verify_checksum(payload, X, params):
+    """:class:`ContainerError` unless the centred reconstruction ``X`` reproduces the stored sums."""
+    if len(payload) != 8 * CHECKSUM_PROBES:
+        raise ContainerError("checksum section has the wrong length")
+    n = len(X)
+    R = checksum_probes(n).reshape(n, CHECKSUM_PROBES, 3)
+    got = np.einsum("nja,na->j", R, X)
+    expected = np.frombuffer(payload, dtype="<f8")
+    tol = CHECKSUM_RTOL * params.quantizer.diagonal * np.sqrt(3 * n + 1)
+    if not np.all(np.abs(got - expected) <= tol):  # written so that a NaN fails too
+        raise ContainerError(
+            "decoded geometry fails its checksum: this machine rebuilt a different spectral basis "
+            f"(file written with pymetis {params.metis})"
+        )
+
+
+# --- the container --------------------------------------------------------------
+
+
+def assemble(payloads):
+    """Container bytes of ``{tag: payload}``, written in :data:`SECTION_TAGS` order."""
+    if set(payloads) != set(SECTION_TAGS):
+        raise ValueError(f"the codec writes exactly the sections {', '.join(SECTION_TAGS)}")
+    return container.pack({tag: payloads[tag] for tag in SECTION_TAGS})
+
+
+def read_sections(data):
+    """``{tag: payload}`` of a verified container holding every section of :data:`SECTION_TAGS`."""
+    sections = container.unpack(data)
+    for tag in SECTION_TAGS:
+        if tag not in sections:
+            raise ContainerError(f"missing section {tag}")
+    return sections
+
+
+def read_params(data):
+    """The parameter section of a container, as a dict (for ``spectralc info``)."""
+    return unpack_params(container.unpack(data).get("PARM", b"")).as_dict()
+
+
+def describe(data):
+    """Header, parameters and section sizes of a container, as a JSON-ready dict.
+
+    ``geometry_bytes`` counts everything but the connectivity section
+    (container header, parameters, patch table, coefficients, checksum).
+    """
+    sections = container.unpack(data)
+    params = unpack_params(sections.get("PARM", b""))
+    sizes = {tag: len(p) + container.SECTION_HEADER_SIZE for tag, p in sections.items()}
+    n = max(params.n_vertices, 1)
+    conn = sizes.get("CONN", 0)
+    info = {
+        "format_version": container.FORMAT_VERSION,
+        "bytes": len(data),
+        "sections": sizes,
+        "connectivity_bytes": conn,
+        "geometry_bytes": len(data) - conn,
+        "bpv": 8 * len(data) / n,
+        "geometry_bpv": 8 * (len(data) - conn) / n,
+        "connectivity_bpv": 8 * conn / n,
+        "connectivity": connectivity.describe(sections["CONN"]) if "CONN" in sections else None,
+    }
+    info.update(params.as_dict())
+    return info
