@@ -25,7 +25,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import spectralc
-from spectralc import codec, container
+from spectralc import bitstream, container
 from spectralc.errors import ContainerError, SpectralcError
 
 # A valid decode of the test mesh takes ~5 ms; a case ten times slower than a
@@ -33,7 +33,7 @@ from spectralc.errors import ContainerError, SpectralcError
 CASE_SECONDS = 2.0
 # Address space a decode may add: the real content needs kilobytes.
 MEMORY_HEADROOM = 1 << 30
-TAGS = ("PARM", "CONN", "KEEP", "SEED", "GEOM", "CHCK")
+TAGS = ("PARM", "CONN", "KEEP", "SEED", "GEOM", "CHCK", "OUTL")
 
 FUZZ = settings(deadline=None, derandomize=True, database=None, print_blob=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -96,7 +96,7 @@ def assert_decodes_or_rejects(blob):
         outcome = "rejected"
     else:
         outcome = "decoded"
-        params = codec.read_params(blob)
+        params = bitstream.read_params(blob)
         assert V.shape == (params["n_vertices"], 3)
         assert F.shape == (params["n_faces"], 3)
         assert np.all(np.isfinite(V))
@@ -246,7 +246,7 @@ def test_section_layout_changes(changes):
     fuzz_case(pack_pairs(pairs))
 
 
-PARM_FIELD_KINDS = "".join(kind * int(count or 1) for count, kind in re.findall(r"(\d*)([a-wyzA-Z?])", codec._PARAMS.format))
+PARM_FIELD_KINDS = "".join(kind * int(count or 1) for count, kind in re.findall(r"(\d*)([a-wyzA-Z?])", bitstream.PARM_FIELDS.format))
 
 
 @settings(FUZZ, max_examples=400)
@@ -255,14 +255,14 @@ PARM_FIELD_KINDS = "".join(kind * int(count or 1) for count, kind in re.findall(
 def test_parameter_fields(field, integer, real):
     """Each field of PARM set to an extreme value (the section's own layout, CRCs right)."""
     payload = valid_sections()["PARM"]
-    values = list(codec._PARAMS.unpack_from(payload))
+    values = list(bitstream.PARM_FIELDS.unpack_from(payload))
     kind = PARM_FIELD_KINDS[field]
     if kind == "d":
         values[field] = real
     else:
         values[field] = integer & ((1 << (8 * struct.calcsize(kind))) - 1)
-    head = codec._PARAMS.pack(*values)
-    fuzz_case(with_section("PARM", head + payload[codec._PARAMS.size:]))
+    head = bitstream.PARM_FIELDS.pack(*values)
+    fuzz_case(with_section("PARM", head + payload[bitstream.PARM_FIELDS.size:]))
 
 
 CONN_HEADER_FIELDS = 5  # n_vertices n_faces n_eb_components n_eb_triangles n_fallback_components
