@@ -1,0 +1,88 @@
+"""docs/container.md against the code: its constants, its probe hash, its section layouts and its worked example.
+
+``docs/container_example.py`` is a reader written from the page alone; here
+it reads the example and the reference files, and what it finds must be what
+the codec's own reader finds.
+"""
+
+import ast
+import importlib.util
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import spectralc
+from spectralc import bitstream, eigenbasis
+
+ROOT = Path(__file__).resolve().parent.parent
+DOC = (ROOT / "docs" / "container.md").read_text()
+REFERENCE = sorted((ROOT / "tests" / "reference_files").glob("*.spc"))
+
+_spec = importlib.util.spec_from_file_location("container_example", ROOT / "docs" / "container_example.py")
+example = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(example)
+
+CONSTANT_ROWS = re.findall(r"^\| `([a-z_]+)\.([A-Za-z_.]+)` \| `(.+)` \|$", DOC, flags=re.M)
+
+
+def test_the_constants_table_is_there():
+    assert len(CONSTANT_ROWS) >= 20
+
+
+@pytest.mark.parametrize("module, name, text", CONSTANT_ROWS, ids=[f"{m}.{n}" for m, n, _ in CONSTANT_ROWS])
+def test_every_documented_constant_is_the_code_s(module, name, text):
+    value = importlib.import_module(f"spectralc.{module}")
+    for part in name.split("."):
+        value = getattr(value, part)
+    assert value == ast.literal_eval(text)
+
+
+def test_the_worked_example_is_what_the_codec_writes_today():
+    blob = example.example_blob()
+    start, end = DOC.index(example.BEGIN), DOC.index(example.END) + len(example.END)
+    assert DOC[start:end] == example.block(blob)
+
+
+def test_the_documented_probe_hash_is_the_code_s():
+    for n, m, seed in ((7, 6, bitstream.CHECKSUM_SEED), (5, 3, 0), (4, 2, 15)):
+        assert np.array_equal(example.probe(n, m, seed), eigenbasis.probe_vectors(n, m, seed))
+
+
+@pytest.mark.parametrize("path", REFERENCE, ids=[p.stem for p in REFERENCE])
+def test_a_reader_written_from_the_doc_reads_what_the_codec_reads(path):
+    blob = path.read_bytes()
+    _, fields = example.read(blob)
+    params = bitstream.unpack_params(fields["sections"]["PARM"])
+    doc = fields["params"]
+    assert (doc["n_vertices"], doc["n_faces"], doc["n_patches"], doc["patch_size"]) == (
+        params.n_vertices, params.n_faces, params.n_patches, params.patch_size)
+    assert example.LAPLACIAN_NAMES[doc["laplacian"]] == params.laplacian
+    assert (doc["step"], doc["diagonal"], doc["keep"], doc["metis"]) == (
+        params.quantizer.step, params.quantizer.diagonal, params.keep, params.metis)
+    assert fields["seeds"] == [(p, a, s) for p, d in enumerate(bitstream.unpack_seeds(
+        fields["sections"]["SEED"], params.n_patches)) for a, s in sorted(d.items())]
+    assert len(fields["keep_deltas"]) == params.n_patches
+
+
+def test_the_documented_kept_count_and_checksum_rules_hold_on_the_example():
+    blob = example.example_blob()
+    _, fields = example.read(blob)
+    p = fields["params"]
+    # One patch of all 6 vertices: kept = target + delta.
+    counts = bitstream.unpack_keep(fields["sections"]["KEEP"], [p["n_vertices"]], p["keep"])
+    assert counts.tolist() == [example.target_count(p["keep"], p["n_vertices"]) + fields["keep_deltas"][0]]
+    assert fields["outliers"] == 0
+    V, _ = spectralc.decode(blob)
+    X = V - np.array(p["origin"])
+    R = example.probe(len(X), 3 * example.CHECKSUM_PROBES, 0x5EC7).reshape(len(X), example.CHECKSUM_PROBES, 3)
+    sums = np.einsum("nja,na->j", R, X)
+    tol = 1e-10 * p["diagonal"] * np.sqrt(3 * len(X) + 1)
+    assert np.all(np.abs(sums - np.array(fields["checksum"])) <= tol)
+
+
+def test_the_documented_kept_count_rule_is_the_code_s():
+    for keep in (0.07, 0.3, 1.0, 2, 600, 1000):
+        for n in (1, 7, 10, 100, 599, 600):
+            assert example.target_count(eigenbasis.parse_count(keep), n) == eigenbasis.resolve_count(keep, n)
