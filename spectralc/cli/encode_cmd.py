@@ -50,8 +50,8 @@ def _parse_keep(text):
 @click.argument("inputs", nargs=-1, required=True)
 @click.option("-o", "--output", help="Output file (- for stdout); one input only.")
 @click.option("-d", "--output-dir", type=click.Path(file_okay=False), help="Directory for outputs named INPUT.spc.")
-@click.option("--keep", help="Coefficients kept per patch: a fraction in (0, 1], a count, or 'all' "
-              "[all; searched by --max-error/--target-*].")
+@click.option("--keep", help="Coefficients kept per patch: a fraction in (0, 1] (1 or 'all' keeps everything) "
+              "or a whole count above 1 [all; searched by --max-error/--target-*].")
 @click.option("--bits", type=int, help="Quantization like an N-bit vertex grid over the longest bbox side.")
 @click.option("--step", type=float, help="Quantization step relative to the bbox diagonal.")
 @click.option("--patch-size", type=int, default=codec.DEFAULT_PATCH_SIZE, show_default=True,
