@@ -19,6 +19,14 @@ A :class:`Response` says how many of the lowest eigenpairs it depends on and
 what gain applies past them (its ``tail``), so that on large meshes only those
 are computed with a sparse solver: with ``E_k`` the lowest ``k``,
 ``X' = tail·X + E_k·diag(f − tail)·E_kᵀ M X``.
+
+A response that is a function of ``λ`` alone (heat, smoothing steps, an
+expression without ``i``) is a function of the operator ``A = M⁻¹L`` itself,
+``X' = f(A) X``, and needs no eigenpairs: :func:`chebyshev_fit` finds a
+Chebyshev polynomial ``p`` with ``|f − p| ≤ ε·max|f|`` on ``[0, λ_max]``
+(``λ_max`` a Gershgorin bound), and ``p(A) X`` costs ``deg p`` sparse products.
+``A`` is self-adjoint in the ``M`` inner product, so the filtered positions
+are within ``ε·max|f|·‖X − c‖_M`` of the exact spectral result.
 """
 
 from __future__ import annotations
@@ -41,6 +49,13 @@ LAPLACIANS = tuple(lap.OPERATORS)
 DENSE_LIMIT = 4000
 # Most eigenpairs asked of shift-invert Lanczos; its workspace is ≈ 2k vectors of length n.
 SPARSE_LIMIT = 1500
+# Largest gain error a polynomial filter may make on the operator's spectrum, relative to max |f|:
+# far below any file's precision, and the filtered positions inherit it (module docstring).
+CHEBYSHEV_TOLERANCE = 1e-10
+# Highest polynomial degree tried; each degree is one sparse product (about 1 ms on horse's 48k vertices).
+MAX_CHEBYSHEV_DEGREE = 2048
+# The fit is checked on this many points per degree (and at least 4096) spread over [0, λ_max].
+CHEBYSHEV_CHECKS_PER_DEGREE = 16
 
 
 @dataclass(frozen=True)
@@ -51,7 +66,8 @@ class Response:
     ----------
     gains : callable ``(lam, i, n) -> (k,) array``
         ``lam`` the ascending eigenvalues, ``i`` their 1-based indices (the
-        chapter's ``i = 1..n``), ``n`` the number of vertices.
+        chapter's ``i = 1..n``), ``n`` the number of vertices. When
+        ``eigenvalue_only``, ``i`` may be None and ``lam`` any values ``>= 0``.
     description : str
         Human-readable, e.g. ``"lowpass 300"``.
     count : int or float or None
@@ -59,12 +75,17 @@ class Response:
         ``(0, 1]`` is a fraction of ``n``); ``None`` means the whole spectrum.
     tail : float
         Gain applied to everything past the computed eigenpairs.
+    eigenvalue_only : bool
+        The gains are a function of ``λ`` (and ``n``) alone, not of the
+        index: the filter is a function of the operator and can be applied
+        without eigenpairs (:func:`chebyshev_filter`).
     """
 
     gains: Callable
     description: str
     count: int | float | None = None
     tail: float = 0.0
+    eigenvalue_only: bool = False
 
     def needed(self, n):
         """Number of lowest eigenpairs this response needs on an ``n``-vertex mesh, or None for all."""
@@ -121,7 +142,8 @@ def heat_response(t):
     t = float(t)
     if not np.isfinite(t) or t < 0:
         raise ParameterError(f"heat time must be a non-negative number, got {t}")
-    return Response(lambda lam, i, n: np.exp(-t * np.asarray(lam, dtype=np.float64)), f"heat t={t:g}")
+    return Response(lambda lam, i, n: np.exp(-t * np.asarray(lam, dtype=np.float64)), f"heat t={t:g}",
+                    eigenvalue_only=True)
 
 
 def smooth_steps_response(m, step=0.5):
@@ -143,6 +165,7 @@ def smooth_steps_response(m, step=0.5):
     return Response(
         lambda lam, i, n: (1.0 - step * np.asarray(lam, dtype=np.float64)) ** m,
         f"{m} smoothing steps (f = (1 - {step:g} lam)^{m})",
+        eigenvalue_only=True,
     )
 
 
@@ -281,7 +304,8 @@ def expression_response(text):
     Returns
     -------
     Response
-        Needs the whole spectrum.
+        Needs the whole spectrum; without ``i`` it is a function of the
+        operator (``eigenvalue_only``).
 
     Examples
     --------
@@ -319,7 +343,8 @@ def expression_response(text):
 
     # Wrong argument counts and the like surface now, before any eigensolve.
     values(np.array([0.0, 1.0]), np.array([1, 2]), 2)
-    return Response(gains, f"response {text}")
+    uses_index = any(isinstance(node, ast.Name) and node.id == "i" for node in ast.walk(tree))
+    return Response(gains, f"response {text}", eigenvalue_only=not uses_index)
 
 
 def _one_line(exc):
@@ -393,7 +418,9 @@ def plan_eigenpairs(n, response, k=None, dense_limit=DENSE_LIMIT, sparse_limit=S
     if needed is None:
         raise ParameterError(
             f"{response.description} needs the whole spectrum, and {n} vertices is above the dense "
-            f"limit of {dense_limit}; use `spectralc smooth`, a lowpass/enhance filter, or limit the eigenpairs"
+            f"limit of {dense_limit}; limit the eigenpairs (--eigenpairs K)"
+            + ("" if response.eigenvalue_only else ", or write it in lam alone (it is then a polynomial "
+               "of the operator and needs no eigenpairs)")
         )
     if needed > sparse_limit:
         raise ParameterError(
@@ -456,6 +483,208 @@ def apply_response(basis, X, response):
     return filtered + response.tail * X if response.tail else filtered
 
 
+# --- filters as functions of the operator ---------------------------------------------
+
+def spectrum_bound(L, mass):
+    """Gershgorin bound on the largest eigenvalue of ``M⁻¹L``: ``max_i Σ_j |L_ij| / m_i``.
+
+    Examples
+    --------
+    >>> L, m = operator_pair(np.eye(3), np.array([[0, 1, 2]]), "tutte")
+    >>> spectrum_bound(L, m)
+    2.0
+    """
+    if L.shape[0] == 0:
+        return 0.0
+    return float((np.asarray(abs(L).sum(axis=1)).ravel() / mass).max())
+
+
+@dataclass(frozen=True)
+class ChebyshevFit:
+    """A Chebyshev polynomial standing in for a response on ``[0, lam_max]``.
+
+    Attributes
+    ----------
+    coefficients : (d + 1,) float array
+        In the Chebyshev basis of ``[0, lam_max]``.
+    lam_max : float
+    error : float
+        Bound on ``max |f − p|`` relative to ``max |f|``: measured on the
+        check grid, plus the sum of the coefficients dropped after it.
+    """
+
+    coefficients: np.ndarray
+    lam_max: float
+    error: float
+
+    @property
+    def degree(self):
+        return len(self.coefficients) - 1
+
+
+def chebyshev_fit(f, lam_max, tolerance=CHEBYSHEV_TOLERANCE, max_degree=MAX_CHEBYSHEV_DEGREE):
+    """Chebyshev interpolant of ``f`` on ``[0, lam_max]`` of the lowest power-of-two degree within tolerance.
+
+    Parameters
+    ----------
+    f : callable ``(lam) -> array``
+    lam_max : float, >= 0
+    tolerance : float
+        Largest ``max |f − p| / max |f|`` accepted, checked on
+        ``max(4096, 16·degree)`` evenly spread points.
+    max_degree : int
+
+    Returns
+    -------
+    ChebyshevFit or None
+        None when no degree up to ``max_degree`` is close enough (a response
+        that is not smooth on the interval) or ``f`` is not finite there.
+
+    Examples
+    --------
+    >>> fit = chebyshev_fit(lambda lam: np.exp(-5 * lam), 2.0)
+    >>> fit.degree, bool(fit.error < 1e-10)
+    (17, True)
+    """
+    def finite(lam):
+        try:
+            values = np.asarray(f(lam), dtype=np.float64)
+        except ParameterError:
+            return None
+        return values if np.all(np.isfinite(values)) else None
+
+    if lam_max <= 0:
+        value = finite(np.zeros(1))
+        return None if value is None else ChebyshevFit(value[:1].copy(), 0.0, 0.0)
+    degree = 8
+    while degree <= max_degree:
+        try:
+            coefficients = np.polynomial.chebyshev.chebinterpolate(
+                lambda x: _checked(finite((x + 1) * (lam_max / 2))), degree)
+        except _NotFinite:
+            return None
+        x = np.linspace(-1.0, 1.0, max(4096, CHEBYSHEV_CHECKS_PER_DEGREE * degree))
+        exact = finite((x + 1) * (lam_max / 2))
+        if exact is None:
+            return None
+        scale = max(float(np.abs(exact).max()), np.finfo(float).tiny)
+        error = float(np.abs(np.polynomial.chebyshev.chebval(x, coefficients) - exact).max()) / scale
+        if error <= tolerance:
+            # |T_k| ≤ 1 on the interval, so dropping a tail adds at most its coefficients' sum.
+            dropped = np.cumsum(np.abs(coefficients[::-1]))[::-1] / scale  # dropped[j]: cost of keeping c[:j]
+            keep = int(np.argmax(error + np.append(dropped[1:], 0.0) <= tolerance)) + 1
+            bound = error + (dropped[keep] if keep < len(coefficients) else 0.0)
+            return ChebyshevFit(coefficients[:keep].copy(), float(lam_max), float(bound))
+        degree *= 2
+    return None
+
+
+class _NotFinite(Exception):
+    pass
+
+
+def _checked(values):
+    if values is None:
+        raise _NotFinite
+    return values
+
+
+def chebyshev_filter(L, mass, X, fit, gain_at_zero):
+    """``p(M⁻¹L) X`` for a fitted polynomial, by the three-term Chebyshev recurrence.
+
+    The bounding-box centre ``c`` is filtered exactly (``A·1 = 0``, so
+    ``f(A) c = f(0) c``), which keeps the error relative to the shape, not to
+    its distance from the origin.
+
+    Parameters
+    ----------
+    L : (n, n) sparse matrix
+    mass : (n,) float array
+    X : (n, 3) float array
+    fit : ChebyshevFit
+    gain_at_zero : float
+        ``f(0)``.
+
+    Returns
+    -------
+    (n, 3) float array
+    """
+    centre = (X.max(axis=0) + X.min(axis=0)) / 2 if len(X) else np.zeros(X.shape[1])
+    Y = X - centre
+    c = fit.coefficients
+    if fit.degree == 0:
+        return c[0] * Y + gain_at_zero * centre
+    # Â = (2/λ_max)·M⁻¹L − I maps the spectrum onto [−1, 1], where |T_k| ≤ 1.
+    scale = (2.0 / fit.lam_max) / mass[:, None]
+
+    def shifted(Z):
+        return scale * (L @ Z) - Z
+
+    previous, current = Y, shifted(Y)
+    out = c[0] * previous + c[1] * current
+    for ck in c[2:]:
+        previous, current = current, 2.0 * shifted(current) - previous
+        out += ck * current
+    return out + gain_at_zero * centre
+
+
+@dataclass(frozen=True)
+class FilteredMesh:
+    """The result of :func:`filter_mesh`: new positions and how they were computed.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float array
+    solver : {"dense", "sparse", "chebyshev"}
+    eigenpairs : int
+        Number computed (0 for ``"chebyshev"``).
+    fit : ChebyshevFit or None
+        The polynomial, for ``"chebyshev"``.
+    basis : SpectralBasis or None
+        The eigenpairs, for ``"dense"`` and ``"sparse"``.
+    """
+
+    vertices: np.ndarray
+    solver: str
+    eigenpairs: int
+    fit: ChebyshevFit | None = None
+    basis: SpectralBasis | None = None
+
+
+def filter_mesh(vertices, faces, response, laplacian="tutte", k=None, dense_limit=DENSE_LIMIT):
+    """Filter a mesh's geometry; say how (see :func:`spectral_filter` for the parameters).
+
+    A response of ``λ`` alone, with no ``k``, is applied as a Chebyshev
+    polynomial of the operator at any mesh size; one that no polynomial of
+    degree ``MAX_CHEBYSHEV_DEGREE`` follows falls back to the dense eigenbasis
+    on small meshes and is refused on large ones. Other responses use the
+    eigenpairs they need (:func:`plan_eigenpairs`).
+
+    Returns
+    -------
+    FilteredMesh
+    """
+    V, F = validate(vertices, faces)
+    n = len(V)
+    if k is None and response.eigenvalue_only:
+        L, mass = operator_pair(V, F, laplacian)
+        lam_max = spectrum_bound(L, mass)
+        fit = chebyshev_fit(lambda lam: response.gains(lam, None, n), lam_max)
+        if fit is not None:
+            gain_at_zero = float(response.gains(np.zeros(1), None, n)[0])
+            return FilteredMesh(chebyshev_filter(L, mass, V, fit, gain_at_zero), "chebyshev", 0, fit=fit)
+        if n > dense_limit:
+            raise ParameterError(
+                f"{response.description} is not within {CHEBYSHEV_TOLERANCE:g} of a polynomial of degree "
+                f"{MAX_CHEBYSHEV_DEGREE} on this operator's spectrum [0, {lam_max:.3g}], and {n} vertices is "
+                f"above the dense limit of {dense_limit}; filter with the lowest K eigenpairs instead "
+                f"(--eigenpairs K), or use a smoother response"
+            )
+    k, solver = plan_eigenpairs(n, response, k, dense_limit)
+    basis = spectral_basis(V, F, laplacian, k, solver)
+    return FilteredMesh(apply_response(basis, V, response), solver, k, basis=basis)
+
+
 def spectral_filter(vertices, faces, response, laplacian="tutte", k=None, dense_limit=DENSE_LIMIT):
     """Filter a mesh's geometry in a Laplacian eigenbasis; returns new vertices.
 
@@ -471,8 +700,11 @@ def spectral_filter(vertices, faces, response, laplacian="tutte", k=None, dense_
     k : int, optional
         Use only the lowest ``k`` eigenpairs.
     dense_limit : int
-        Meshes up to this many vertices use the dense solver; larger ones the
-        sparse shift-invert solver, for responses that need few eigenpairs.
+        Meshes up to this many vertices may use the dense solver; larger ones
+        the sparse shift-invert solver, for responses that need few
+        eigenpairs. Responses of ``λ`` alone need none at any size: they are
+        applied as a polynomial of the operator, within
+        ``CHEBYSHEV_TOLERANCE`` of the exact filter.
 
     Returns
     -------
@@ -486,13 +718,19 @@ def spectral_filter(vertices, faces, response, laplacian="tutte", k=None, dense_
     >>> bool(np.allclose(V, s.vertices))
     True
     """
-    V, F = validate(vertices, faces)
-    k, solver = plan_eigenpairs(len(V), response, k, dense_limit)
-    return apply_response(spectral_basis(V, F, laplacian, k, solver), V, response)
+    return filter_mesh(vertices, faces, response, laplacian, k, dense_limit).vertices
 
 
-def filter_spectrum(vertices, faces, response, laplacian="tutte", k=None, dense_limit=DENSE_LIMIT):
+def filter_spectrum(vertices, faces, response, laplacian="tutte", k=None, dense_limit=DENSE_LIMIT, basis=None):
     """Eigenvalues, spectral coefficients and filter gains, for plots like the chapter's Figure 8.
+
+    Parameters
+    ----------
+    vertices, faces, response, laplacian, k, dense_limit
+        As for :func:`spectral_filter`.
+    basis : SpectralBasis, optional
+        Eigenpairs already computed (e.g. :attr:`FilteredMesh.basis`), used
+        instead of solving again.
 
     Returns
     -------
@@ -503,7 +741,8 @@ def filter_spectrum(vertices, faces, response, laplacian="tutte", k=None, dense_
         ``f(λ_i, i)``.
     """
     V, F = validate(vertices, faces)
-    k, solver = plan_eigenpairs(len(V), response, k, dense_limit)
-    basis = spectral_basis(V, F, laplacian, k, solver)
-    gains = response.gains(basis.eigenvalues, np.arange(1, k + 1), len(V))
+    if basis is None:
+        k, solver = plan_eigenpairs(len(V), response, k, dense_limit)
+        basis = spectral_basis(V, F, laplacian, k, solver)
+    gains = response.gains(basis.eigenvalues, np.arange(1, len(basis.eigenvalues) + 1), len(V))
     return basis.eigenvalues, basis.coefficients(V), gains

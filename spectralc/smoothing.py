@@ -10,7 +10,15 @@ lies in ``[0, 2]``; that is what makes ``0 < λ ≤ 1`` the stable range and
 
 Implicit fairing (Desbrun et al. 1999) solves ``(M + t·L) X' = M X`` with the
 cotangent Laplacian ``L`` (positive semi-definite here, hence the ``+``) and
-the lumped mass matrix ``M``.
+the lumped mass matrix ``M``. ``M⁻¹L`` has units of 1/length², and its
+eigenvalues grow like 1/h² with the edge length h, so ``t`` is given in units of
+the mean squared edge length h̄²: the same ``time`` then does the same to a mesh
+whatever its scale and resolution.
+
+The defaults are gentle: on the sample meshes of 2,900 vertices and more they
+keep the bounding-box diagonal within 3 % and a closed mesh's volume within 5 %,
+and they shrink no more than MeshLab's default Laplacian smoothing (see
+``tests/test_smoothing.py`` and ``bench/RESULTS.md``).
 """
 
 from __future__ import annotations
@@ -25,6 +33,15 @@ from .mesh_io import validate
 
 METHODS = ("laplacian", "taubin", "implicit")
 WEIGHTS = ("uniform", "cotangent")
+# Taubin's λ|μ pairs do not shrink, so it is the default method.
+DEFAULT_METHOD = "taubin"
+# Per method: Laplacian steps shrink (spot loses 12 % of its volume in 10), so only MeshLab's 3;
+# Taubin pairs do not; one implicit solve already removes the highest frequencies.
+DEFAULT_ITERATIONS = {"laplacian": 3, "taubin": 10, "implicit": 1}
+# Implicit time step in units of the mean squared edge length. At ½ one solve moves an icosphere of
+# n vertices inward by about 14.5/n of its radius (0.57 % at 2,562), while the top of the spectrum
+# (λ_max·h̄² is 46 on fandisk, 220 on horse) is damped by a factor of 20 or more.
+DEFAULT_FAIRING_TIME = 0.5
 
 
 def boundary_vertices(faces, n_vertices):
@@ -113,7 +130,7 @@ def _fixed_mask(faces, n, fix_boundary):
     return boundary_vertices(faces, n) if fix_boundary else None
 
 
-def laplacian_smooth(vertices, faces, iterations=10, lam=0.5, weights="uniform", fix_boundary=False):
+def laplacian_smooth(vertices, faces, iterations=DEFAULT_ITERATIONS["laplacian"], lam=0.5, weights="uniform", fix_boundary=False):
     """Explicit Laplacian smoothing, ``v_i ← v_i + λ·δ(v_i)`` repeated ``iterations`` times.
 
     Parameters
@@ -163,7 +180,7 @@ def _check_taubin(lam, mu):
     return lam, mu
 
 
-def taubin_smooth(vertices, faces, iterations=10, lam=0.5, mu=-0.53, weights="uniform", fix_boundary=False):
+def taubin_smooth(vertices, faces, iterations=DEFAULT_ITERATIONS["taubin"], lam=0.5, mu=-0.53, weights="uniform", fix_boundary=False):
     """Taubin's shrink-free λ|μ smoothing: each iteration is a λ step then a μ step.
 
     Parameters
@@ -202,22 +219,33 @@ def taubin_smooth(vertices, faces, iterations=10, lam=0.5, mu=-0.53, weights="un
     return X
 
 
-def default_fairing_time(vertices):
-    """``10⁻³ ×`` the squared bounding-box diagonal: a visible but mild smoothing."""
+def mean_edge_length(vertices, faces):
+    """Mean length of the mesh's edges, each counted once: the unit of the fairing time is its square.
+
+    Examples
+    --------
+    >>> round(mean_edge_length(np.eye(3), np.array([[0, 1, 2]])), 6)
+    1.414214
+    """
+    E = lap.edges(faces)
+    if len(E) == 0:
+        return 0.0
     V = np.asarray(vertices, dtype=np.float64)
-    return 1e-3 * float(np.sum((V.max(axis=0) - V.min(axis=0)) ** 2))
+    return float(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1).mean())
 
 
-def implicit_fairing(vertices, faces, time=None, iterations=1, fix_boundary=False, rebuild=False):
+def implicit_fairing(vertices, faces, time=DEFAULT_FAIRING_TIME, iterations=DEFAULT_ITERATIONS["implicit"],
+                     fix_boundary=False, rebuild=False):
     """Implicit fairing: ``iterations`` backward-Euler steps of ``(M + t·L) X' = M X``.
 
     Parameters
     ----------
     vertices : (n, 3) float array
     faces : (m, 3) int array
-    time : float, optional
-        Time step ``t`` in squared length units (``L`` is scale-free, ``M``
-        is an area); default :func:`default_fairing_time`.
+    time : float, >= 0
+        Time step in units of the mean squared edge length h̄²
+        (:func:`mean_edge_length`): ``t = time · h̄²``. The default ½ is
+        about as gentle as three steps of MeshLab's Laplacian smoothing.
     iterations : int, >= 0
         Number of steps, one sparse factorisation-and-solve each.
     fix_boundary : bool
@@ -235,16 +263,17 @@ def implicit_fairing(vertices, faces, time=None, iterations=1, fix_boundary=Fals
     Examples
     --------
     >>> import trimesh
-    >>> s = trimesh.creation.icosphere(2)
-    >>> V = implicit_fairing(s.vertices, s.faces, time=1e-3)
-    >>> V.shape
-    (162, 3)
+    >>> s = trimesh.creation.icosphere(4)  # 2,562 vertices: one default step shrinks it by 0.57 %
+    >>> V = implicit_fairing(s.vertices, s.faces)
+    >>> bool(0.99 < np.linalg.norm(V, axis=1).mean() < 1)
+    True
     """
     V, F = validate(vertices, faces)
     iterations = _check_iterations(iterations)
-    t = default_fairing_time(V) if time is None else float(time)
-    if not np.isfinite(t) or t < 0:
-        raise ParameterError(f"time must be a non-negative number, got {time}")
+    relative = float(time)
+    if not np.isfinite(relative) or relative < 0:
+        raise ParameterError(f"time must be a non-negative number (in mean squared edge lengths), got {time}")
+    t = relative * mean_edge_length(V, F) ** 2
     free = ~boundary_vertices(F, len(V)) if fix_boundary else np.ones(len(V), dtype=bool)
     X = V.copy()
     solve = None
@@ -260,8 +289,8 @@ def implicit_fairing(vertices, faces, time=None, iterations=1, fix_boundary=Fals
     return X
 
 
-def smooth(vertices, faces, method="laplacian", iterations=10, lam=0.5, mu=-0.53, weights="uniform",
-           time=None, fix_boundary=False):
+def smooth(vertices, faces, method=DEFAULT_METHOD, iterations=None, lam=0.5, mu=-0.53, weights="uniform",
+           time=DEFAULT_FAIRING_TIME, fix_boundary=False):
     """Smooth a mesh with the named method; returns new vertex positions.
 
     Parameters
@@ -270,14 +299,15 @@ def smooth(vertices, faces, method="laplacian", iterations=10, lam=0.5, mu=-0.53
     faces : (m, 3) int array
     method : {"laplacian", "taubin", "implicit"}
         See :func:`laplacian_smooth`, :func:`taubin_smooth`, :func:`implicit_fairing`.
-    iterations : int
-        Steps (λ|μ pairs for Taubin, implicit solves for ``"implicit"``).
+    iterations : int, optional
+        Steps (λ|μ pairs for Taubin, implicit solves for ``"implicit"``);
+        by default the method's entry in :data:`DEFAULT_ITERATIONS`.
     lam, mu : float
         Step sizes of the explicit methods (``mu`` for Taubin only).
     weights : {"uniform", "cotangent"}
         Explicit methods only; implicit fairing always uses cotangent weights.
-    time : float, optional
-        Implicit time step.
+    time : float
+        Implicit time step in mean squared edge lengths.
     fix_boundary : bool
 
     Returns
@@ -291,10 +321,12 @@ def smooth(vertices, faces, method="laplacian", iterations=10, lam=0.5, mu=-0.53
     >>> smooth(s.vertices, s.faces, method="taubin").shape
     (162, 3)
     """
+    if method not in METHODS:
+        raise ParameterError(f"unknown smoothing method {method!r} (use {', '.join(METHODS)})")
+    if iterations is None:
+        iterations = DEFAULT_ITERATIONS[method]
     if method == "laplacian":
         return laplacian_smooth(vertices, faces, iterations, lam, weights, fix_boundary)
     if method == "taubin":
         return taubin_smooth(vertices, faces, iterations, lam, mu, weights, fix_boundary)
-    if method == "implicit":
-        return implicit_fairing(vertices, faces, time, iterations, fix_boundary)
-    raise ParameterError(f"unknown smoothing method {method!r} (use {', '.join(METHODS)})")
+    return implicit_fairing(vertices, faces, time, iterations, fix_boundary)

@@ -12,19 +12,23 @@ from threadpoolctl import threadpool_limits
 from spectralc import mesh_io
 from spectralc.errors import ParameterError
 from spectralc.filtering import (
+    CHEBYSHEV_TOLERANCE,
     apply_response,
+    chebyshev_fit,
     enhance_response,
     expression_response,
+    filter_mesh,
     filter_spectrum,
     heat_response,
     lowpass_response,
+    operator_pair,
     plan_eigenpairs,
     smooth_steps_response,
     spectral_basis,
     spectral_filter,
 )
 from spectralc.laplacian import tutte_laplacian
-from spectralc.smoothing import implicit_fairing, laplacian_smooth, taubin_smooth
+from spectralc.smoothing import implicit_fairing, laplacian_smooth, mean_edge_length, taubin_smooth
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_meshes"
 
@@ -139,9 +143,10 @@ def test_taubin_is_the_product_filter(sphere_tutte):
 def test_implicit_fairing_is_the_manifold_harmonics_filter():
     V, F = noisy_sphere(2)
     basis = spectral_basis(V, F, "cotangent")
-    t, m = 0.01, 3
-    response = expression_response(f"(1 + {t}*lam)**-{m}")
-    assert relative(apply_response(basis, V, response), implicit_fairing(V, F, time=t, iterations=m)) < 1e-9
+    time, m = 0.5, 3
+    t = time * mean_edge_length(V, F) ** 2  # fairing time is in mean squared edge lengths
+    response = expression_response(f"(1 + {t!r}*lam)**-{m}")
+    assert relative(apply_response(basis, V, response), implicit_fairing(V, F, time=time, iterations=m)) < 1e-9
 
 
 # --- bases and responses ---------------------------------------------------------------
@@ -249,7 +254,8 @@ def test_plan_uses_dense_for_small_and_sparse_for_lowpass_on_large():
 
 
 @pytest.mark.parametrize("n, response, k, match", [
-    (48485, smooth_steps_response(10), None, "whole spectrum.*dense limit of 4000.*smooth"),
+    (48485, smooth_steps_response(10), None, "whole spectrum.*dense limit of 4000.*--eigenpairs"),
+    (48485, expression_response("exp(-i)"), None, "whole spectrum.*eigenpairs.*in lam alone"),
     (48485, lowpass_response(0.5), None, "limited to 1500"),
     (500, lowpass_response(501), None, "501 coefficients but the mesh has 500"),
     (500, heat_response(1.0), 600, "1..500"),
@@ -267,6 +273,102 @@ def test_filter_spectrum_returns_the_basis_coefficients(sphere_tutte):
     assert np.allclose(lam, basis.eigenvalues[:25], atol=1e-12)
     assert np.array_equal(gains, np.ones(25))
     assert np.isclose((coefficients ** 2).sum(), (basis.coefficients(V)[:25] ** 2).sum(), rtol=1e-10)
+
+
+# --- filters of the operator, without eigenpairs (Chebyshev) ----------------------------
+
+# What the polynomial path promises in positions: gains within CHEBYSHEV_TOLERANCE·max|f|, hence positions
+# within that much of |X - c| in the M-norm; 1e-9 of the largest coordinate leaves room for the max-norm.
+POLYNOMIAL_AGREEMENT = 1e-9
+
+
+@pytest.mark.parametrize("response", [
+    heat_response(5.0), smooth_steps_response(10), expression_response("1/(1 + 5*lam)"),
+    expression_response("exp(-lam) * cos(3*lam) + 0.1"),
+], ids=["heat", "smooth-steps", "implicit", "expression"])
+def test_polynomial_filter_matches_the_dense_spectral_filter(spot, spot_tutte, response):
+    V, F = spot
+    result = filter_mesh(V, F, response, "tutte")
+    assert result.solver == "chebyshev" and result.eigenpairs == 0
+    assert result.fit.error <= CHEBYSHEV_TOLERANCE
+    assert relative(result.vertices, apply_response(spot_tutte, V, response)) < POLYNOMIAL_AGREEMENT
+
+
+@pytest.mark.parametrize("laplacian, t", [("cotangent", 2e-3), ("kirchhoff", 0.5)])
+def test_polynomial_filter_handles_the_mass_matrix(laplacian, t):
+    V, F = noisy_sphere(2)
+    exact = apply_response(spectral_basis(V, F, laplacian), V, heat_response(t))
+    assert relative(spectral_filter(V, F, heat_response(t), laplacian), exact) < POLYNOMIAL_AGREEMENT
+
+
+def test_heat_on_a_mesh_above_the_dense_limit_is_scipys_expm_multiply():
+    # The README's Python example on cheburashka (6,669 vertices, above the dense limit of 4,000):
+    # exp(-t M^-1 L) X, computed by scipy's Al-Mohy-Higham Taylor method, is the peer.
+    from scipy.sparse.linalg import expm_multiply
+
+    import spectralc
+
+    mesh = mesh_io.read(SAMPLES / "cheburashka.obj")
+    V, F = mesh.vertices, mesh.faces
+    for laplacian, t in (("tutte", 5.0), ("cotangent", 0.05 * mean_edge_length(V, F) ** 2)):
+        L, mass = operator_pair(V, F, laplacian)
+        peer = expm_multiply(-t * (sp.diags(1 / mass) @ L).tocsr(), V)
+        ours = spectralc.filter(V, F, heat_response(t), laplacian=laplacian)
+        assert relative(ours, peer) < POLYNOMIAL_AGREEMENT, laplacian
+
+
+def test_smooth_steps_above_the_dense_limit_are_the_steps_themselves(spot):
+    V, F = spot
+    result = filter_mesh(V, F, smooth_steps_response(25), "tutte", dense_limit=100)
+    assert result.solver == "chebyshev"
+    assert relative(result.vertices, laplacian_smooth(V, F, iterations=25, lam=0.5)) < POLYNOMIAL_AGREEMENT
+
+
+def test_polynomial_implicit_step_matches_trimesh_implicit_integration():
+    # trimesh's implicit Laplacian solves (I + lamb (I - D^-1 W)) X' = X: the response 1/(1 + lamb lam)
+    # of the Tutte operator. On a closed mesh both build the same operator.
+    V, F = noisy_sphere(3)
+    peer = trimesh.Trimesh(V.copy(), F, process=False)
+    trimesh.smoothing.filter_laplacian(peer, lamb=5.0, iterations=1, implicit_time_integration=True,
+                                       volume_constraint=False)
+    ours = filter_mesh(V, F, expression_response("1/(1 + 5*lam)"), "tutte", dense_limit=100)
+    assert ours.solver == "chebyshev"
+    assert relative(ours.vertices, peer.vertices) < POLYNOMIAL_AGREEMENT
+
+
+def test_chebyshev_fit_bound_holds_off_the_check_grid():
+    f = lambda lam: np.exp(-3 * lam) / (1 + lam)
+    fit = chebyshev_fit(f, 7.0)
+    lam = np.random.default_rng(0).uniform(0, 7.0, 200_000)
+    error = np.abs(np.polynomial.chebyshev.chebval(lam * 2 / 7.0 - 1, fit.coefficients) - f(lam)).max()
+    assert error <= 1.01 * fit.error <= 1.01 * CHEBYSHEV_TOLERANCE
+    assert chebyshev_fit(lambda lam: (lam < 1).astype(float), 2.0) is None  # a step is not a polynomial
+    with np.errstate(divide="ignore"):
+        assert chebyshev_fit(lambda lam: 1 / (lam - 1), 2.0) is None  # nor is a pole
+
+
+def test_polynomial_filter_keeps_its_accuracy_far_from_the_origin(spot, spot_tutte):
+    V, F = spot
+    far = V + 1e4
+    ours = filter_mesh(far, F, heat_response(5.0), "tutte").vertices - 1e4
+    assert relative(ours, apply_response(spot_tutte, V, heat_response(5.0))) < POLYNOMIAL_AGREEMENT
+
+
+@pytest.mark.parametrize("response, match", [
+    (expression_response("lam < 0.1"), "not within 1e-10 of a polynomial.*--eigenpairs"),
+    (expression_response("(i <= 10) * 1.0"), "whole spectrum.*in lam alone"),
+])
+def test_large_mesh_filters_that_need_the_spectrum_are_refused_clearly(spot, response, match):
+    with pytest.raises(ParameterError, match=match):
+        filter_mesh(*spot, response, "tutte", dense_limit=100)
+
+
+def test_non_polynomial_response_falls_back_to_the_dense_basis_on_small_meshes(sphere_tutte):
+    V, F, basis = sphere_tutte
+    response = expression_response("lam < 0.1")
+    result = filter_mesh(V, F, response, "tutte")
+    assert result.solver == "dense"
+    assert np.array_equal(result.vertices, apply_response(basis, V, response))
 
 
 # --- command line -------------------------------------------------------------------
@@ -293,10 +395,10 @@ def sphere_file(tmp_path):
 
 def test_cli_filter_smooth_steps_equals_cli_smooth(run, sphere_file, tmp_path):
     path, V, F = sphere_file
-    assert run("smooth", path, "-o", tmp_path / "s.ply", "--iterations", 10, "-q").exit_code == 0
-    result = run("filter", path, "-o", tmp_path / "f.ply", "--smooth-steps", 10, "--laplacian", "tutte")
+    assert run("smooth", path, "-o", tmp_path / "s.ply", "--method", "laplacian", "-n", 10, "-q").exit_code == 0
+    result = run("filter", path, "-o", tmp_path / "f.ply", "--smooth-steps", 10, "--laplacian", "tutte", "-v")
     assert result.exit_code == 0, result.output
-    assert "dense LAPACK" in result.stderr and f"{len(V)} of {len(V)} eigenpairs" in result.stderr
+    assert "Chebyshev polynomial of degree 10" in result.stderr and "stages: read" in result.stderr
     smoothed = mesh_io.read(tmp_path / "s.ply", merge=False).vertices
     assert relative(mesh_io.read(tmp_path / "f.ply", merge=False).vertices, smoothed) < 1e-9
 
@@ -310,6 +412,28 @@ def test_cli_filter_plot_and_json(run, sphere_file, tmp_path):
     assert '"solver": "dense"' in result.stdout
     out = mesh_io.read(tmp_path / "f.obj", merge=False).vertices
     assert relative(out, spectral_filter(V, F, enhance_response(2, (10, 40)))) < 1e-9
+
+
+def test_cli_filter_plot_of_a_polynomial_filter_is_the_filter_spectrum(run, sphere_file, tmp_path):
+    import json
+
+    path, V, F = sphere_file
+    png = tmp_path / "heat.png"
+    result = run("filter", path, "-o", tmp_path / "h.obj", "--heat", 5, "--plot", png, "--json")
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    assert report["solver"] == "chebyshev" and report["gain_error"] <= CHEBYSHEV_TOLERANCE
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_filter_heat_on_a_mesh_above_the_dense_limit(run, tmp_path):
+    # The README's `filter ... --heat 5` refused every mesh above 4,000 vertices (issue 9).
+    out = tmp_path / "heat.ply"
+    result = run("filter", SAMPLES / "cheburashka.obj", "-o", out, "--heat", 5)
+    assert result.exit_code == 0, result.output
+    mesh = mesh_io.read(SAMPLES / "cheburashka.obj")
+    expected = spectral_filter(mesh.vertices, mesh.faces, heat_response(5.0))
+    assert relative(mesh_io.read(out, merge=False).vertices, expected) < 1e-6  # PLY floats
 
 
 @pytest.mark.parametrize("args, message", [

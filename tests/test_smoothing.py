@@ -1,5 +1,6 @@
 """Smoothing: the chapter's definitions, stability checks, and agreement with trimesh and pymeshlab."""
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -11,15 +12,20 @@ from spectralc.errors import ParameterError
 from spectralc.laplacian import degrees
 from spectralc.quiet import native_stdout_to_stderr
 from spectralc.smoothing import (
+    DEFAULT_ITERATIONS,
+    METHODS,
     boundary_vertices,
     implicit_fairing,
     laplacian_smooth,
+    mean_edge_length,
     smooth,
     taubin_smooth,
     umbrella_operator,
 )
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_meshes"
+# The shared benchmark meshes, next to the checkout; tests that use them skip without them.
+SHARED = Path(os.environ.get("SPECTRALC_SHARED_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes"))
 
 
 def sphere(subdivisions):
@@ -137,13 +143,94 @@ def test_implicit_fairing_solves_the_backward_euler_system(closed):
     from spectralc.laplacian import cotangent_laplacian, mass_matrix
 
     V, F = closed
-    t = 1e-2
-    out = implicit_fairing(V, F, time=t, iterations=1)
-    A = mass_matrix(V, F) + t * cotangent_laplacian(V, F)
+    time = 0.5
+    out = implicit_fairing(V, F, time=time, iterations=1)
+    # The time is in mean squared edge lengths.
+    A = mass_matrix(V, F) + time * mean_edge_length(V, F) ** 2 * cotangent_laplacian(V, F)
     assert np.abs(A @ out - mass_matrix(V, F) @ V).max() < 1e-12
-    rebuilt = implicit_fairing(V, F, time=t, iterations=3, rebuild=True)
-    fixed = implicit_fairing(V, F, time=t, iterations=3)
+    rebuilt = implicit_fairing(V, F, time=time, iterations=3, rebuild=True)
+    fixed = implicit_fairing(V, F, time=time, iterations=3)
     assert 1e-9 < np.abs(rebuilt - fixed).max() < 1e-2 * diagonal(V)
+
+
+def test_mean_edge_length_counts_each_edge_once():
+    V, F = grid(4, 3)  # unit squares cut by diagonals: 17 unit edges and 6 diagonals
+    assert np.isclose(mean_edge_length(V, F), (17 + 6 * np.sqrt(2)) / 23)
+
+
+def test_implicit_fairing_is_scale_free(closed):
+    # The time is in squared edge lengths, so scaling the mesh scales the result and nothing else.
+    V, F = closed
+    for scale in (1e-3, 250.0):
+        assert np.abs(implicit_fairing(scale * V, F) - scale * implicit_fairing(V, F)).max() < 1e-9 * scale
+
+
+# --- gentle defaults (issue 9: the old implicit default left 28 % of spot's volume) -----
+
+def volume(V, F):
+    """Enclosed volume of a closed mesh (divergence theorem)."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def shrinkage(V, F, X, closed_mesh):
+    """(Relative loss of the bbox diagonal, relative loss of volume or None for an open mesh)."""
+    lost_volume = 1 - volume(X, F) / volume(V, F) if closed_mesh else None
+    return 1 - diagonal(X) / diagonal(V), lost_volume
+
+
+# What "gentle" means here: the defaults keep the diagonal within 3 % and a closed mesh's volume within 5 %.
+MAX_DIAGONAL_LOSS, MAX_VOLUME_LOSS = 0.03, 0.05
+
+
+@pytest.mark.parametrize("name", ["spot.obj", "fandisk.obj", "cheburashka.obj"])
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_default_is_gentle(name, method):
+    V, F = read_sample(name)  # closed, 2,930 to 6,669 vertices
+    lost_diagonal, lost_volume = shrinkage(V, F, smooth(V, F, method=method), closed_mesh=True)
+    assert abs(lost_diagonal) < MAX_DIAGONAL_LOSS and abs(lost_volume) < MAX_VOLUME_LOSS
+
+
+def test_default_method_is_gentle_on_a_small_open_mesh():
+    # Suzanne has 505 vertices in 4 open pieces: explicit and implicit diffusion round its low-poly
+    # ears off (3 Laplacian steps: 8.7 % of the diagonal), Taubin's pairs, the default, do not.
+    V, F = read_sample("suzanne.obj")
+    lost_diagonal, _ = shrinkage(V, F, smooth(V, F), closed_mesh=False)
+    assert abs(lost_diagonal) < MAX_DIAGONAL_LOSS
+
+
+def meshlab_default_smoothing(V, F):
+    """MeshLab's default Laplacian smoothing: 3 steps, cotangent weights."""
+    return meshlab(V, F, "apply_coord_laplacian_smoothing")
+
+
+@pytest.mark.parametrize("name", ["spot.obj", "fandisk.obj", "cheburashka.obj"])
+def test_defaults_lose_no_more_volume_than_meshlab_default_smoothing(name):
+    V, F = read_sample(name)
+    _, peer = shrinkage(V, F, meshlab_default_smoothing(V, F), closed_mesh=True)
+    assert peer > 0.01  # the peer does shrink these meshes, so the comparison means something
+    for method in METHODS:
+        _, ours = shrinkage(V, F, smooth(V, F, method=method), closed_mesh=True)
+        assert ours <= peer, method
+
+
+@pytest.mark.parametrize("name, closed_mesh", [("horse.ply", True), ("stanford-bunny.obj", False)])
+def test_defaults_are_gentle_on_the_shared_scans(name, closed_mesh):
+    if not (SHARED / name).exists():
+        pytest.skip(f"{SHARED / name} is not here (benchmark meshes)")
+    mesh = mesh_io.read(SHARED / name)
+    V, F = mesh.vertices, mesh.faces
+    for method in METHODS:
+        lost_diagonal, lost_volume = shrinkage(V, F, smooth(V, F, method=method), closed_mesh)
+        assert abs(lost_diagonal) < MAX_DIAGONAL_LOSS, method
+        assert lost_volume is None or abs(lost_volume) < MAX_VOLUME_LOSS, method
+
+
+def test_per_method_default_iterations():
+    V, F = read_sample("spot.obj")
+    for method, m in DEFAULT_ITERATIONS.items():
+        assert np.array_equal(smooth(V, F, method=method), smooth(V, F, method=method, iterations=m))
+    assert np.array_equal(smooth(V, F), taubin_smooth(V, F, iterations=DEFAULT_ITERATIONS["taubin"]))
 
 
 # --- bad parameters -----------------------------------------------------------------
@@ -267,7 +354,7 @@ def off_file(tmp_path, closed):
 
 def test_cli_smooth_writes_what_the_api_returns(run, off_file, tmp_path, closed):
     out = tmp_path / "out.ply"
-    result = run("smooth", off_file, "-o", out, "--method", "taubin", "--iterations", 7, "--json")
+    result = run("smooth", off_file, "-o", out, "--method", "taubin", "-n", 7, "--json")
     assert result.exit_code == 0, result.output
     assert '"method": "taubin"' in result.stdout
     assert "taubin, 7 iterations" in result.stderr
@@ -281,7 +368,22 @@ def test_cli_smooth_stdin_to_stdout(run, off_file, closed):
                  stdin=off_file.read_bytes())
     assert result.exit_code == 0 and result.stderr == ""
     mesh = mesh_io.read(result.stdout_bytes, file_type="obj", merge=False)
-    assert np.abs(mesh.vertices - laplacian_smooth(*closed)).max() < 1e-15
+    assert np.abs(mesh.vertices - taubin_smooth(*closed)).max() < 1e-15  # the default method
+
+
+def test_cli_smooth_old_short_flag_still_works_with_a_warning(run, off_file, tmp_path, closed):
+    result = run("smooth", off_file, "-o", tmp_path / "m.ply", "--method", "laplacian", "-m", 4)
+    assert result.exit_code == 0, result.output
+    assert "-m is deprecated" in result.stderr and "4 iterations" in result.stderr
+    assert np.array_equal(mesh_io.read(tmp_path / "m.ply", merge=False).vertices, laplacian_smooth(*closed, iterations=4))
+    assert run("smooth", off_file, "-o", tmp_path / "x.ply", "-m", 4, "-n", 4).exit_code == 2
+
+
+def test_cli_smooth_verbose_prints_stages_and_implicit_reports_its_time(run, off_file, tmp_path):
+    result = run("smooth", off_file, "-o", tmp_path / "i.ply", "--method", "implicit", "-v")
+    assert result.exit_code == 0, result.output
+    assert "implicit, 1 iterations (t=0.5 mean squared edge lengths" in result.stderr
+    assert "stages: read" in result.stderr and "smooth" in result.stderr.splitlines()[-1]
 
 
 def test_cli_smooth_refuses_to_overwrite_without_force(run, off_file, tmp_path):

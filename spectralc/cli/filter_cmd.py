@@ -15,7 +15,8 @@ from . import common
 EXAMPLE = """\b
 Examples:
   spectralc filter horse.ply -o low.ply --lowpass 300 --laplacian cotangent
-  spectralc filter spot.obj -o s.obj --smooth-steps 10        # = smooth -m 10
+  spectralc filter horse.ply -o heat.ply --heat 5                # any size: a polynomial of the operator
+  spectralc filter spot.obj -o s.obj --smooth-steps 10    # = smooth --method laplacian -n 10
   spectralc filter spot.obj -o big.obj --enhance 2 --band 10:200 --plot spectrum.png
   spectralc filter spot.obj -o h.obj --response "exp(-50*lam) * (i <= 500)"
 Response expressions use lam (eigenvalue), i (1-based index), n (vertex count),
@@ -23,7 +24,8 @@ numbers, pi, e, + - * / ** %, comparisons, and/or, 'a if c else b',
 exp log sqrt abs sin cos tanh min max where clip.
 """
 
-SOLVER_NAMES = {"dense": "dense LAPACK", "sparse": "sparse shift-invert Lanczos"}
+# Above the dense limit a polynomial filter computes no eigenpairs; its plot shows this many of the lowest.
+PLOT_EIGENPAIRS = 300
 
 
 def parse_count(text):
@@ -100,7 +102,7 @@ def spectrum_png(eigenvalues, coefficients, gains, title):
               help="Keep the K lowest coefficients: a count (300) or a fraction (0.1, 10%).")
 @click.option("--heat", type=float, default=None, metavar="T", help="Heat kernel f = exp(-T lam).")
 @click.option("--smooth-steps", type=int, default=None, metavar="M",
-              help="f = (1 - lam/2)^M; with --laplacian tutte it equals `smooth --iterations M`.")
+              help="f = (1 - lam/2)^M; with --laplacian tutte it equals `smooth --method laplacian -n M`.")
 @click.option("--enhance", type=float, default=None, metavar="G", help="Multiply the --band coefficients by G.")
 @click.option("--band", default=None, metavar="A:B", help="Indices A..B (1-based, inclusive) for --enhance.")
 @click.option("--response", "expression", default=None, metavar="EXPR", help="A filter f(lam, i, n); see below.")
@@ -108,19 +110,24 @@ def spectrum_png(eigenvalues, coefficients, gains, title):
               help="Operator; cotangent solves L e = lam M e with the mass matrix.")
 @click.option("--eigenpairs", type=int, default=None, metavar="K",
               help="Use only the K lowest eigenpairs; the rest of the spectrum is dropped (kept as is for --enhance).")
-@click.option("--plot", "plot_path", default=None, metavar="PNG", help="Plot coefficients and response to PNG.")
+@click.option("--plot", "plot_path", default=None, metavar="PNG",
+              help=f"Plot coefficients and response to PNG (above {filtering.DENSE_LIMIT} vertices: "
+                   f"the eigenpairs computed, or the lowest {PLOT_EIGENPAIRS}).")
 @common.format_option
 @common.output_format_option
 @common.force_option
 @common.json_option
 @common.quiet_option
+@click.option("-v", "--verbose", is_flag=True, help="Print the time spent in each stage.")
 @common.guarded
 def command(input_path, output_path, lowpass, heat, smooth_steps, enhance, band, expression, laplacian, eigenpairs,
-            plot_path, input_format, output_format, force, as_json, quiet):
+            plot_path, input_format, output_format, force, as_json, quiet, verbose):
     """Filter the geometry of IN in a Laplacian eigenbasis, X' = E diag(f) E^T M X, and write OUT.
 
-    Meshes up to 4000 vertices use a dense solver; larger ones compute only the
-    lowest eigenpairs a lowpass or enhance filter needs (sparse shift-invert).
+    Heat, smooth-steps and expressions of lam alone are functions of the
+    operator: they are applied as a Chebyshev polynomial of it (gain error
+    below 1e-10), at any size. Filters that need eigenpairs use a dense solver
+    up to 4000 vertices, and the lowest eigenpairs (sparse shift-invert) above.
     """
     if as_json and output_path == "-":
         raise SpectralcError("--json and -o - would both write to stdout; write the mesh to a file")
@@ -129,36 +136,53 @@ def command(input_path, output_path, lowpass, heat, smooth_steps, enhance, band,
     common.check_writable(output_path, force)
     if plot_path:
         common.check_writable(plot_path, force)
+    t0 = time.perf_counter()
     mesh = common.read_mesh(input_path, input_format)
     if not quiet:
         common.report_dropped(mesh, input_path)
     V, F = mesh.vertices, mesh.faces
-    k, solver = filtering.plan_eigenpairs(len(V), response, eigenpairs)
-    if plot_path and solver == "dense" and eigenpairs is None:
-        # The plot shows the whole spectrum; the filtered mesh is the same either way.
-        k = len(V)
 
     start = time.perf_counter()
-    basis = filtering.spectral_basis(V, F, laplacian, k, solver)
-    solve_seconds = time.perf_counter() - start
-    filtered = filtering.apply_response(basis, V, response)
+    result = filtering.filter_mesh(V, F, response, laplacian, eigenpairs)
+    filtered = time.perf_counter()
+    common.write_atomic(output_path, mesh_io.to_bytes(result.vertices, F, fmt), force)
+    written = time.perf_counter()
+    stages = {"read": start - t0, "filter": filtered - start, "write": written - filtered}
+    if plot_path:
+        title = f"{input_path}: {response.description} ({laplacian})"
+        spectrum = filtering.filter_spectrum(V, F, response, laplacian, basis=plot_basis(V, F, laplacian, result))
+        common.write_atomic(plot_path, spectrum_png(*spectrum, title), force)
+        stages["plot"] = time.perf_counter() - written
     seconds = time.perf_counter() - start
 
-    common.write_atomic(output_path, mesh_io.to_bytes(filtered, F, fmt), force)
-    if plot_path:
-        gains = response.gains(basis.eigenvalues, np.arange(1, k + 1), len(V))
-        title = f"{input_path}: {response.description} ({laplacian})"
-        common.write_atomic(plot_path, spectrum_png(basis.eigenvalues, basis.coefficients(V), gains, title), force)
-
+    fit = result.fit
     if as_json:
         common.emit_json({
             "input": input_path, "output": output_path, "filter": response.description, "laplacian": laplacian,
-            "solver": solver, "eigenpairs": k, "vertices": len(V), "faces": len(F),
-            "eigensolver_seconds": round(solve_seconds, 4), "seconds": round(seconds, 4), "plot": plot_path,
+            "solver": result.solver, "eigenpairs": result.eigenpairs, "vertices": len(V), "faces": len(F),
+            "polynomial_degree": fit.degree if fit else None, "gain_error": fit.error if fit else None,
+            "filter_seconds": round(stages["filter"], 4), "seconds": round(seconds, 4), "plot": plot_path,
         })
     if not quiet:
+        if fit:
+            how = f"Chebyshev polynomial of degree {fit.degree} (gain error <= {fit.error:.1e})"
+        else:
+            name = "dense LAPACK" if result.solver == "dense" else "sparse shift-invert Lanczos"
+            how = f"{name} ({result.eigenpairs:,} of {len(V):,} eigenpairs)"
         click.echo(
             f"filter: {input_path} -> {output_path}: {response.description}, {laplacian} Laplacian, "
-            f"{SOLVER_NAMES[solver]} ({k:,} of {len(V):,} eigenpairs, {solve_seconds:.2f} s), total {seconds:.2f} s",
+            f"{how}, {len(V):,} vertices, {stages['filter']:.2f} s, total {seconds:.2f} s",
             err=True,
         )
+        if verbose:
+            click.echo("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in stages.items()), err=True)
+
+
+def plot_basis(V, F, laplacian, result):
+    """The eigenpairs the plot shows: the whole spectrum of a small mesh, else those computed or the lowest few."""
+    n = len(V)
+    if result.basis is not None and (n > filtering.DENSE_LIMIT or result.eigenpairs == n):
+        return result.basis
+    if n <= filtering.DENSE_LIMIT:
+        return filtering.spectral_basis(V, F, laplacian, n, "dense")
+    return filtering.spectral_basis(V, F, laplacian, min(PLOT_EIGENPAIRS, n), "sparse")

@@ -8,14 +8,14 @@ import click
 
 from .. import mesh_io
 from ..errors import SpectralcError
-from ..smoothing import METHODS, WEIGHTS, default_fairing_time, smooth
+from ..smoothing import DEFAULT_FAIRING_TIME, DEFAULT_ITERATIONS, DEFAULT_METHOD, METHODS, WEIGHTS, smooth
 from . import common
 
 EXAMPLE = """\b
 Examples:
-  spectralc smooth bunny.obj -o smooth.obj --iterations 10 --lambda 0.5
-  spectralc smooth scan.ply -o clean.ply --method taubin --iterations 20
-  spectralc smooth horse.ply -o faired.ply --method implicit --time 1e-4
+  spectralc smooth scan.ply -o clean.ply                     # Taubin, 10 lambda|mu pairs: no shrinking
+  spectralc smooth bunny.obj -o smooth.obj --method laplacian -n 3 --lambda 0.5
+  spectralc smooth horse.ply -o faired.ply --method implicit --time 1
   cat in.off | spectralc smooth - --format off -o - --output-format obj > out.obj
 """
 
@@ -23,32 +23,44 @@ Examples:
 @click.command("smooth", epilog=EXAMPLE)
 @click.argument("input_path", metavar="IN")
 @click.option("-o", "--output", "output_path", required=True, metavar="OUT", help="Output mesh ('-' for stdout).")
-@click.option("--method", type=click.Choice(METHODS), default="laplacian", show_default=True,
-              help="laplacian: v += lambda*delta(v); taubin: lambda|mu pairs (no shrinking); "
+@click.option("--method", type=click.Choice(METHODS), default=DEFAULT_METHOD, show_default=True,
+              help="laplacian: v += lambda*delta(v) (shrinks); taubin: lambda|mu pairs (no shrinking); "
                    "implicit: (M + t L) V' = M V with cotangent weights.")
-@click.option("--iterations", "-m", type=int, default=10, show_default=True,
-              help="Steps (lambda|mu pairs for taubin, linear solves for implicit).")
+@click.option("--iterations", "-n", type=int, default=None,
+              help="Steps (lambda|mu pairs for taubin, linear solves for implicit) [default: "
+                   + ", ".join(f"{k} {v}" for k, v in DEFAULT_ITERATIONS.items()) + "].")
+@click.option("-m", "iterations_m", type=int, default=None, hidden=True)
 @click.option("--lambda", "lam", type=float, default=0.5, show_default=True,
               help="Explicit step size, in (0, 1]; 0.5 is the chapter's step.")
 @click.option("--mu", type=float, default=-0.53, show_default=True, help="Taubin's negative (inflating) step.")
 @click.option("--weights", type=click.Choice(WEIGHTS), default="uniform", show_default=True,
               help="Neighbour weights of the explicit methods (cotangent: 1/2(cot a + cot b), normalised).")
 @click.option("--time", "time_step", type=float, default=None,
-              help="Implicit time step t, in squared length units [default: 1e-3 * bbox diagonal^2].")
+              help=f"Implicit time step, in mean squared edge lengths (scale-free) [default: {DEFAULT_FAIRING_TIME:g}].")
 @click.option("--fix-boundary", is_flag=True, help="Keep boundary vertices in place.")
 @common.format_option
 @common.output_format_option
 @common.force_option
 @common.json_option
 @common.quiet_option
+@click.option("-v", "--verbose", is_flag=True, help="Print the time spent in each stage.")
 @common.guarded
-def command(input_path, output_path, method, iterations, lam, mu, weights, time_step, fix_boundary,
-            input_format, output_format, force, as_json, quiet):
+def command(input_path, output_path, method, iterations, iterations_m, lam, mu, weights, time_step, fix_boundary,
+            input_format, output_format, force, as_json, quiet, verbose):
     """Smooth the mesh IN and write it to OUT (positions change, triangles do not)."""
+    if iterations_m is not None:
+        if iterations is not None:
+            raise SpectralcError("give the iterations once: -n/--iterations (-m is its deprecated old name)")
+        if not quiet:
+            common.warn("-m is deprecated and will be removed; use -n or --iterations")
+        iterations = iterations_m
+    if iterations is None:
+        iterations = DEFAULT_ITERATIONS[method]
     if as_json and output_path == "-":
         raise SpectralcError("--json and -o - would both write to stdout; write the mesh to a file")
     fmt = common.output_format(output_path, output_format)
     common.check_writable(output_path, force)
+    t0 = time.perf_counter()
     mesh = common.read_mesh(input_path, input_format)
     if not quiet:
         common.report_dropped(mesh, input_path)
@@ -56,13 +68,15 @@ def command(input_path, output_path, method, iterations, lam, mu, weights, time_
         common.warn("--weights is for the explicit methods; implicit fairing always uses cotangent weights")
     if not quiet and method != "implicit" and time_step is not None:
         common.warn("--time is for --method implicit; ignored")
-    if method == "implicit" and time_step is None:
-        time_step = default_fairing_time(mesh.vertices)
+    if time_step is None:
+        time_step = DEFAULT_FAIRING_TIME
     start = time.perf_counter()
     V = smooth(mesh.vertices, mesh.faces, method=method, iterations=iterations, lam=lam, mu=mu,
                weights=weights, time=time_step, fix_boundary=fix_boundary)
-    seconds = time.perf_counter() - start
+    smoothed = time.perf_counter()
+    seconds = smoothed - start
     common.write_atomic(output_path, mesh_io.to_bytes(V, mesh.faces, fmt), force)
+    stages = {"read": start - t0, "smooth": seconds, "write": time.perf_counter() - smoothed}
 
     report = {
         "input": input_path, "output": output_path, "method": method, "iterations": iterations,
@@ -70,7 +84,7 @@ def command(input_path, output_path, method, iterations, lam, mu, weights, time_
     }
     if method == "implicit":
         report["time"] = time_step
-        detail = f"t={time_step:.3g}, cotangent weights"
+        detail = f"t={time_step:g} mean squared edge lengths, cotangent weights"
     else:
         report.update({"lambda": lam, "weights": weights})
         detail = f"lambda={lam:g}" + (f", mu={mu:g}" if method == "taubin" else "") + f", {weights} weights"
@@ -84,3 +98,5 @@ def command(input_path, output_path, method, iterations, lam, mu, weights, time_
             f"{', boundary fixed' if fix_boundary else ''}, {len(V):,} vertices, {seconds:.3f} s",
             err=True,
         )
+        if verbose:
+            click.echo("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in stages.items()), err=True)
