@@ -34,10 +34,10 @@ from spectralc.filtering import (
     apply_response,
     filter_mesh,
     heat_response,
-    operator_pair,
     smooth_steps_response,
     spectral_basis,
 )
+from spectralc.laplacian import operator_pair
 from spectralc.quiet import native_stdout_to_stderr
 from spectralc.smoothing import METHODS, implicit_fairing, mean_edge_length, smooth
 
@@ -123,7 +123,7 @@ def polynomial_rows(name, V, F, repeats, dense):
             reference = apply_response(basis, V, response)
             peer = f"dense eigh {dense_seconds:.1f} s (solve once)"
         else:
-            L, mass = operator_pair(V, F, laplacian)
+            L, mass = operator_pair(laplacian, V, F)
             A = (sp.diags(1.0 / mass) @ L).tocsr()
             if t is not None:
                 peer_seconds, reference = timed(lambda: expm_multiply(-t * A, V), repeats)

@@ -490,7 +490,8 @@ def spectrum_bound(L, mass):
 
     Examples
     --------
-    >>> L, m = operator_pair(np.eye(3), np.array([[0, 1, 2]]), "tutte")
+    >>> from spectralc.laplacian import operator_pair
+    >>> L, m = operator_pair("tutte", np.eye(3), np.array([[0, 1, 2]]))
     >>> spectrum_bound(L, m)
     2.0
     """
@@ -667,7 +668,7 @@ def filter_mesh(vertices, faces, response, laplacian="tutte", k=None, dense_limi
     V, F = validate(vertices, faces)
     n = len(V)
     if k is None and response.eigenvalue_only:
-        L, mass = operator_pair(V, F, laplacian)
+        L, mass = lap.operator_pair(laplacian, V, F)
         lam_max = spectrum_bound(L, mass)
         fit = chebyshev_fit(lambda lam: response.gains(lam, None, n), lam_max)
         if fit is not None:

@@ -21,13 +21,12 @@ from spectralc.filtering import (
     filter_spectrum,
     heat_response,
     lowpass_response,
-    operator_pair,
     plan_eigenpairs,
     smooth_steps_response,
     spectral_basis,
     spectral_filter,
 )
-from spectralc.laplacian import tutte_laplacian
+from spectralc.laplacian import operator_pair, tutte_laplacian
 from spectralc.smoothing import implicit_fairing, laplacian_smooth, mean_edge_length, taubin_smooth
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_meshes"
@@ -311,7 +310,7 @@ def test_heat_on_a_mesh_above_the_dense_limit_is_scipys_expm_multiply():
     mesh = mesh_io.read(SAMPLES / "cheburashka.obj")
     V, F = mesh.vertices, mesh.faces
     for laplacian, t in (("tutte", 5.0), ("cotangent", 0.05 * mean_edge_length(V, F) ** 2)):
-        L, mass = operator_pair(V, F, laplacian)
+        L, mass = operator_pair(laplacian, V, F)
         peer = expm_multiply(-t * (sp.diags(1 / mass) @ L).tocsr(), V)
         ours = spectralc.filter(V, F, heat_response(t), laplacian=laplacian)
         assert relative(ours, peer) < POLYNOMIAL_AGREEMENT, laplacian
