@@ -524,7 +524,10 @@ class ChebyshevFit:
 
 
 def chebyshev_fit(f, lam_max, tolerance=CHEBYSHEV_TOLERANCE, max_degree=MAX_CHEBYSHEV_DEGREE):
-    """Chebyshev interpolant of ``f`` on ``[0, lam_max]`` of the lowest power-of-two degree within tolerance.
+    """Chebyshev interpolant of ``f`` on ``[0, lam_max]`` within tolerance, its negligible tail dropped.
+
+    Degrees 8, 16, ... are tried in turn; the first one within ``tolerance``
+    is kept, shortened while the dropped coefficients still fit in it.
 
     Parameters
     ----------
@@ -547,27 +550,28 @@ def chebyshev_fit(f, lam_max, tolerance=CHEBYSHEV_TOLERANCE, max_degree=MAX_CHEB
     >>> fit.degree, bool(fit.error < 1e-10)
     (17, True)
     """
-    def finite(lam):
+    def finite(x):
+        """``f`` at the points ``x`` of [−1, 1] mapped onto [0, lam_max], or None where it is not finite."""
         try:
-            values = np.asarray(f(lam), dtype=np.float64)
+            values = np.asarray(f((x + 1) * (lam_max / 2)), dtype=np.float64)
         except ParameterError:
             return None
         return values if np.all(np.isfinite(values)) else None
 
     if lam_max <= 0:
-        value = finite(np.zeros(1))
+        value = finite(-np.ones(1))
         return None if value is None else ChebyshevFit(value[:1].copy(), 0.0, 0.0)
     degree = 8
     while degree <= max_degree:
-        try:
-            coefficients = np.polynomial.chebyshev.chebinterpolate(
-                lambda x: _checked(finite((x + 1) * (lam_max / 2))), degree)
-        except _NotFinite:
-            return None
+        # Interpolation at the Chebyshev points of the first kind (discrete orthogonality of T_k there).
+        nodes = np.polynomial.chebyshev.chebpts1(degree + 1)
+        at_nodes = finite(nodes)
         x = np.linspace(-1.0, 1.0, max(4096, CHEBYSHEV_CHECKS_PER_DEGREE * degree))
-        exact = finite((x + 1) * (lam_max / 2))
-        if exact is None:
+        exact = finite(x)
+        if at_nodes is None or exact is None:
             return None
+        coefficients = np.polynomial.chebyshev.chebvander(nodes, degree).T @ at_nodes * (2.0 / (degree + 1))
+        coefficients[0] /= 2
         scale = max(float(np.abs(exact).max()), np.finfo(float).tiny)
         error = float(np.abs(np.polynomial.chebyshev.chebval(x, coefficients) - exact).max()) / scale
         if error <= tolerance:
@@ -578,16 +582,6 @@ def chebyshev_fit(f, lam_max, tolerance=CHEBYSHEV_TOLERANCE, max_degree=MAX_CHEB
             return ChebyshevFit(coefficients[:keep].copy(), float(lam_max), float(bound))
         degree *= 2
     return None
-
-
-class _NotFinite(Exception):
-    pass
-
-
-def _checked(values):
-    if values is None:
-        raise _NotFinite
-    return values
 
 
 def chebyshev_filter(L, mass, X, fit, gain_at_zero):
