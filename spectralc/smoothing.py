@@ -17,7 +17,7 @@ whatever its scale and resolution.
 
 The defaults are gentle: on the sample meshes of 2,900 vertices and more they
 keep the bounding-box diagonal within 3 % and a closed mesh's volume within 5 %,
-and they shrink no more than MeshLab's default Laplacian smoothing (see
+and they lose no more volume than MeshLab's default Laplacian smoothing (see
 ``tests/test_smoothing.py`` and ``bench/RESULTS.md``).
 """
 
@@ -130,7 +130,8 @@ def _fixed_mask(faces, n, fix_boundary):
     return boundary_vertices(faces, n) if fix_boundary else None
 
 
-def laplacian_smooth(vertices, faces, iterations=DEFAULT_ITERATIONS["laplacian"], lam=0.5, weights="uniform", fix_boundary=False):
+def laplacian_smooth(vertices, faces, iterations=DEFAULT_ITERATIONS["laplacian"], lam=0.5, weights="uniform",
+                     fix_boundary=False):
     """Explicit Laplacian smoothing, ``v_i ← v_i + λ·δ(v_i)`` repeated ``iterations`` times.
 
     Parameters
@@ -180,7 +181,8 @@ def _check_taubin(lam, mu):
     return lam, mu
 
 
-def taubin_smooth(vertices, faces, iterations=DEFAULT_ITERATIONS["taubin"], lam=0.5, mu=-0.53, weights="uniform", fix_boundary=False):
+def taubin_smooth(vertices, faces, iterations=DEFAULT_ITERATIONS["taubin"], lam=0.5, mu=-0.53, weights="uniform",
+                  fix_boundary=False):
     """Taubin's shrink-free λ|μ smoothing: each iteration is a λ step then a μ step.
 
     Parameters

@@ -33,7 +33,9 @@ SKIP_MARK = "not run by tests/test_readme.py"
 LANGUAGES = ("sh", "python")
 TIMEOUT_SECONDS = 300
 # An ``sh`` line's ``spectralc`` and ``python`` are the checkout's, whatever is on PATH.
-SHELL_PRELUDE = 'set -o pipefail\nspectralc() { "$SPECTRALC_PYTHON" -m spectralc "$@"; }\npython() { "$SPECTRALC_PYTHON" "$@"; }\n'
+SHELL_PRELUDE = ("set -o pipefail\n"
+                 'spectralc() { "$SPECTRALC_PYTHON" -m spectralc "$@"; }\n'
+                 'python() { "$SPECTRALC_PYTHON" "$@"; }\n')
 
 _FENCE = re.compile(r"^```([A-Za-z0-9_+-]*)[^\n]*\n(.*?)^```[ \t]*$", re.MULTILINE | re.DOTALL)
 _PIP_STEP = re.compile(r"^\s*pip3? install\b")

@@ -375,7 +375,8 @@ def test_cli_smooth_old_short_flag_still_works_with_a_warning(run, off_file, tmp
     result = run("smooth", off_file, "-o", tmp_path / "m.ply", "--method", "laplacian", "-m", 4)
     assert result.exit_code == 0, result.output
     assert "-m is deprecated" in result.stderr and "4 iterations" in result.stderr
-    assert np.array_equal(mesh_io.read(tmp_path / "m.ply", merge=False).vertices, laplacian_smooth(*closed, iterations=4))
+    written = mesh_io.read(tmp_path / "m.ply", merge=False).vertices
+    assert np.array_equal(written, laplacian_smooth(*closed, iterations=4))
     assert run("smooth", off_file, "-o", tmp_path / "x.ply", "-m", 4, "-n", 4).exit_code == 2
 
 

@@ -36,7 +36,8 @@ Examples:
 @click.option("--weights", type=click.Choice(WEIGHTS), default="uniform", show_default=True,
               help="Neighbour weights of the explicit methods (cotangent: 1/2(cot a + cot b), normalised).")
 @click.option("--time", "time_step", type=float, default=None,
-              help=f"Implicit time step, in mean squared edge lengths (scale-free) [default: {DEFAULT_FAIRING_TIME:g}].")
+              help=f"Implicit time step, in mean squared edge lengths (scale-free) "
+                   f"[default: {DEFAULT_FAIRING_TIME:g}].")
 @click.option("--fix-boundary", is_flag=True, help="Keep boundary vertices in place.")
 @common.format_option
 @common.output_format_option
