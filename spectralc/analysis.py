@@ -73,7 +73,7 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
         needs no second eigendecomposition; "auto" keeps them when they fit
         in :data:`KEEP_BASES_LIMIT`.
     progress : callable, optional
-        Called with the number of patches done after each one (for a progress bar).
+        Called as ``progress(done, total)`` after each patch (for a progress bar).
     preserve_order : bool
         Keep the input vertex order in the decoded mesh (the connectivity
         coder then stores a permutation, which costs bits).

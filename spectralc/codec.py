@@ -186,7 +186,7 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
     settings : Settings, optional
         Default: ``Settings()``.
     progress : callable, optional
-        Called with the number of patches analysed after each one.
+        Called as ``progress(done, total)`` after each patch analysed.
     status : callable, optional
         Called with a short text after each rate-control measurement.
 

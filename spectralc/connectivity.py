@@ -31,15 +31,19 @@ Payload layout (all integers are LEB128 varints)::
 
 from __future__ import annotations
 
+import hashlib
 import lzma
+import os
+import tempfile
 
 import numpy as np
 
-from . import _connectivity_edgebreaker as eb
-from ._connectivity_rangecoder import new_probs
 from . import varint
-from ._connectivity_symbols import N_CONTEXTS, code_symbols
 from .errors import ContainerError, MeshError
+
+# The numba kernels (``_connectivity_*``) are imported inside the functions
+# that run them: importing numba costs ~0.2 s, which `spectralc info` and
+# `describe` should not pay.
 
 _MAGIC = b"SCEB"
 _VERSION = 2
@@ -212,6 +216,93 @@ def describe(payload):
 
 
 # --------------------------------------------------------------------------
+# the compiled kernels' on-disk cache
+
+#: The numba kernel modules, whose compiled code numba caches on disk.
+KERNEL_MODULES = ("_connectivity_edgebreaker", "_connectivity_rangecoder", "_connectivity_symbols")
+
+#: File, in numba's cache folder, holding the fingerprint of the sources the cached kernels came from.
+KERNEL_STAMP = "spectralc-kernels.stamp"
+
+
+def kernels_ready() -> bool:
+    """Whether the connectivity kernels will load from numba's on-disk cache (no compilation).
+
+    numba keys a cached kernel on its own source file only, so a kernel that
+    inlines one from another module would keep running the old code after
+    that module changed. A stamp of every kernel source (and of numba's and
+    Python's versions) guards the cache: when the stamp does not match, every
+    cached kernel is deleted and this returns False; :func:`compile_kernels`
+    then compiles them afresh (about 10 s) and writes the stamp.
+
+    Examples
+    --------
+    >>> compile_kernels(); kernels_ready()  # doctest: +SKIP
+    True
+    """
+    folder = _kernel_cache_folder()
+    if folder is None:
+        return True  # nowhere to cache: numba compiles in memory, nothing stale can run
+    try:
+        with open(os.path.join(folder, KERNEL_STAMP)) as fh:
+            if fh.read() == _kernel_fingerprint():
+                return True
+    except OSError:
+        pass
+    for name in os.listdir(folder) if os.path.isdir(folder) else ():
+        if name.startswith(tuple(m + "." for m in KERNEL_MODULES)) and name.endswith((".nbi", ".nbc")):
+            try:
+                os.unlink(os.path.join(folder, name))
+            except OSError:
+                pass
+    return False
+
+
+def compile_kernels() -> None:
+    """Compile (or load from the cache) every kernel the codec runs, then stamp the cache.
+
+    Codes and decodes a tetrahedron and an open fan, which runs the
+    Edgebreaker, hole-filling and range-coder kernels with the argument
+    types real meshes use.
+    """
+    closed = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])
+    open_fan = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4]])
+    for F in (closed, open_fan):
+        for preserve_order in (False, True):
+            decode(encode(F, int(F.max()) + 1, preserve_order)[0])
+    folder = _kernel_cache_folder()
+    if folder is None:
+        return
+    try:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".stamp-")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(_kernel_fingerprint())
+        os.replace(tmp, os.path.join(folder, KERNEL_STAMP))
+    except OSError:
+        pass  # a read-only cache: kernels_ready() stays False, which only repeats the compile note
+
+
+def _kernel_cache_folder():
+    from . import _connectivity_edgebreaker as eb
+
+    cache = getattr(eb.traverse, "_cache", None)
+    return getattr(cache, "_cache_path", None)
+
+
+def _kernel_fingerprint() -> str:
+    import importlib.util
+    import sys
+
+    import numba
+
+    digest = hashlib.sha256(f"{sys.version}|numba {numba.__version__}".encode())
+    for module in KERNEL_MODULES:
+        with open(importlib.util.find_spec(f"{__package__}.{module}").origin, "rb") as fh:
+            digest.update(fh.read())
+    return digest.hexdigest()
+
+
+# --------------------------------------------------------------------------
 # encoder
 
 
@@ -230,6 +321,7 @@ def _check_faces(faces, n_vertices):
 
 
 def _count_components(F, n):
+    from . import _connectivity_edgebreaker as eb
     if len(F) == 0:
         return 0
     _, _, face_label = eb.corner_twins(F.ravel(), n)
@@ -244,6 +336,7 @@ def _edgebreaker_candidates(F, n):
     cut open into boundaries, filled like holes, and the vertices this
     splits are merged back from the recorded splits.
     """
+    from . import _connectivity_edgebreaker as eb
     ok = (F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])
     if not ok.any():
         return ok, None
@@ -272,6 +365,7 @@ def _fill_holes(F, O, n):
     n_total : int
         Vertex count including the dummies ``n .. n_total - 1``.
     """
+    from . import _connectivity_edgebreaker as eb
     V = F.ravel()
     boundary = np.flatnonzero(O < 0)
     start = V[boundary - boundary % 3 + (boundary + 1) % 3]
@@ -297,6 +391,7 @@ def _encode_edgebreaker(F, n, O=None):
     Returns a dict; ``failed_faces`` lists (local) faces whose component the
     decoder would not reproduce, or is None on success.
     """
+    from . import _connectivity_edgebreaker as eb
     empty = np.zeros(0, dtype=np.int64)
     result = {
         "n_components": 0, "n_triangles": 0, "skipped_pops": empty.reshape(0, 2),
@@ -356,6 +451,8 @@ def _encode_edgebreaker(F, n, O=None):
 
 
 def _range_code(symbols):
+    from ._connectivity_rangecoder import new_probs
+    from ._connectivity_symbols import N_CONTEXTS, code_symbols
     buf = np.zeros(6 * len(symbols) + 64, dtype=np.uint8)
     _, n_bytes, _ = code_symbols(False, symbols, len(symbols), buf, new_probs(N_CONTEXTS))
     return buf[:n_bytes]
@@ -396,6 +493,9 @@ def _complete_order(eb_order, fallback, n):
 
 
 def _decode_edgebreaker(header, lists, symbols):
+    from . import _connectivity_edgebreaker as eb
+    from ._connectivity_rangecoder import new_probs
+    from ._connectivity_symbols import N_CONTEXTS, code_symbols
     n_comp, n_tris = header["n_eb_components"], header["n_eb_triangles"]
     if n_tris == 0:
         if n_comp or any(len(v) for v in lists.values()):

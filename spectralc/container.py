@@ -59,8 +59,10 @@ def unpack(data, verify=True):
         end, trailing garbage or a CRC mismatch.
     """
     data = memoryview(bytes(data))
-    if len(data) < 8 or bytes(data[:8]) != MAGIC:
-        raise ContainerError("not a spectralc file (wrong magic)")
+    if len(data) == 0:
+        raise ContainerError("empty file (not a spectralc file)")
+    if bytes(data[:8]) != MAGIC[: len(data)]:
+        raise ContainerError("not a spectralc file")
     if len(data) < _HEADER.size + 4:
         raise ContainerError("file is truncated (incomplete header)")
     magic, version, flags, n_sections, _ = _HEADER.unpack_from(data)

@@ -19,8 +19,10 @@ from .errors import ContainerError
 def decode(data, workers=None, timings=None, progress=None):
     """Decompress ``.spc`` container bytes into ``(vertices, faces)``.
 
-    The vertex order is the connectivity coder's (triangles are the input's,
-    renumbered); decoding is deterministic.
+    The triangles are the input's, each with its orientation, in the
+    connectivity coder's traversal order (a triangle may start at another
+    corner); the vertices are in that order too unless the file was encoded
+    with ``preserve_order``. Decoding is deterministic.
 
     Parameters
     ----------
@@ -29,7 +31,7 @@ def decode(data, workers=None, timings=None, progress=None):
     timings : dict, optional
         Filled with seconds per stage.
     progress : callable, optional
-        Called with the number of patches rebuilt after each one.
+        Called as ``progress(done, total)`` after each patch rebuilt.
 
     Returns
     -------

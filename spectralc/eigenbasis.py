@@ -13,9 +13,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
-from .errors import ParameterError, SpectralcError
+from .errors import InternalError, ParameterError
 
 # Eigenvalues closer than this (relative to the largest in the patch) are one
 # cluster: their eigenvectors mix under round-off, so only their span is stable.
@@ -82,6 +81,8 @@ def sparse_lowest_eigenpairs(L, k, M=None, sigma=None):
     lam : (k,) float array, ascending
     E : (n, k) float array
     """
+    import scipy.sparse.linalg as spla  # ARPACK: the big-mesh filters need it, the codec does not
+
     n = L.shape[0]
     if k >= n - 1:
         return dense_eigenpairs(L, M, k)
@@ -201,7 +202,7 @@ def canonical_basis(lam, E, k, scale, seeds=None, M=None):
     bounds = eigenvalue_clusters(lam, scale)
     bounds = bounds[bounds <= k]
     if bounds[-1] != k:
-        raise SpectralcError("internal: basis size cuts an eigenvalue cluster")
+        raise InternalError("basis size cuts an eigenvalue cluster")
     starts, sizes = bounds[:-1], np.diff(bounds)
     B = np.array(E[:, :k], dtype=np.float64, copy=True)
     margins = np.ones(len(starts))

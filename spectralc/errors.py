@@ -1,4 +1,10 @@
-"""Exception types. The CLI turns every one of them into a one-line message and exit code 2."""
+"""Exception types.
+
+The CLI turns a :class:`SpectralcError` (bad input, bad parameters) into a
+one-line message and exit code 2. :class:`InternalError` is a failed
+internal invariant, that is a bug in spectralc: the CLI says so and exits
+with code 3.
+"""
 
 
 class SpectralcError(Exception):
@@ -15,3 +21,11 @@ class ContainerError(SpectralcError):
 
 class ParameterError(SpectralcError, ValueError):
     """A parameter is out of its valid range."""
+
+
+class InternalError(RuntimeError):
+    """An internal invariant failed: a bug in spectralc, not a problem of the input.
+
+    Not a :class:`SpectralcError` on purpose, so that no handler of user
+    errors can mistake it for one.
+    """

@@ -13,7 +13,6 @@ import importlib.metadata
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.csgraph as csgraph
 
 from .laplacian import edges
 
@@ -60,6 +59,8 @@ def connected_patches(labels, E, n_vertices):
         Patch id per vertex, numbered in order of each patch's lowest vertex,
         so the numbering depends on the graph only.
     """
+    import scipy.sparse.csgraph as csgraph  # it loads the sparse eigensolvers: not at import time
+
     intra = E[labels[E[:, 0]] == labels[E[:, 1]]]
     A = sp.coo_matrix((np.ones(len(intra)), (intra[:, 0], intra[:, 1])), shape=(n_vertices, n_vertices))
     _, comp = csgraph.connected_components(A, directed=False)

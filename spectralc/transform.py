@@ -251,7 +251,7 @@ def run_patches(func, jobs, workers=None, progress=None):
     workers : int, optional
         Processes (default: the CPUs available); 1 runs in this process.
     progress : callable, optional
-        Called with the count of finished jobs after each one.
+        Called as ``progress(done, total)`` after each finished job.
     """
     from threadpoolctl import threadpool_limits
 
@@ -263,11 +263,11 @@ def run_patches(func, jobs, workers=None, progress=None):
             for job in jobs:
                 results.append(func(*job))
                 if progress:
-                    progress(len(results))
+                    progress(len(results), len(jobs))
         return results
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_limit_blas_threads) as pool:
         for result in pool.map(func, *zip(*jobs), chunksize=1):
             results.append(result)
             if progress:
-                progress(len(results))
+                progress(len(results), len(jobs))
     return results

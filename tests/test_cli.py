@@ -58,7 +58,7 @@ def test_encode_json_goes_to_stdout_and_matches_file(tmp_path):
     report = json.loads(result.stdout)
     assert report["bytes"] == out.stat().st_size
     assert report["vertices"] == 2930 and report["merged_vertices"] == 3225 - 2930
-    assert 0 < report["error"]["rms"] < 1e-3
+    assert 0 < report["error"]["rms_rel"] < 1e-3
     assert report["connectivity_bpv"] + report["geometry_bpv"] == pytest.approx(report["bpv"])
 
 
@@ -103,7 +103,7 @@ def test_info_shows_sections(encoded):
     out, _ = encoded
     result = run("info", out, "--json")
     info = json.loads(result.stdout)
-    assert info["n_vertices"] == 2930 and info["bytes"] == out.stat().st_size
+    assert info["vertices"] == 2930 and info["bytes"] == out.stat().st_size
     assert sum(info["sections"].values()) + 20 == info["bytes"]
 
 

@@ -11,7 +11,7 @@ import trimesh
 from click.testing import CliRunner
 
 from spectralc import mesh_io, metrics
-from spectralc.cli import main
+from spectralc.cli import main, schema
 from spectralc.errors import ParameterError
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_meshes"
@@ -154,7 +154,7 @@ def test_compare_json_matches_the_api(spot, tmp_path):
     again = mesh_io.read(path)
     expected = metrics.surface_error(V, F, again.vertices, again.faces, samplenum=5000)
     # Same meshes, same seed: the same numbers, exactly (JSON round-trips floats).
-    assert reported == json.loads(json.dumps(expected))
+    assert reported["error"] == json.loads(json.dumps(schema.surface_error(expected)))
 
 
 def test_compare_table_lists_all_figures(spot):

@@ -74,7 +74,7 @@ def test_cli_max_error_and_target_bpv(tmp_path):
                                   "--json"])
     assert r.exit_code == 0, r.output
     rep = json.loads(r.stdout)
-    assert rep["error"]["rms"] <= 5e-4 and rep["rate_control"]["trials"]
+    assert rep["error"]["rms_rel"] <= 5e-4 and rep["rate_control"]["trials"]
     r = CliRunner().invoke(main, ["encode", str(SAMPLES / "fandisk.obj"), "-o", str(out), "--force",
                                   "--target-bpv", "6", "--json"])
     rep = json.loads(r.stdout)

@@ -1,31 +1,63 @@
 """The ``spectralc`` command line: a thin click layer over the Python API.
 
-One module per subcommand; each only parses options, calls the API and reports.
+One module per subcommand; each only parses options, calls the API and
+reports. A subcommand's module is imported only when that subcommand runs
+(or shows its help), and the modules import the library inside their
+command functions, so ``spectralc --help`` and argument errors cost no more
+than click itself.
 """
 
 from __future__ import annotations
 
+import importlib
+import os
+
 import click
 
 from .. import __version__
+from .common import DEBUG_ENV
 
-EPILOG = """\b
-Exit codes: 0 success, 1 some of several inputs failed, 2 usage or input error.
+EPILOG = f"""\b
+Exit codes: 0 success, 1 some of several inputs failed, 2 usage or input
+error, 3 internal error (a bug in spectralc: please report it), 130 interrupted.
 Messages go to stderr; stdout carries only data (-o -) or --json.
+--debug (or {DEBUG_ENV}=1) shows the traceback of an error.
 """
 
+#: Subcommand name -> (module in this package, one-line help shown by ``spectralc --help``).
+COMMANDS = {
+    "encode": ("encode_cmd", "Compress triangle meshes into .spc files."),
+    "decode": ("decode_cmd", "Decompress .spc files into meshes."),
+    "info": ("info_cmd", "Show a .spc file's header, parameters and section sizes."),
+    "compare": ("compare_cmd", "Surface error between two meshes."),
+    "smooth": ("smooth_cmd", "Smooth a mesh (Laplacian, Taubin or implicit)."),
+    "filter": ("filter_cmd", "Filter a mesh's spectrum (lowpass, heat, band...)."),
+}
 
-@click.group(epilog=EPILOG, context_settings={"help_option_names": ["-h", "--help"]})
+
+class LazyGroup(click.Group):
+    """A group that imports a subcommand's module only when the subcommand is used."""
+
+    def list_commands(self, ctx):
+        return list(COMMANDS)
+
+    def get_command(self, ctx, name):
+        if name not in COMMANDS:
+            return None
+        module = importlib.import_module(f"{__name__}.{COMMANDS[name][0]}")
+        return module.command
+
+    def format_commands(self, ctx, formatter):
+        # The one-line helps come from the table, so listing them imports nothing.
+        with formatter.section("Commands"):
+            formatter.write_dl([(name, short) for name, (_, short) in COMMANDS.items()])
+
+
+@click.group(cls=LazyGroup, epilog=EPILOG, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="spectralc")
-def main():
+@click.option("--debug", is_flag=True, help=f"Show tracebacks of errors (same as {DEBUG_ENV}=1).")
+def main(debug):
     """Spectral compression, filtering and smoothing of triangle meshes."""
-
-
-def _register():
-    from . import compare_cmd, decode_cmd, encode_cmd, filter_cmd, info_cmd, smooth_cmd
-
-    for module in (encode_cmd, decode_cmd, info_cmd, compare_cmd, smooth_cmd, filter_cmd):
-        main.add_command(module.command)
-
-
-_register()
+    if debug:
+        # The environment, not a global, so that worker processes see it too.
+        os.environ[DEBUG_ENV] = "1"

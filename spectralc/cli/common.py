@@ -1,7 +1,11 @@
-"""Shared plumbing of the subcommands: input reading, atomic output, error reporting.
+"""Shared plumbing of the subcommands: input reading, durable atomic output, error reporting.
 
 Exit codes (documented in ``spectralc --help`` and the README):
-0 success, 1 some of several inputs failed, 2 usage or input error.
+0 success, 1 some of several inputs failed, 2 usage or input error,
+3 internal error (a bug in spectralc), 130 interrupted.
+
+The library is imported inside the functions that need it, so that
+``--help``, ``info`` and argument errors start fast.
 """
 
 from __future__ import annotations
@@ -12,13 +16,27 @@ import json
 import os
 import sys
 import tempfile
+import traceback
 
 import click
 
-from .. import mesh_io
-from ..errors import SpectralcError
+from ..errors import InternalError, SpectralcError
 
-EXIT_OK, EXIT_SOME_FAILED, EXIT_ERROR = 0, 1, 2
+EXIT_OK, EXIT_SOME_FAILED, EXIT_ERROR, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+#: Environment variable that turns on tracebacks (``--debug`` sets it, so worker processes see it too).
+DEBUG_ENV = "SPECTRALC_DEBUG"
+
+#: What ``--format``/``--output-format`` accept; the same tuple as ``mesh_io.FORMATS`` (a test checks),
+#: spelled out here so that building the options does not import numpy.
+MESH_FORMATS = ("obj", "ply", "off", "stl")
+
+BUG_NOTE = "this is a bug in spectralc, please report it (rerun with --debug for the traceback)"
+
+
+def debug_enabled() -> bool:
+    """True when ``SPECTRALC_DEBUG`` is set to anything but empty or ``0`` (or ``--debug`` was given)."""
+    return os.environ.get(DEBUG_ENV, "").strip().lower() not in ("", "0", "false", "no")
 
 
 def fail(message: str, code: int = EXIT_ERROR):
@@ -31,35 +49,62 @@ def warn(message: str) -> None:
     click.echo(f"spectralc: warning: {message}", err=True)
 
 
+def note(message: str) -> None:
+    """An informative line on stderr (not a warning: nothing is wrong)."""
+    click.echo(f"spectralc: {message}", err=True)
+
+
 def one_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return text[0] if text else type(exc).__name__
 
 
+def internal_message(exc: BaseException) -> str:
+    """The one-line report of an exception that is a bug of ours, not of the input."""
+    kind = "internal error" if isinstance(exc, InternalError) else f"internal error: {type(exc).__name__}"
+    return f"{kind}: {one_line(exc)}; {BUG_NOTE}"
+
+
+def print_traceback(exc: BaseException) -> None:
+    """With debugging on, the traceback of ``exc`` (also one raised in a worker process) on stderr."""
+    if not debug_enabled():
+        return
+    remote = getattr(exc, "traceback_text", None)
+    click.echo(remote or "".join(traceback.format_exception(exc)), err=True, nl=False)
+
+
 def guarded(func):
-    """Turn library errors into a one-line message and exit code 2, never a traceback."""
+    """Turn errors into a one-line message and an exit code, never a traceback (unless debugging).
+
+    A :class:`SpectralcError` is the user's (exit 2); anything else is a bug
+    of ours (exit 3) and the message says so.
+    """
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
             return func(*args, **kwargs)
         except SpectralcError as exc:
+            print_traceback(exc)
             fail(one_line(exc))
         except KeyboardInterrupt:
             click.echo("spectralc: interrupted", err=True)
-            sys.exit(130)
+            sys.exit(EXIT_INTERRUPTED)
         except MemoryError:
             fail("out of memory")
         except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit):
             raise
-        except Exception as exc:  # a bug: still one line, but say it is ours
-            fail(f"internal error: {type(exc).__name__}: {one_line(exc)}")
+        except Exception as exc:
+            print_traceback(exc)
+            fail(internal_message(exc), EXIT_INTERNAL)
 
     return wrapper
 
 
-def read_mesh(path: str, file_type: str | None) -> mesh_io.Mesh:
-    """Read a mesh from a path or ``-`` (stdin, which needs ``file_type``)."""
+def read_mesh(path: str, file_type: str | None):
+    """Read a mesh (a :class:`spectralc.mesh_io.Mesh`) from a path or ``-`` (stdin, which needs ``file_type``)."""
+    from .. import mesh_io
+
     if path == "-":
         return mesh_io.read(sys.stdin.buffer.read(), file_type=file_type)
     if not os.path.exists(path):
@@ -69,7 +114,7 @@ def read_mesh(path: str, file_type: str | None) -> mesh_io.Mesh:
     try:
         return mesh_io.read(path, file_type=file_type)
     except SpectralcError as exc:
-        raise type(exc)(naming(path, exc)) from None
+        raise type(exc)(naming(path, exc)) from exc
 
 
 def naming(path: str, exc: BaseException) -> str:
@@ -79,8 +124,11 @@ def naming(path: str, exc: BaseException) -> str:
 
 
 def read_bytes(path: str) -> bytes:
+    """The bytes of a file or of stdin (``-``); a missing or unreadable file is a :class:`SpectralcError`."""
     if path == "-":
         return sys.stdin.buffer.read()
+    if os.path.isdir(path):
+        raise SpectralcError(f"{path}: is a directory")
     try:
         with open(path, "rb") as fh:
             return fh.read()
@@ -92,10 +140,10 @@ def check_writable(path: str, force: bool) -> None:
     """Refuse, before any work is done, an output that exists (without ``force``) or cannot be created."""
     if path == "-":
         return
-    if os.path.exists(path) and not force:
-        raise SpectralcError(f"{path} exists (use --force to overwrite)")
     if os.path.isdir(path):
         raise SpectralcError(f"{path} is a directory")
+    if os.path.lexists(path) and not force:
+        raise SpectralcError(f"{path} exists (use --force to overwrite)")
     directory = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(directory):
         raise SpectralcError(f"{path}: directory {directory} does not exist")
@@ -103,10 +151,23 @@ def check_writable(path: str, force: bool) -> None:
         raise SpectralcError(f"{path}: directory {directory} is not writable")
 
 
-def write_atomic(path: str, data: bytes, force: bool = False) -> None:
-    """Write ``data`` to ``path`` via a temporary file and a rename; ``-`` is stdout.
+def new_file_mode() -> int:
+    """The permission bits a plain ``open(path, "w")`` would give a new file: ``0o666 & ~umask``."""
+    # The umask can only be read by setting it; set it straight back.
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return 0o666 & ~umask
 
-    An interrupted or failed write leaves no partial file behind.
+
+def write_atomic(path: str, data: bytes, force: bool = False) -> None:
+    """Write ``data`` to ``path`` durably and atomically; ``-`` is stdout.
+
+    The bytes go to a temporary file in the same directory, which is flushed
+    to disk (``fsync``) and renamed over ``path``; the directory is then
+    synced so that the rename itself survives a crash, as rsync and git do.
+    An interrupted or failed write leaves no partial file behind. A new file
+    gets the mode ``open()`` would give it (``0o666 & ~umask``); an
+    overwritten file keeps its mode, as ``cp`` and ``gzip`` do.
     """
     if path == "-":
         sys.stdout.buffer.write(data)
@@ -115,12 +176,19 @@ def write_atomic(path: str, data: bytes, force: bool = False) -> None:
     check_writable(path, force)
     directory = os.path.dirname(os.path.abspath(path))
     try:
+        mode = os.stat(path).st_mode & 0o7777
+    except OSError:
+        mode = new_file_mode()
+    try:
         fd, tmp = tempfile.mkstemp(prefix=".spectralc-", suffix=".tmp", dir=directory)
     except OSError as exc:
         raise SpectralcError(f"{path}: cannot write ({exc.strerror or exc})") from None
     try:
         with os.fdopen(fd, "wb") as fh:
+            os.fchmod(fh.fileno(), mode)  # mkstemp creates 0600 whatever the umask
             fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException as exc:
         try:
@@ -130,9 +198,27 @@ def write_atomic(path: str, data: bytes, force: bool = False) -> None:
         if isinstance(exc, OSError):
             raise SpectralcError(f"{path}: cannot write ({exc.strerror or exc})") from None
         raise
+    sync_directory(directory)
+
+
+def sync_directory(directory: str) -> None:
+    """``fsync`` a directory, so that a rename in it is on disk (a no-op where directories cannot be opened)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # some file systems refuse fsync on a directory; the data itself is synced
+    finally:
+        os.close(fd)
 
 
 def output_format(path: str, explicit: str | None) -> str:
+    """The mesh format to write: ``explicit``, else the one ``path``'s extension names."""
+    from .. import mesh_io
+
     fmt = explicit or mesh_io.format_from_name(path)
     if fmt is None:
         raise SpectralcError(
@@ -142,25 +228,47 @@ def output_format(path: str, explicit: str | None) -> str:
 
 
 def emit_json(obj) -> None:
-    click.echo(json.dumps(obj, sort_keys=True))
+    """One JSON object on one line of stdout (build ``obj`` with :mod:`spectralc.cli.schema`)."""
+    click.echo(json.dumps(obj, sort_keys=True, allow_nan=False))
 
 
-def report_dropped(mesh: mesh_io.Mesh, name: str) -> None:
+def report_dropped(mesh, name: str) -> None:
+    """Say on stderr what reading ``mesh`` dropped or merged (nothing when the file was plain)."""
     if mesh.dropped:
         warn(f"{name}: dropped {', '.join(mesh.dropped)} (the output carries positions and triangles only)")
+    if mesh.merged:
+        note(f"{name}: merged {mesh.merged} vertices that share a position with another "
+             "(UV or normal seams); the output has the merged vertex count")
+
+
+def ensure_kernels(quiet: bool) -> None:
+    """Compile the connectivity kernels if their cache is missing or stale, saying so unless ``quiet``.
+
+    It happens once per installation (and after an upgrade); without the
+    note, the first encode would sit silent for 10-20 s.
+    """
+    from .. import connectivity
+
+    if connectivity.kernels_ready():
+        return
+    if not quiet:
+        note("compiling the connectivity kernels (once per installation, 10-20 s)...")
+    connectivity.compile_kernels()
 
 
 format_option = click.option(
-    "--format", "input_format", type=click.Choice(mesh_io.FORMATS), default=None,
+    "--format", "input_format", type=click.Choice(MESH_FORMATS), default=None,
     help="Input mesh format, when it cannot be told from the name (e.g. stdin).",
 )
 output_format_option = click.option(
-    "--output-format", type=click.Choice(mesh_io.FORMATS), default=None,
+    "--output-format", type=click.Choice(MESH_FORMATS), default=None,
     help="Output mesh format, when it cannot be told from the name (e.g. -o -).",
 )
 force_option = click.option("--force", "-f", is_flag=True, help="Overwrite an existing output file.")
-json_option = click.option("--json", "as_json", is_flag=True, help="Print the report as one JSON object on stdout.")
-quiet_option = click.option("--quiet", "-q", is_flag=True, help="No report line, warnings or progress bar.")
+json_option = click.option("--json", "as_json", is_flag=True,
+                           help="Print the report as JSON on stdout (one object per input; docs/json.md).")
+quiet_option = click.option("--quiet", "-q", is_flag=True, help="No report line, notes, warnings or progress bar.")
+verbose_option = click.option("-v", "--verbose", is_flag=True, help="Also print the time spent in each stage.")
 
 
 def stderr_is_terminal() -> bool:
@@ -171,42 +279,23 @@ def stderr_is_terminal() -> bool:
 
 
 @contextlib.contextmanager
-def progress_bar(enabled, total, description):
-    """A tqdm bar on stderr, as a callable taking the count done; ``None`` when disabled."""
+def progress_bar(enabled, description, unit="patch"):
+    """A tqdm bar on stderr, as a callable ``update(done, total)``; ``None`` when disabled.
+
+    The total is the one the library reports with each update (the real
+    patch count, known only once the mesh is partitioned), never a guess.
+    """
     if not enabled:
         yield None
         return
     from tqdm import tqdm
 
-    with tqdm(total=total, desc=description, file=sys.stderr, leave=False, unit="patch") as bar:
-        def update(done):
+    with tqdm(total=None, desc=description, file=sys.stderr, leave=False, unit=unit) as bar:
+        def update(done, total=None):
+            if total is not None and bar.total != total:
+                bar.total = total
+                bar.refresh()
             bar.update(done - bar.n)
 
         update.set_postfix_str = bar.set_postfix_str
         yield update
-
-
-def map_inputs(func, items, settings, jobs):
-    """Yield ``(item[0], func(item, settings) or the SpectralcError it raised)`` per item, in order.
-
-    With ``jobs > 1`` the items run in that many processes, each with one
-    eigensolver worker unless ``settings["workers"]`` says otherwise.
-    """
-    if jobs <= 1 or len(items) <= 1:
-        for item in items:
-            yield item[0], _call(func, item, settings)
-        return
-    from concurrent.futures import ProcessPoolExecutor
-
-    settings = dict(settings, progress=False, workers=settings.get("workers") or 1)
-    with ProcessPoolExecutor(max_workers=min(jobs, len(items))) as pool:
-        futures = [pool.submit(_call, func, item, settings) for item in items]
-        for item, future in zip(items, futures):
-            yield item[0], future.result()
-
-
-def _call(func, item, settings):
-    try:
-        return func(item, settings)
-    except SpectralcError as exc:
-        return exc

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import time
+
 import click
 
-from .. import metrics
-from .common import emit_json, format_option, guarded, json_option, read_mesh
+from . import schema
+from .common import emit_json, format_option, guarded, json_option, quiet_option, read_mesh, verbose_option
 
 HELP = """Print the surface distance between mesh A (the reference) and mesh B.
 
@@ -23,7 +25,7 @@ goes to stdout, like diff's output; messages go to stderr.
 Example:
   spectralc decode bunny.spc -o bunny-decoded.ply
   spectralc compare bunny.obj bunny-decoded.ply
-  spectralc compare bunny.obj bunny-decoded.ply --json | jq .rms
+  spectralc compare bunny.obj bunny-decoded.ply --json | jq .error.rms_rel
 """
 
 
@@ -68,13 +70,21 @@ def format_table(error: dict) -> str:
               help="Face samples per direction [default: max(60000, vertex count)].")
 @format_option
 @json_option
+@quiet_option
+@verbose_option
 @guarded
-def command(mesh_a, mesh_b, samples, input_format, as_json):
+def command(mesh_a, mesh_b, samples, input_format, as_json, quiet, verbose):
+    from .. import metrics
+
+    t0 = time.perf_counter()
     reference = read_mesh(mesh_a, input_format)
     test = read_mesh(mesh_b, input_format)
+    t1 = time.perf_counter()
     error = metrics.surface_error(reference.vertices, reference.faces,
                                   test.vertices, test.faces, samplenum=samples)
     if as_json:
-        emit_json(error)
+        emit_json(schema.record("compare", {"a": mesh_a, "b": mesh_b, "error": schema.surface_error(error)}))
     else:
         click.echo(format_table(error))
+    if verbose and not quiet:
+        click.echo(f"  stages: read {t1 - t0:.2f} s, metric {time.perf_counter() - t1:.2f} s", err=True)

@@ -1,49 +1,95 @@
-"""``spectralc decode``: ``.spc`` container to a mesh file."""
+"""``spectralc decode``: ``.spc`` container(s) to mesh file(s)."""
 
 from __future__ import annotations
 
+import os
 import time
 
 import click
 
-from .. import codec, mesh_io
-from . import common
+from ..errors import ParameterError
+from . import batch, common, schema
 
-HELP = """Decompress a .spc file into a mesh (OBJ, PLY, OFF or STL, from the extension).
+#: Output format of a derived name when no --output-format is given (``bunny.spc`` -> ``bunny.ply``).
+DEFAULT_OUTPUT_FORMAT = "ply"
+
+HELP = f"""Decompress .spc files into meshes (OBJ, PLY, OFF or STL, from the extension).
+
+\b
+Without -o or -d, each output goes next to its input: bunny.spc -> bunny.{DEFAULT_OUTPUT_FORMAT}
+(--output-format obj: bunny.obj). An existing file is kept unless --force.
 
 \b
 Example:
-  spectralc decode bunny.spc -o bunny.ply
+  spectralc decode bunny.spc                      # writes bunny.{DEFAULT_OUTPUT_FORMAT}
+  spectralc decode bunny.spc -o bunny.obj
+  spectralc decode a.spc b.spc -d out/ --jobs 2   # writes out/a.{DEFAULT_OUTPUT_FORMAT}, out/b.{DEFAULT_OUTPUT_FORMAT}
   spectralc decode - -o - --output-format obj < bunny.spc > bunny.obj
 
-The decoded vertices are in the connectivity coder's order; the triangles
-are the input's. Corrupted, truncated or foreign files exit with code 2.
+The decoded vertices are in the connectivity coder's order unless the file
+was encoded with --preserve-order; see encode --help for what is kept.
+Corrupted, truncated or foreign files exit with code 2 (1 if other inputs
+of the same run succeeded).
 """
 
 
-@click.command("decode", help=HELP)
-@click.argument("input")
-@click.option("-o", "--output", required=True, help="Output mesh (- for stdout).")
+@click.command("decode", help=HELP, short_help="Decompress .spc files into meshes.")
+@click.argument("inputs", nargs=-1, required=True, metavar="INPUT...")
+@click.option("-o", "--output", help="Output mesh (- for stdout); one input only.")
+@click.option("-d", "--output-dir", type=click.Path(file_okay=False),
+              help=f"Directory for outputs named INPUT.{DEFAULT_OUTPUT_FORMAT} (or the --output-format).")
 @common.output_format_option
-@click.option("--workers", type=int, default=None, help="Processes for the eigendecompositions [all CPUs].")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Processes for the eigendecompositions [all CPUs].")
+@click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Files decoded at once (several inputs).")
 @common.force_option
 @common.json_option
 @common.quiet_option
-@click.option("-v", "--verbose", is_flag=True, help="Print the time spent in each stage.")
+@common.verbose_option
 @common.guarded
-def command(input, output, output_format, workers, force, as_json, quiet, verbose):
-    fmt = common.output_format(output, output_format)
-    common.check_writable(output, force)
+def command(inputs, output, output_dir, output_format, workers, jobs, force, as_json, quiet, verbose):
+    if as_json and output == "-":
+        raise ParameterError("--json and -o - would both write to stdout; write the mesh to a file")
+    extension = "." + (output_format or DEFAULT_OUTPUT_FORMAT)
+    targets = batch.output_paths(inputs, output, output_dir, extension)
+    formats = [common.output_format(t, output_format) for t in targets]
+    batch.prepare_output_dir(output_dir)
+    settings = dict(workers=workers, force=force, progress=not quiet and common.stderr_is_terminal())
+    items = [(path, (target, fmt)) for path, target, fmt in zip(inputs, targets, formats)]
+    batch.run("decode", _decode_one, items, settings, jobs, as_json,
+              report=lambda r: None if quiet else _report(r, verbose), quiet=quiet)
+
+
+def _decode_one(item, settings):
+    path, (target, fmt) = item
+    common.check_writable(target, settings["force"])
+    return decode_file(path, target, fmt, settings["workers"], settings["force"], settings["progress"])
+
+
+def decode_file(path, target, fmt, workers=None, force=False, progress=False):
+    """Decode one container file to ``target``; return its JSON record (:mod:`.schema`)."""
+    from .. import codec, mesh_io
+    from ..errors import ContainerError
+
     t0 = time.perf_counter()
-    data = common.read_bytes(input)
+    data = common.read_bytes(path)
     stages = {}
-    V, F = codec.decode(data, workers=workers, timings=stages)
-    common.write_atomic(output, mesh_io.to_bytes(V, F, fmt), force=force)
-    report = {"input": input, "output": output, "vertices": len(V), "faces": len(F), "bytes": len(data),
-              "seconds": time.perf_counter() - t0, "stages": stages}
-    if as_json:
-        common.emit_json(report)
-    elif not quiet:
-        click.echo(f"{input}: {len(data)} bytes -> {output} {len(V)} V {len(F)} F, {report['seconds']:.2f} s", err=True)
-        if verbose:
-            click.echo("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in stages.items()), err=True)
+    name = "stdin" if path == "-" else os.path.basename(path)
+    try:
+        with common.progress_bar(progress, f"{name}: eigenbases") as bar:
+            V, F = codec.decode(data, workers=workers, timings=stages, progress=bar)
+        patches = codec.describe(data)["n_patches"]
+    except ContainerError as exc:
+        raise ContainerError(common.naming(path, exc)) from exc
+    common.write_atomic(target, mesh_io.to_bytes(V, F, fmt), force=force)
+    return schema.record("decode", {
+        "input": path, "output": target, "vertices": len(V), "faces": len(F), "patches": patches,
+        "bytes": len(data), "seconds": time.perf_counter() - t0, "stages": schema.stages(stages)})
+
+
+def _report(r, verbose):
+    click.echo(f"{r['input']}: {r['bytes']} bytes -> {r['output']} {r['vertices']} V {r['faces']} F, "
+               f"{r['seconds']:.2f} s", err=True)
+    if verbose:
+        click.echo("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in r["stages"].items()), err=True)

@@ -9,9 +9,9 @@ import time
 import click
 
 from .. import codec
-from ..errors import ParameterError, SpectralcError
+from ..errors import ParameterError
 from ..metrics import surface_error
-from . import common
+from . import batch, common, schema
 
 HELP = f"""Compress triangle meshes (OBJ, PLY, OFF, STL) into .spc files.
 
@@ -23,6 +23,7 @@ test meshes is smaller than Draco's default 11-bit file.
 
 \b
 Example:
+  spectralc encode bunny.obj --metrics       # writes bunny.spc next to bunny.obj
   spectralc encode bunny.obj -o bunny.spc --metrics
   spectralc encode bunny.obj -o bunny.spc --keep 0.3 --bits 12
   cat m.ply | spectralc encode - --format ply -o - > m.spc
@@ -30,7 +31,20 @@ Example:
   spectralc encode bunny.obj -o bunny.spc --max-error 1e-3   # smallest file with RMS <= 1e-3
   spectralc encode bunny.obj -o bunny.spc --target-size 20000
 
-Exit codes: 0 success, 1 some of several inputs failed, 2 usage or input error.
+\b
+Without -o or -d, each output goes next to its input (bunny.obj -> bunny.spc);
+an existing file is kept unless --force. Many files in one run (-d DIR or
+no -o) pay the start-up once: that is the way to encode a whole folder.
+
+\b
+What decoding gives back: the input's triangles, each with its orientation,
+but in the connectivity coder's traversal order, and a triangle may start
+at another of its corners. The vertices come in the coder's order too,
+unless --preserve-order keeps the input's vertex order (the vertex array
+after merging vertices that share a position), for 4-13 bits per vertex.
+
+Exit codes: 0 success, 1 some of several inputs failed, 2 usage or input
+error, 3 internal error (a bug).
 """
 
 
@@ -48,79 +62,65 @@ def _parse_keep(text):
 
 @click.command("encode", help=HELP)
 @click.argument("inputs", nargs=-1, required=True)
-@click.option("-o", "--output", help="Output file (- for stdout); one input only.")
+@click.option("-o", "--output", help="Output file (- for stdout); one input only [INPUT.spc next to the input].")
 @click.option("-d", "--output-dir", type=click.Path(file_okay=False), help="Directory for outputs named INPUT.spc.")
 @click.option("--keep", help="Coefficients kept per patch: a fraction in (0, 1] (1 or 'all' keeps everything) "
               "or a whole count above 1 [all; searched by --max-error/--target-*].")
 @click.option("--bits", type=int, help="Quantization like an N-bit vertex grid over the longest bbox side.")
 @click.option("--step", type=float, help="Quantization step relative to the bbox diagonal.")
 @click.option("--patch-size", type=int, default=codec.DEFAULT_PATCH_SIZE, show_default=True,
-              help="Target vertices per patch (bigger: smaller files, slower).")
+              help="Target vertices per patch, 2 to 20000 (bigger: smaller files, slower; "
+                   "dense eigenproblems cost the cube of it).")
 @click.option("--laplacian", type=click.Choice(codec.LAPLACIANS), default="kirchhoff", show_default=True)
-@click.option("--workers", type=int, default=None, help="Processes for the eigendecompositions [all CPUs].")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Processes for the eigendecompositions [all CPUs].")
 @click.option("--max-error", type=float, help="Rate control: smallest file whose surface error is at most this "
               "(fraction of the bbox diagonal).")
 @click.option("--max-error-kind", type=click.Choice(codec.ERROR_KINDS), default="rms", show_default=True,
               help="Which error --max-error bounds.")
 @click.option("--target-bpv", type=float, help="Rate control: least error in at most this many bits per vertex.")
 @click.option("--target-size", type=int, help="Rate control: least error in at most this many bytes.")
-@click.option("--preserve-order", is_flag=True, help="Decode with the input's vertex order (costs bits).")
-@click.option("--jobs", "-j", type=int, default=1, show_default=True, help="Files encoded at once (several inputs).")
+@click.option("--preserve-order", is_flag=True, help="Keep the input's vertex order (4-13 bpv more); see below for "
+              "the triangles.")
+@click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Files encoded at once (several inputs).")
 @click.option("--metrics", is_flag=True, help="Also measure the error against the input (surface distance).")
 @common.format_option
 @common.force_option
 @common.json_option
 @common.quiet_option
-@click.option("-v", "--verbose", is_flag=True, help="Print the time spent in each stage.")
+@common.verbose_option
 @common.guarded
 def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian, workers, max_error,
             max_error_kind, target_bpv, target_size, preserve_order, jobs, metrics, input_format, force, as_json,
             quiet, verbose):
-    if len(inputs) > 1 and output:
-        raise ParameterError("several inputs need -d/--output-dir, not -o")
-    if not output and not output_dir:
-        raise ParameterError("name the output with -o FILE (or -d DIR)")
-    if jobs < 1:
-        raise ParameterError("--jobs must be at least 1")
+    if as_json and output == "-":
+        raise ParameterError("--json and -o - would both write to stdout; write the .spc to a file")
+    targets = batch.output_paths(inputs, output, output_dir, ".spc")
     settings = codec.Settings(keep=_parse_keep(keep), step=step, bits=bits, max_error=max_error,
                               error_kind=max_error_kind, target_bpv=target_bpv, target_size=target_size,
                               patch_size=patch_size, laplacian=laplacian, workers=workers,
                               preserve_order=preserve_order)
     options = dict(settings=settings, workers=workers, metrics=metrics, input_format=input_format, force=force,
                    quiet=quiet, progress=not quiet and common.stderr_is_terminal())
-    if output_dir:
-        os.makedirs(output_dir, exist_ok=True)
-    targets = [output or os.path.join(output_dir, _output_name(path)) for path in inputs]
-    failures = 0
-    for path, result in common.map_inputs(_encode_one, list(zip(inputs, targets)), options, jobs):
-        if isinstance(result, SpectralcError):
-            if len(inputs) == 1:
-                raise SpectralcError(common.naming(path, result))
-            failures += 1
-            click.echo(f"spectralc: error: {common.naming(path, result)}", err=True)
-            continue
-        if as_json:
-            common.emit_json(result)
-        elif not quiet:
-            click.echo(_report_line(result), err=True)
-            if verbose:
-                click.echo("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in result["stages"].items()), err=True)
-    if failures:
-        raise SystemExit(common.EXIT_SOME_FAILED)
+    batch.prepare_output_dir(output_dir)
+    batch.run("encode", _encode_one, list(zip(inputs, targets)), options, jobs, as_json,
+              report=lambda r: None if quiet else _report(r, verbose), quiet=quiet)
+
+
+def _report(r, verbose):
+    click.echo(_report_line(r), err=True)
+    if verbose:
+        click.echo("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in r["stages"].items()), err=True)
 
 
 def _encode_one(item, options):
     path, target = item
     common.check_writable(target, options["force"])
-    # map_inputs gives each of several parallel files one eigensolver worker.
+    # batch.map_inputs gives each of several parallel files one eigensolver worker.
     settings = dataclasses.replace(options["settings"], workers=options["workers"])
     return encode_file(path, target, settings, options["metrics"], options["input_format"], options["force"],
                        options["quiet"], options["progress"])
-
-
-def _output_name(path):
-    base = "stdin" if path == "-" else os.path.splitext(os.path.basename(path))[0]
-    return base + ".spc"
 
 
 def encode_file(path, target, settings, metrics=False, input_format=None, force=False, quiet=False,
@@ -131,35 +131,36 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
     if not quiet:
         common.report_dropped(mesh, path)
     t_read = time.perf_counter() - t0
-    n_patches = -(-len(mesh.vertices) // settings.patch_size)
-    with common.progress_bar(progress, n_patches, f"{os.path.basename(path)}: eigenbases") as bar:
+    with common.progress_bar(progress, f"{os.path.basename(path)}: eigenbases") as bar:
         status = (lambda text: bar.set_postfix_str(text)) if bar else None
         result = codec.encode(mesh.vertices, mesh.faces, settings, progress=bar, status=status)
     stages = {"read": t_read, **result.timings}
     common.write_atomic(target, result.blob, force=force)
     info = codec.describe(result.blob)
-    report = {}
+    report = {"error": None, "rate_control": None}
     if result.rate_control is not None:
         kind, bound = settings.rate
         rc = result.rate_control
         report["rate_control"] = {"target": kind, "bound": bound, "kind": settings.error_kind,
                                   "predicted": rc.predicted, "trials": rc.trials}
-        report["error"] = {k: rc.error[k] for k in ("rms", "max", "mean")}
+        report["error"] = schema.surface_error(rc.error)
     report.update({
         "input": path, "output": target, "vertices": len(mesh.vertices), "faces": len(mesh.faces),
         "merged_vertices": mesh.merged, "dropped": mesh.dropped, "bytes": info["bytes"],
         "bpv": info["bpv"], "geometry_bpv": info["geometry_bpv"], "connectivity_bpv": info["connectivity_bpv"],
         "keep": result.keep, "step": result.step, "patch_size": settings.patch_size, "patches": info["n_patches"],
-        "laplacian": settings.laplacian, "connectivity": info.get("connectivity"),
+        "laplacian": settings.laplacian, "preserve_order": settings.preserve_order,
+        "connectivity": info.get("connectivity"),
         "seconds": time.perf_counter() - t0, "stages": stages,
     })
-    if metrics and "error" not in report:
+    if metrics and report["error"] is None:
         t = time.perf_counter()
         V, F = codec.decode(result.blob, workers=settings.workers)
         err = surface_error(result.vertices, result.faces, V, F)
-        report["error"] = {k: err[k] for k in ("rms", "max", "mean")}
+        report["error"] = schema.surface_error(err)
         stages["metrics"] = time.perf_counter() - t
-    return report
+    report["stages"] = schema.stages(stages)
+    return schema.record("encode", report)
 
 
 def _connectivity_note(c):
@@ -173,10 +174,10 @@ def _report_line(r):
     line = (f"{r['input']}: {r['vertices']} V {r['faces']} F -> {r['output']} {r['bytes']} bytes, "
             f"{r['bpv']:.2f} bpv (geometry {r['geometry_bpv']:.2f}, connectivity {r['connectivity_bpv']:.2f}"
             f"{_connectivity_note(r.get('connectivity'))}), {r['seconds']:.2f} s")
-    if "error" in r:
+    if r["error"]:
         e = r["error"]
-        line += f"; surface error rms {e['rms']:.3g} max {e['max']:.3g} (of bbox diagonal)"
-    if "rate_control" in r:
+        line += f"; surface error rms {e['rms_rel']:.3g} max {e['max_rel']:.3g} (of bbox diagonal)"
+    if r["rate_control"]:
         rc = r["rate_control"]
         line += (f"; rate control chose keep {r['keep']:g}, step {r['step']:.3g} after "
                  f"{len(rc['trials'])} measurement(s)")
