@@ -1,4 +1,4 @@
 from .cli import main
 
 if __name__ == "__main__":
-    main()
+    main(prog_name="spectralc")  # not "python -m spectralc" in usage lines and messages

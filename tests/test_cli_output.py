@@ -317,7 +317,7 @@ def test_debug_shows_the_traceback(capsys, monkeypatch):
 
 
 def test_debug_option_shows_the_traceback_of_a_user_error(tmp_path, monkeypatch):
-    monkeypatch.delenv(common.DEBUG_ENV, raising=False)
+    monkeypatch.setenv(common.DEBUG_ENV, "")  # --debug sets it in this process: undone after the test
     path = tmp_path / "empty.spc"
     path.write_bytes(b"")
     plain = run("decode", path, "-o", tmp_path / "o.ply")
@@ -386,3 +386,46 @@ def test_a_changed_kernel_source_invalidates_the_whole_kernel_cache(tmp_path):
         fh.write("\n# edited\n")
     ready, cached = probe()
     assert not ready and cached == 0
+
+
+# --- the README's Makefile ---------------------------------------------------------
+
+
+def _readme_makefile():
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    block = text.split("```make\n", 1)[1].split("```", 1)[0]
+    return block
+
+
+def test_the_readme_makefile_encodes_in_one_process_only_what_changed(tmp_path):
+    import shutil
+    import time
+
+    if shutil.which("make") is None:
+        pytest.skip("make is not installed")
+    (tmp_path / "Makefile").write_text(_readme_makefile())
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    mesh_io.write(meshes / "ball.obj", *meshgen.sphere(1))
+    mesh_io.write(meshes / "ring.obj", *meshgen.torus(12, 6))
+    env = dict(os.environ, PYTHONPATH=str(Path(spectralc.__file__).resolve().parent.parent))
+    spectralc_cmd = f"{sys.executable} -m spectralc"
+
+    def make():
+        proc = subprocess.run(["make", f"SPECTRALC={spectralc_cmd}"], cwd=tmp_path, env=env,
+                              capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        return [line for line in proc.stdout.splitlines() if "-m spectralc encode" in line]
+
+    first = make()
+    assert len(first) == 1 and "ball.obj" in first[0] and "ring.obj" in first[0]  # one process for both
+    for name in ("ball", "ring"):
+        V, F = spectralc.decode((tmp_path / "out" / f"{name}.spc").read_bytes())
+        assert len(F) == len(spectralc.read(meshes / f"{name}.obj").faces)
+    ring_before = (tmp_path / "out" / "ring.spc").stat().st_mtime_ns
+    time.sleep(1.1)  # make compares whole-second mtimes on some file systems
+    mesh_io.write(meshes / "ball.obj", *meshgen.noisy(*meshgen.sphere(1), sigma=0.01))
+    second = make()
+    assert len(second) == 1 and "ball.obj" in second[0] and "ring.obj" not in second[0]
+    assert (tmp_path / "out" / "ring.spc").stat().st_mtime_ns == ring_before
+    assert make() == []  # nothing changed: nothing runs
