@@ -406,8 +406,9 @@ def test_the_readme_makefile_encodes_in_one_process_only_what_changed(tmp_path):
     (tmp_path / "Makefile").write_text(_readme_makefile())
     meshes = tmp_path / "meshes"
     meshes.mkdir()
-    mesh_io.write(meshes / "ball.obj", *meshgen.sphere(1))
-    mesh_io.write(meshes / "ring.obj", *meshgen.torus(12, 6))
+    # Big enough for the default rate control to reach its bound (a 42-vertex ball does not).
+    mesh_io.write(meshes / "ball.obj", *meshgen.sphere(3))
+    mesh_io.write(meshes / "ring.obj", *meshgen.torus(30, 12))
     env = dict(os.environ, PYTHONPATH=str(Path(spectralc.__file__).resolve().parent.parent))
     spectralc_cmd = f"{sys.executable} -m spectralc"
 
@@ -424,8 +425,29 @@ def test_the_readme_makefile_encodes_in_one_process_only_what_changed(tmp_path):
         assert len(F) == len(spectralc.read(meshes / f"{name}.obj").faces)
     ring_before = (tmp_path / "out" / "ring.spc").stat().st_mtime_ns
     time.sleep(1.1)  # make compares whole-second mtimes on some file systems
-    mesh_io.write(meshes / "ball.obj", *meshgen.noisy(*meshgen.sphere(1), sigma=0.01))
+    mesh_io.write(meshes / "ball.obj", *meshgen.noisy(*meshgen.sphere(3), sigma=0.01))
     second = make()
     assert len(second) == 1 and "ball.obj" in second[0] and "ring.obj" not in second[0]
     assert (tmp_path / "out" / "ring.spc").stat().st_mtime_ns == ring_before
     assert make() == []  # nothing changed: nothing runs
+
+
+def _oriented(F):
+    """Each triangle rotated to start at its smallest index (orientation kept), as sortable rows."""
+    shift = np.argmin(F, axis=1)
+    R = np.take_along_axis(F, (np.arange(3)[None, :] + shift[:, None]) % 3, axis=1)
+    return R[np.lexsort(R.T[::-1])]
+
+
+def test_preserve_order_keeps_what_the_help_says_it_keeps(tmp_path):
+    mesh = spectralc.read(SAMPLES / "suzanne.obj")
+    blob = spectralc.encode(mesh.vertices, mesh.faces, step=1e-5, keep=1.0, preserve_order=True)
+    V, F = spectralc.decode(blob)
+    diagonal = np.linalg.norm(np.ptp(mesh.vertices, axis=0))
+    # The input's vertex array, in its order ...
+    assert V.shape == mesh.vertices.shape and np.abs(V - mesh.vertices).max() < 1e-3 * diagonal
+    # ... and the input's triangles with their orientation, but not in their order.
+    assert np.array_equal(_oriented(F), _oriented(mesh.faces))
+    assert not np.array_equal(F, mesh.faces)
+    help_text = run("encode", "--help").output
+    assert "traversal order" in help_text and "orientation" in help_text

@@ -26,8 +26,9 @@ Example:
   spectralc decode a.spc b.spc -d out/ --jobs 2   # writes out/a.{DEFAULT_OUTPUT_FORMAT}, out/b.{DEFAULT_OUTPUT_FORMAT}
   spectralc decode - -o - --output-format obj < bunny.spc > bunny.obj
 
-The decoded vertices are in the connectivity coder's order unless the file
-was encoded with --preserve-order; see encode --help for what is kept.
+The decoded triangles are the input's, each with its orientation, in the
+connectivity coder's order; the vertices are in that order too unless the
+file was encoded with --preserve-order (see encode --help).
 Corrupted, truncated or foreign files exit with code 2 (1 if other inputs
 of the same run succeeded).
 """
