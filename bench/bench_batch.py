@@ -71,11 +71,16 @@ def make_meshes(folder: Path, count: int, seed: int = 0):
     return paths, sizes
 
 
-def timed(args):
+FAILURES = []
+
+
+def timed(args, batch=False):
+    """Wall seconds of one process; in a batch, inputs that fail (exit 1) are counted, not fatal."""
     t = time.perf_counter()
     proc = subprocess.run(args, env=ENV, capture_output=True, text=True, cwd=ROOT)
-    if proc.returncode != 0:
-        raise SystemExit(f"{' '.join(map(str, args))} failed:\n{proc.stderr}")
+    if proc.returncode not in ((0, 1) if batch else (0,)):
+        raise SystemExit(f"{' '.join(map(str, args[:6]))} ... failed:\n{proc.stderr}")
+    FAILURES.extend(line for line in proc.stderr.splitlines() if "error:" in line)
     return time.perf_counter() - t
 
 
@@ -105,9 +110,10 @@ def main():
         timed(CLI + ["encode", str(paths[0]), "-o", str(tmp / "warm.spc"), "-q"])
 
         started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-        t_batch_enc = timed(CLI + ["encode", *map(str, paths), "-d", str(out), "-q"])
+        t_batch_enc = timed(CLI + ["encode", *map(str, paths), "-d", str(out), "-q"], batch=True)
         spcs = sorted(glob.glob(str(out / "*.spc")))
-        t_batch_dec = timed(CLI + ["decode", *spcs, "-d", str(dec), "-q"])
+        t_batch_dec = timed(CLI + ["decode", *spcs, "-d", str(dec), "-q"], batch=True)
+        subset = [p for p in paths if (out / (p.stem + ".spc")).exists()][: args.single]
         single_enc = [timed(CLI + ["encode", str(p), "-o", str(one / (p.stem + ".spc")), "-q"]) for p in subset]
         single_dec = [timed(CLI + ["decode", str(one / (p.stem + ".spc")), "-o", str(one / (p.stem + ".ply")),
                                    "-q"]) for p in subset]
@@ -153,6 +159,10 @@ def main():
         "",
         f"Median file: spectralc {int(statistics.median(spc_bytes))} bytes, Draco (DracoPy defaults: 14-bit "
         f"positions, level 1) {int(statistics.median(drc_bytes))} bytes.",
+        "",
+        f"Inputs that failed ({len(FAILURES)}, counted in the batch times, skipped by the per-file runs):",
+        "",
+        *[f"- `{line}`" for line in FAILURES],
     ]
     text = "\n".join(lines) + "\n"
     (ROOT / "bench" / "results" / "batch.md").write_text(text)
