@@ -422,7 +422,13 @@ def test_cli_filter_plot_of_a_polynomial_filter_is_the_filter_spectrum(run, sphe
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     assert report["solver"] == "chebyshev" and report["gain_error"] <= CHEBYSHEV_TOLERANCE
+    assert report["eigenpairs"] == 0 and report["stages"]["plot"] > 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # An eigenpair filter reports the same keys, the polynomial's as null.
+    result = run("filter", path, "-o", tmp_path / "l.obj", "--lowpass", 20, "--json")
+    lowpass = json.loads(result.stdout)
+    assert sorted(lowpass) == sorted(report) and lowpass["polynomial_degree"] is None
+    assert lowpass["solver"] == "dense" and lowpass["eigenpairs"] == 20 and lowpass["stages"]["plot"] is None
 
 
 def test_cli_filter_heat_on_a_mesh_above_the_dense_limit(run, tmp_path):

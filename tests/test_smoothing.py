@@ -387,6 +387,21 @@ def test_cli_smooth_verbose_prints_stages_and_implicit_reports_its_time(run, off
     assert "stages: read" in result.stderr and "smooth" in result.stderr.splitlines()[-1]
 
 
+def test_cli_smooth_json_has_the_same_keys_for_every_method(run, off_file, tmp_path):
+    import json
+
+    reports = {}
+    for method in METHODS:
+        result = run("smooth", off_file, "-o", tmp_path / f"{method}.ply", "--method", method, "--json", "-q")
+        assert result.exit_code == 0, result.output
+        reports[method] = json.loads(result.stdout)
+    assert len({tuple(sorted(r)) for r in reports.values()}) == 1
+    assert reports["implicit"]["time"] == 0.5 and reports["implicit"]["lambda"] is None
+    assert reports["taubin"]["time"] is None and reports["taubin"]["mu"] == -0.53
+    assert reports["laplacian"]["mu"] is None and reports["laplacian"]["iterations"] == DEFAULT_ITERATIONS["laplacian"]
+    assert set(reports["taubin"]["stages"]) == {"read", "smooth", "write"}
+
+
 def test_cli_smooth_refuses_to_overwrite_without_force(run, off_file, tmp_path):
     out = tmp_path / "out.obj"
     out.write_text("keep me")

@@ -147,7 +147,7 @@ def command(input_path, output_path, lowpass, heat, smooth_steps, enhance, band,
     filtered = time.perf_counter()
     common.write_atomic(output_path, mesh_io.to_bytes(result.vertices, F, fmt), force)
     written = time.perf_counter()
-    stages = {"read": start - t0, "filter": filtered - start, "write": written - filtered}
+    stages = {"read": start - t0, "filter": filtered - start, "write": written - filtered, "plot": None}
     if plot_path:
         title = f"{input_path}: {response.description} ({laplacian})"
         spectrum = filtering.filter_spectrum(V, F, response, laplacian, basis=plot_basis(V, F, laplacian, result))
@@ -161,7 +161,8 @@ def command(input_path, output_path, lowpass, heat, smooth_steps, enhance, band,
             "input": input_path, "output": output_path, "filter": response.description, "laplacian": laplacian,
             "solver": result.solver, "eigenpairs": result.eigenpairs, "vertices": len(V), "faces": len(F),
             "polynomial_degree": fit.degree if fit else None, "gain_error": fit.error if fit else None,
-            "filter_seconds": round(stages["filter"], 4), "seconds": round(seconds, 4), "plot": plot_path,
+            "seconds": round(seconds, 4), "plot": plot_path,
+            "stages": {k: None if v is None else round(v, 4) for k, v in stages.items()},
         })
     if not quiet:
         if fit:
@@ -175,7 +176,7 @@ def command(input_path, output_path, lowpass, heat, smooth_steps, enhance, band,
             err=True,
         )
         if verbose:
-            click.echo("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in stages.items()), err=True)
+            click.echo("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in stages.items() if v is not None), err=True)
 
 
 def plot_basis(V, F, laplacian, result):

@@ -79,18 +79,19 @@ def command(input_path, output_path, method, iterations, iterations_m, lam, mu, 
     common.write_atomic(output_path, mesh_io.to_bytes(V, mesh.faces, fmt), force)
     stages = {"read": start - t0, "smooth": seconds, "write": time.perf_counter() - smoothed}
 
+    # The same keys in every mode (null where a parameter does not apply), as docs/json.md asks of every command.
+    implicit, taubin = method == "implicit", method == "taubin"
     report = {
         "input": input_path, "output": output_path, "method": method, "iterations": iterations,
-        "vertices": len(V), "faces": len(mesh.faces), "fix_boundary": fix_boundary, "seconds": round(seconds, 4),
+        "vertices": len(V), "faces": len(mesh.faces), "fix_boundary": fix_boundary,
+        "lambda": None if implicit else lam, "mu": mu if taubin else None,
+        "weights": "cotangent" if implicit else weights, "time": time_step if implicit else None,
+        "seconds": round(seconds, 4), "stages": {k: round(v, 4) for k, v in stages.items()},
     }
-    if method == "implicit":
-        report["time"] = time_step
+    if implicit:
         detail = f"t={time_step:g} mean squared edge lengths, cotangent weights"
     else:
-        report.update({"lambda": lam, "weights": weights})
-        detail = f"lambda={lam:g}" + (f", mu={mu:g}" if method == "taubin" else "") + f", {weights} weights"
-        if method == "taubin":
-            report["mu"] = mu
+        detail = f"lambda={lam:g}" + (f", mu={mu:g}" if taubin else "") + f", {weights} weights"
     if as_json:
         common.emit_json(report)
     if not quiet:
