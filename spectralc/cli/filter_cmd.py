@@ -118,7 +118,7 @@ def spectrum_png(eigenvalues, coefficients, gains, title):
 @common.force_option
 @common.json_option
 @common.quiet_option
-@click.option("-v", "--verbose", is_flag=True, help="Print the time spent in each stage.")
+@common.verbose_option
 @common.guarded
 def command(input_path, output_path, lowpass, heat, smooth_steps, enhance, band, expression, laplacian, eigenpairs,
             plot_path, input_format, output_format, force, as_json, quiet, verbose):

@@ -44,7 +44,7 @@ Examples:
 @common.force_option
 @common.json_option
 @common.quiet_option
-@click.option("-v", "--verbose", is_flag=True, help="Print the time spent in each stage.")
+@common.verbose_option
 @common.guarded
 def command(input_path, output_path, method, iterations, iterations_m, lam, mu, weights, time_step, fix_boundary,
             input_format, output_format, force, as_json, quiet, verbose):
