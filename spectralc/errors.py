@@ -15,6 +15,36 @@ class MeshError(SpectralcError):
     """The input mesh is unreadable or unusable (no faces, NaN coordinates, bad indices...)."""
 
 
+class PointCloudError(MeshError):
+    """The file holds vertices but no faces or lines.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64 array
+        The points, for callers that can use them.
+    """
+
+    def __init__(self, message, vertices=None):
+        super().__init__(message)
+        self.vertices = vertices
+
+
+class LinesOnlyError(MeshError):
+    """The file holds line elements (OBJ ``l``) but no faces: curves, not a surface.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64 array
+    lines : list of int arrays
+        Each polyline as 0-based vertex indices, in file order.
+    """
+
+    def __init__(self, message, vertices=None, lines=None):
+        super().__init__(message)
+        self.vertices = vertices
+        self.lines = lines
+
+
 class ContainerError(SpectralcError):
     """A .spc container is truncated, corrupted, of an unknown version or otherwise invalid."""
 

@@ -57,7 +57,8 @@ def test_encode_json_goes_to_stdout_and_matches_file(tmp_path):
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     assert report["bytes"] == out.stat().st_size
-    assert report["vertices"] == 2930 and report["merged_vertices"] == 3225 - 2930
+    # spot.obj has 2930 "v" lines, none of them shared: nothing to merge.
+    assert report["vertices"] == 2930 and report["merged_vertices"] == 0
     assert 0 < report["error"]["rms_rel"] < 1e-3
     assert report["connectivity_bpv"] + report["geometry_bpv"] == pytest.approx(report["bpv"])
 

@@ -101,19 +101,24 @@ def guarded(func):
     return wrapper
 
 
-def read_mesh(path: str, file_type: str | None):
-    """Read a mesh (a :class:`spectralc.mesh_io.Mesh`) from a path or ``-`` (stdin, which needs ``file_type``)."""
+def read_mesh(path: str, file_type: str | None, **options):
+    """Read a mesh (a :class:`spectralc.mesh_io.Mesh`) from a path or ``-`` (stdin, which needs ``file_type``).
+
+    ``options`` go to :func:`spectralc.mesh_io.read` (``keep_unreferenced``).
+    """
     from .. import mesh_io
 
     if path == "-":
-        return mesh_io.read(sys.stdin.buffer.read(), file_type=file_type)
+        return mesh_io.read(sys.stdin.buffer.read(), file_type=file_type, **options)
     if not os.path.exists(path):
         raise SpectralcError(f"{path}: no such file")
     if os.path.isdir(path):
         raise SpectralcError(f"{path}: is a directory, not a mesh file")
     try:
-        return mesh_io.read(path, file_type=file_type)
+        return mesh_io.read(path, file_type=file_type, **options)
     except SpectralcError as exc:
+        if one_line(exc).startswith(f"{path}:"):
+            raise  # as raised, with what it carries (a LinesOnlyError's polylines)
         raise type(exc)(naming(path, exc)) from exc
 
 
@@ -236,6 +241,8 @@ def report_dropped(mesh, name: str) -> None:
     """Say on stderr what reading ``mesh`` dropped or merged (nothing when the file was plain)."""
     if mesh.dropped:
         warn(f"{name}: dropped {', '.join(mesh.dropped)} (the output carries positions and triangles only)")
+    if mesh.unreferenced:
+        warn(f"{name}: dropped {mesh.unreferenced} unreferenced vertices (no face uses them)")
     if mesh.merged:
         note(f"{name}: merged {mesh.merged} vertices that share a position with another "
              "(UV or normal seams); the output has the merged vertex count")

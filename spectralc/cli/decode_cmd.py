@@ -40,6 +40,9 @@ of the same run succeeded).
 @click.option("-d", "--output-dir", type=click.Path(file_okay=False),
               help=f"Directory for outputs named INPUT.{DEFAULT_OUTPUT_FORMAT} (or the --output-format).")
 @common.output_format_option
+@click.option("--precision", default="auto", show_default=True,
+              help="Output coordinates: auto (rounding adds under 1% of the file's quantization step), "
+              "a number of significant digits (OBJ/OFF), float32 or float64.")
 @click.option("--workers", type=click.IntRange(min=1), default=None,
               help="Processes for the eigendecompositions [all CPUs].")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
@@ -49,14 +52,17 @@ of the same run succeeded).
 @common.quiet_option
 @common.verbose_option
 @common.guarded
-def command(inputs, output, output_dir, output_format, workers, jobs, force, as_json, quiet, verbose):
+def command(inputs, output, output_dir, output_format, precision, workers, jobs, force, as_json, quiet, verbose):
     if as_json and output == "-":
         raise ParameterError("--json and -o - would both write to stdout; write the mesh to a file")
     extension = "." + (output_format or DEFAULT_OUTPUT_FORMAT)
     targets = batch.output_paths(inputs, output, output_dir, extension)
     formats = [common.output_format(t, output_format) for t in targets]
     batch.prepare_output_dir(output_dir)
-    settings = dict(workers=workers, force=force, progress=not quiet and common.stderr_is_terminal())
+    from .. import mesh_io
+
+    settings = dict(workers=workers, force=force, progress=not quiet and common.stderr_is_terminal(),
+                    precision=mesh_io.parse_precision(precision))
     items = [(path, (target, fmt)) for path, target, fmt in zip(inputs, targets, formats)]
     batch.run("decode", _decode_one, items, settings, jobs, as_json,
               report=lambda r: None if quiet else _report(r, verbose), quiet=quiet)
@@ -65,10 +71,11 @@ def command(inputs, output, output_dir, output_format, workers, jobs, force, as_
 def _decode_one(item, settings):
     path, (target, fmt) = item
     common.check_writable(target, settings["force"])
-    return decode_file(path, target, fmt, settings["workers"], settings["force"], settings["progress"])
+    return decode_file(path, target, fmt, settings["workers"], settings["force"], settings["progress"],
+                       settings["precision"])
 
 
-def decode_file(path, target, fmt, workers=None, force=False, progress=False):
+def decode_file(path, target, fmt, workers=None, force=False, progress=False, precision="auto"):
     """Decode one container file to ``target``; return its JSON record (:mod:`.schema`)."""
     from .. import codec, mesh_io
     from ..errors import ContainerError
@@ -81,9 +88,11 @@ def decode_file(path, target, fmt, workers=None, force=False, progress=False):
         with common.progress_bar(progress, f"{name}: eigenbases") as bar:
             V, F = codec.decode(data, workers=workers, timings=stages, progress=bar)
         patches = codec.describe(data)["n_patches"]
+        params = codec.read_params(data)
     except ContainerError as exc:
         raise ContainerError(common.naming(path, exc)) from exc
-    common.write_atomic(target, mesh_io.to_bytes(V, F, fmt), force=force)
+    mesh_bytes = mesh_io.to_bytes(V, F, fmt, precision=precision, step=params["step"] * params["diagonal"])
+    common.write_atomic(target, mesh_bytes, force=force)
     return schema.record("decode", {
         "input": path, "output": target, "vertices": len(V), "faces": len(F), "patches": patches,
         "bytes": len(data), "seconds": time.perf_counter() - t0, "stages": schema.stages(stages)})

@@ -85,6 +85,7 @@ def _parse_keep(text):
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
               help="Files encoded at once (several inputs).")
 @click.option("--metrics", is_flag=True, help="Also measure the error against the input (surface distance).")
+@click.option("--keep-unreferenced", is_flag=True, help="Keep vertices that no face uses (dropped by default).")
 @common.format_option
 @common.force_option
 @common.json_option
@@ -92,7 +93,8 @@ def _parse_keep(text):
 @common.verbose_option
 @common.guarded
 def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian, workers, max_error,
-            max_error_kind, target_bpv, target_size, preserve_order, jobs, metrics, input_format, force, as_json,
+            max_error_kind, target_bpv, target_size, preserve_order, jobs, metrics, keep_unreferenced, input_format,
+            force, as_json,
             quiet, verbose):
     if as_json and output == "-":
         raise ParameterError("--json and -o - would both write to stdout; write the .spc to a file")
@@ -102,7 +104,7 @@ def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian,
                               patch_size=patch_size, laplacian=laplacian, workers=workers,
                               preserve_order=preserve_order)
     options = dict(settings=settings, workers=workers, metrics=metrics, input_format=input_format, force=force,
-                   quiet=quiet, progress=not quiet and common.stderr_is_terminal())
+                   quiet=quiet, progress=not quiet and common.stderr_is_terminal(), keep_unreferenced=keep_unreferenced)
     batch.prepare_output_dir(output_dir)
     batch.run("encode", _encode_one, list(zip(inputs, targets)), options, jobs, as_json,
               report=lambda r: None if quiet else _report(r, verbose), quiet=quiet)
@@ -120,14 +122,14 @@ def _encode_one(item, options):
     # batch.map_inputs gives each of several parallel files one eigensolver worker.
     settings = dataclasses.replace(options["settings"], workers=options["workers"])
     return encode_file(path, target, settings, options["metrics"], options["input_format"], options["force"],
-                       options["quiet"], options["progress"])
+                       options["quiet"], options["progress"], options["keep_unreferenced"])
 
 
 def encode_file(path, target, settings, metrics=False, input_format=None, force=False, quiet=False,
-                progress=False):
+                progress=False, keep_unreferenced=False):
     """Encode one file with :class:`codec.Settings`; return the report dict (also what ``--json`` prints)."""
     t0 = time.perf_counter()
-    mesh = common.read_mesh(path, input_format)
+    mesh = common.read_mesh(path, input_format, keep_unreferenced=keep_unreferenced)
     if not quiet:
         common.report_dropped(mesh, path)
     t_read = time.perf_counter() - t0
@@ -146,7 +148,7 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
         report["error"] = schema.surface_error(rc.error)
     report.update({
         "input": path, "output": target, "vertices": len(mesh.vertices), "faces": len(mesh.faces),
-        "merged_vertices": mesh.merged, "dropped": mesh.dropped, "bytes": info["bytes"],
+        "merged_vertices": mesh.merged, "unreferenced_vertices": mesh.unreferenced, "dropped": mesh.dropped, "bytes": info["bytes"],
         "bpv": info["bpv"], "geometry_bpv": info["geometry_bpv"], "connectivity_bpv": info["connectivity_bpv"],
         "keep": result.keep, "step": result.step, "patch_size": settings.patch_size, "patches": info["n_patches"],
         "laplacian": settings.laplacian, "preserve_order": settings.preserve_order,

@@ -37,7 +37,8 @@ DIRECTION_KEYS = ("rms_abs", "mean_abs", "max_abs")
 
 #: The keys of a successful record, per command.
 FIELDS = {
-    "encode": ("input", "output", "vertices", "faces", "patches", "merged_vertices", "dropped", "bytes",
+    "encode": ("input", "output", "vertices", "faces", "patches", "merged_vertices", "unreferenced_vertices",
+               "dropped", "bytes",
                "bpv", "geometry_bpv", "connectivity_bpv", "keep", "step", "patch_size", "laplacian",
                "preserve_order", "connectivity", "error", "rate_control", "seconds", "stages"),
     "decode": ("input", "output", "vertices", "faces", "patches", "bytes", "seconds", "stages"),
