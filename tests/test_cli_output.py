@@ -220,10 +220,11 @@ def test_a_corrupted_section_is_reported_with_the_file_name(small_spc, tmp_path)
 
 
 def test_merging_shared_positions_is_said_in_the_text_output(tmp_path):
-    result = CliRunner().invoke(main, ["encode", str(SAMPLES / "spot.obj"), "-o", str(tmp_path / "s.spc"),
+    # suzanne.obj has 507 "v" lines at 505 distinct positions
+    result = CliRunner().invoke(main, ["encode", str(SAMPLES / "suzanne.obj"), "-o", str(tmp_path / "s.spc"),
                                        "--step", "2e-3"])
     assert result.exit_code == 0
-    assert "merged 295 vertices" in result.stderr
+    assert "merged 2 vertices" in result.stderr
 
 
 def test_quiet_and_verbose_are_accepted_by_compare_and_info(small_obj, small_spc):

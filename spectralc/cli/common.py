@@ -245,7 +245,7 @@ def report_dropped(mesh, name: str) -> None:
         warn(f"{name}: dropped {mesh.unreferenced} unreferenced vertices (no face uses them)")
     if mesh.merged:
         note(f"{name}: merged {mesh.merged} vertices that share a position with another "
-             "(UV or normal seams); the output has the merged vertex count")
+             "(STL corners, split seams); the output has the merged vertex count")
 
 
 def ensure_kernels(quiet: bool) -> None:
