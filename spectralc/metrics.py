@@ -128,6 +128,104 @@ def edge_samples(vertices, faces, count):
     return (1.0 - t) * V[E[edge, 0]] + t * V[E[edge, 1]]
 
 
+def displacement_error(V_ref, V_test, faces):
+    """First-order surface error of a displaced copy of a mesh, in closed form.
+
+    For two meshes with the same faces (a decoded mesh and its original), a
+    point with barycentric coordinates ``b`` on face ``f`` moves by
+    ``sum(b_i * delta_i)``; to first order its distance to the other surface
+    is the component of that motion along the face normal. Over area-uniform
+    samples ``b`` is Dirichlet(1, 1, 1), whose moments give the mean square
+    (``h2(a) / 6``) and the fourth moment (``h4(a) / 15``) of that distance
+    on each face exactly, with ``a_i = n_f . delta_i`` and ``h_k`` the
+    complete homogeneous symmetric polynomial. Each direction uses its own
+    faces' normals and areas, as the metric samples each surface in turn.
+
+    This is what rate control searches on: O(m), deterministic, and within
+    about 1 % of :func:`surface_error`'s RMS on the sample meshes; the maximum
+    is the largest normal component at a face corner (within about 6 % with
+    the full spectrum, up to 20 % with a truncated one).
+
+    Parameters
+    ----------
+    V_ref, V_test : (n, 3) float arrays
+        Positions of the same vertices; ``V_ref``'s bbox diagonal normalises.
+    faces : (m, 3) int array
+
+    Returns
+    -------
+    dict
+        ``rms``, ``max`` relative to ``diag`` (combined as in
+        :func:`surface_error`); ``cv2``: per direction, the coefficient of
+        variation of the squared distance over area-uniform samples, which
+        sets the sampling noise of a measured RMS
+        (:func:`rms_relative_se`); ``diag``.
+
+    Examples
+    --------
+    >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+    >>> e = displacement_error(V, V + [0, 0, 0.1], np.array([[0, 1, 2]]))
+    >>> round(e["rms"] * e["diag"], 12), round(e["max"] * e["diag"], 12)
+    (0.1, 0.1)
+    """
+    V_ref = np.asarray(V_ref, dtype=np.float64)
+    V_test = np.asarray(V_test, dtype=np.float64)
+    F = np.asarray(faces)
+    delta = (V_test - V_ref)[F]  # (m, 3 corners, 3)
+    mean_sq, cv2, peak = [], [], 0.0
+    for V in (V_ref, V_test):
+        T = V[F]
+        n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+        area2 = np.linalg.norm(n, axis=1)
+        unit = n / np.where(area2 > 0, area2, 1.0)[:, None]
+        a = np.einsum("fij,fj->fi", delta, unit)
+        power = [np.sum(a ** k, axis=1) for k in (1, 2, 3, 4)]
+        h1 = power[0]
+        h2 = (power[0] * h1 + power[1]) / 2
+        h3 = (power[0] * h2 + power[1] * h1 + power[2]) / 3
+        h4 = (power[0] * h3 + power[1] * h2 + power[2] * h1 + power[3]) / 4
+        w = area2 / max(float(area2.sum()), np.finfo(float).tiny)
+        m2, m4 = float(w @ (h2 / 6)), float(w @ (h4 / 15))
+        mean_sq.append(m2)
+        cv2.append(float(np.sqrt(max(m4 - m2 * m2, 0.0))) / m2 if m2 > 0 else 0.0)
+        peak = max(peak, float(np.abs(a).max(initial=0.0)))
+    diag = bbox_diagonal(V_ref)
+    scale = 1.0 / diag if diag > 0 else float("nan")
+    return {"rms": float(np.sqrt(sum(mean_sq) / 2)) * scale, "max": peak * scale,
+            "mean_sq": mean_sq, "cv2": cv2, "diag": diag}
+
+
+def rms_relative_se(estimate, samples):
+    """Relative standard error of a measured RMS with ``samples`` face samples per direction.
+
+    The metric's RMS is a Monte Carlo estimate: with ``N`` independent
+    area-uniform samples per direction, the mean square of each direction
+    has variance ``(cv * ms)^2 / N``, and the RMS's relative error is half
+    the mean square's (delta method).
+
+    Parameters
+    ----------
+    estimate : dict
+        From :func:`displacement_error` (``mean_sq`` and ``cv2`` per direction).
+    samples : int
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> round(rms_relative_se({"mean_sq": [1.0, 1.0], "cv2": [2.0, 2.0]}, 40000), 6)
+    0.003536
+    """
+    ms, cv = np.asarray(estimate["mean_sq"]), np.asarray(estimate["cv2"])
+    total = float(ms.sum())
+    if total <= 0:
+        return 0.0
+    var = float(np.sum((cv * ms) ** 2)) / samples
+    return 0.5 * float(np.sqrt(var)) / total
+
+
 def _distance_stats(meshset, points, target_id, maxdist):
     """RMS, mean and max distance from ``points`` to mesh ``target_id`` of ``meshset``."""
     import pymeshlab

@@ -1,15 +1,24 @@
 """Rate control: the smallest file under an error bound, or the least error under a size.
 
 Everything reuses one :class:`analysis.Analysis` (made with ``keep_bases=True``):
-no eigendecomposition is repeated. The search runs on a prediction and
-checks with the real metric only a few times:
+no eigendecomposition is repeated. The search runs on estimates and
+measures the real metric once, to verify:
 
 * The per-vertex RMS displacement of any quantization step is known exactly
-  without decoding (Parseval, :class:`ParsevalError`).
-* The surface metric is roughly proportional to it; the ratio (about 0.4 for
-  RMS, 2–3 for the maximum, depending on the mesh) is learnt from the
-  measured points of the search itself and refined by secant steps in
-  log-log space until a measured point sits just under the bound.
+  without decoding (Parseval, :class:`ParsevalError`); it places the first
+  step.
+* The reconstruction shares the original's faces, so the surface error has a
+  closed-form first-order estimate (:func:`metrics.displacement_error`,
+  O(n)): within about 1 % of the metric's RMS. Secant steps on it find the
+  coarsest step under the bound.
+* One measurement with :func:`metrics.surface_error` (vertex, edge and face
+  samples, so its ``max`` is ``compare``'s) verifies the chosen step. Its
+  face-sample count is the project's 60,000 (``compare`` uses as many, or one
+  per vertex on bigger meshes); the estimate's own moments give the relative
+  standard error of the measured RMS, and the bound is kept with
+  :data:`CONFIDENCE_Z` of them to spare for ``compare``'s independent draw.
+  If the measurement disagrees with the estimate, the ratio between them
+  recalibrates the estimate and the search runs again.
 * Sizes are exact: encoding an analysis takes a fraction of a second.
 """
 
@@ -27,20 +36,42 @@ from .quantization import Quantizer
 ERROR_KINDS = ("rms", "hausdorff")
 #: The metric samples the surfaces, so a re-measurement (other face order,
 #: other sample positions) can differ by about half a percent: the search
-#: holds its own measurements to this fraction of the bound.
+#: holds its own measurements to this fraction of the bound at least.
 SAFETY = 0.98
-#: A step is accepted once its measured error is within [ACCEPT_BELOW, SAFETY] × bound.
-ACCEPT_BELOW = 0.92
-MAX_MEASUREMENTS = 6
+#: A verified step is accepted once its measured error is within
+#: [ACCEPT_BELOW, margin] × bound; below it, the step was needlessly fine.
+ACCEPT_BELOW = 0.93
+#: Standard errors of the measured RMS kept between it and the bound: two
+#: independent draws (ours and ``compare``'s) differ by sqrt(2) of them, so
+#: 3 leaves a one-sided chance below 2e-3 that ``compare`` reads over it.
+CONFIDENCE_Z = 3.0
+#: Measurements of the real metric: one verifies; more only when it
+#: disagrees with the estimate.
+MAX_MEASUREMENTS = 3
+#: Estimator evaluations per step search (each is one reconstruction).
+MAX_ESTIMATES = 10
+#: The search on the estimate stops within this relative distance of its aim.
+ESTIMATE_TOLERANCE = 0.004
+#: The estimate aims this fraction of the bound under the accepted margin:
+#: the calibrated estimate's error (about 0.5 %) plus sampling noise.
+ESTIMATE_SLACK = 0.01
+#: Inside a bracket, the interpolated step stays within this part of it.
+REGULA_FALSI_CLIP = (0.1, 0.9)
+#: Slopes of log error against log step a secant step may assume.
+SECANT_SLOPES = (0.2, 2.0)
+#: Face samples per direction of the verifying measurement, unless the
+#: estimate's variance asks for more to reach :data:`TARGET_RELATIVE_SE`.
+VERIFY_SAMPLES = 60000
+TARGET_RELATIVE_SE = 0.004
 #: Kept fractions rate control tries when the caller does not fix one.
 KEEP_CANDIDATES = (1.0, 0.6, 0.4)
 STEP_RANGE = (1e-7, 0.5)
 #: First guess of the ratio measured surface error / Parseval error, per error
-#: kind, before the search has measured anything (surface RMS runs below the
+#: kind, which places the first estimate (surface RMS runs below the
 #: per-vertex RMS displacement, the maximum far above it).
 INITIAL_RATIO = {"rms": 0.4, "hausdorff": 2.5}
-#: Keeps a ratio finite when the Parseval error of a trial is zero (lossless steps).
-MIN_PROXY = 1e-300
+#: Keeps a ratio finite when an error is zero (lossless steps).
+MIN_PROXY = MIN_PROXY
 #: The finest step searched is where quantization adds this factor to the truncation error.
 FLOOR_FACTOR = 1.02
 #: Bisection on the Parseval error stops after this many halvings or within this ratio of steps.
@@ -69,7 +100,11 @@ class RateControlResult:
         The predicted error of the chosen step (same kind as the bound), from
         the calibrated ratio before the final measurement.
     trials : list of dict
-        Every measured point: step, bytes, predicted and measured error.
+        Every real measurement: keep, step, bytes, estimated, predicted
+        (estimate × the calibration learnt so far) and measured error, face
+        samples per direction and the measured RMS's relative standard error.
+    estimates : int
+        Closed-form estimates evaluated (one reconstruction each).
     """
 
     blob: bytes
@@ -78,6 +113,7 @@ class RateControlResult:
     error: dict
     predicted: float
     trials: list = field(default_factory=list)
+    estimates: int = 0
 
 
 class ParsevalError:
@@ -111,11 +147,47 @@ class ParsevalError:
         return float(np.sqrt((err @ err + self.dropped_sq) / self.n)) / self.diagonal
 
 
-def _measure(analysis, keep, step, kind):
+class _Estimate:
+    """Closed-form surface error (:func:`metrics.displacement_error`) of one ``keep``'s steps, memoised."""
+
+    def __init__(self, analysis, keep, kind):
+        self.analysis, self.keep, self.kind = analysis, keep, kind
+        self.evaluations = {}
+
+    def __call__(self, step):
+        if step not in self.evaluations:
+            from .metrics import displacement_error
+
+            a = self.analysis
+            self.evaluations[step] = displacement_error(a.vertices, reconstruct(a, self.keep, step), a.faces)
+        return self.evaluations[step]
+
+    def value(self, step):
+        return _metric_value(self(step), self.kind)
+
+
+def verification_samples(analysis, estimate):
+    """Face samples per direction for the verifying measurement, and the RMS's relative standard error there.
+
+    :data:`VERIFY_SAMPLES`, or more when the estimated distribution of
+    squared distances is so skewed that its relative standard error would
+    exceed :data:`TARGET_RELATIVE_SE`; never more than ``compare`` draws.
+    """
+    from .metrics import MIN_SAMPLES, rms_relative_se
+
+    ceiling = max(MIN_SAMPLES, analysis.n_vertices)
+    wanted = VERIFY_SAMPLES * (rms_relative_se(estimate, VERIFY_SAMPLES) / TARGET_RELATIVE_SE) ** 2
+    samples = int(min(ceiling, max(VERIFY_SAMPLES, np.ceil(wanted))))
+    return samples, rms_relative_se(estimate, samples)
+
+
+def _measure(analysis, keep, step, samplenum):
     from .metrics import surface_error
 
     V = reconstruct(analysis, keep, step)
-    return surface_error(analysis.vertices, analysis.faces, V, analysis.faces, with_max=(kind == "hausdorff"))
+    # Vertex and edge samples too, so the reported max is ``compare``'s.
+    return surface_error(analysis.vertices, analysis.faces, V, analysis.faces, samplenum=samplenum,
+                         with_max=True)
 
 
 def _metric_value(err, kind):
@@ -145,7 +217,7 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
     Parameters
     ----------
     analysis : analysis.Analysis
-        Made with ``keep_bases=True`` (otherwise each measurement re-solves the patches).
+        Made with ``keep_bases=True`` (otherwise each reconstruction re-solves the patches).
     max_error : float
         Bound on the relative surface error (fraction of the bbox diagonal).
     kind : {"rms", "hausdorff"}
@@ -160,6 +232,8 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
     Returns
     -------
     RateControlResult
+        ``trials`` lists the real measurements (usually one), each with its
+        sample count and the RMS's relative standard error.
 
     Examples
     --------
@@ -172,84 +246,97 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
         raise ParameterError(f"unknown error kind {kind!r} (use {', '.join(ERROR_KINDS)})")
     if not (np.isfinite(max_error) and 0 < max_error < 1):
         raise ParameterError(f"--max-error must be in (0, 1) (a fraction of the bbox diagonal), got {max_error}")
-    ratio = INITIAL_RATIO[kind]
+    keeps = KEEP_CANDIDATES if keep is None else (keep,)
+    estimates = {k: _Estimate(analysis, k, kind) for k in keeps}
+    proxies = {k: ParsevalError(analysis, k) for k in keeps}
+    ratio = {k: 1.0 for k in keeps}  # measured / estimated, learnt per kept fraction
+    margin = 1.0 - SAFETY
     best, trials = None, []
-    for k in (KEEP_CANDIDATES if keep is None else (keep,)):
-        proxy = ParsevalError(analysis, k)
-        # Truncation error is more tangential than quantization noise, so its
-        # metric/Parseval ratio runs lower: skip a fraction only when even half
-        # the learnt ratio puts its floor over the bound.
-        if keep is None and 0.5 * ratio * proxy.floor > SAFETY * max_error:
-            continue
-        found = _search_step(analysis, max_error, kind, k, proxy, ratio, trials, progress)
-        if found is None:
-            continue
-        ratio = found.trials[-1]["measured"] / max(found.trials[-1]["proxy"], MIN_PROXY)
-        if best is None or len(found.blob) < len(best.blob):
-            best = found
+    # More measurements only while none has met the bound (a mis-estimated maximum).
+    while len(trials) < MAX_MEASUREMENTS or (best is None and len(trials) < 2 * MAX_MEASUREMENTS):
+        aim = (1.0 - margin - ESTIMATE_SLACK) * max_error
+        chosen = _smallest_candidate(analysis, keeps, estimates, proxies, ratio, aim, kind)
+        if chosen is None or any(t["keep"] == chosen[0] and t["step"] == chosen[1] for t in trials):
+            break
+        k, step, blob = chosen
+        estimate = estimates[k](step)
+        samples, rse = verification_samples(analysis, estimate)
+        if kind == "rms":
+            margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
+        err = _measure(analysis, k, step, samples)
+        measured = _metric_value(err, kind)
+        predicted = ratio[k] * _metric_value(estimate, kind)
+        trials.append({"keep": k, "step": step, "bytes": len(blob), "estimate": _metric_value(estimate, kind),
+                       "predicted": predicted, "measured": measured, "samples": samples, "relative_se": rse})
+        if progress:
+            progress(f"keep {k:g} step {step:.3g}: predicted {predicted:.3g}, measured {measured:.3g}")
+        if measured <= (1.0 - margin) * max_error and (best is None or len(blob) < len(best.blob)):
+            best = RateControlResult(blob, step, k, err, predicted)
+        if ACCEPT_BELOW * max_error <= measured <= (1.0 - margin) * max_error:
+            break
+        if np.isfinite(measured) and measured > 0:
+            ratio[k] = measured / max(_metric_value(estimate, kind), MIN_PROXY)
     if best is None:
         measured = [t["measured"] for t in trials]
         raise ParameterError(f"could not reach a {kind} error of {max_error:g}"
                              + (f" (best measured {min(measured):.3g})" if measured else ""))
     best.trials = trials
+    best.estimates = sum(len(e.evaluations) for e in estimates.values())
     return best
 
 
-def _search_step(analysis, max_error, kind, keep, proxy, ratio, trials, progress):
-    """Coarsest step for one ``keep`` that measures under the bound, or None; appends to ``trials``."""
-    best = None
-    mine = []
-    aim = 0.5 * (ACCEPT_BELOW + SAFETY) * max_error
+def _smallest_candidate(analysis, keeps, estimates, proxies, ratio, aim, kind):
+    """``(keep, step, blob)`` of the smallest file whose calibrated estimate is at most ``aim``, or None."""
+    found = []
+    for k in keeps:
+        step = _search_estimate(estimates[k], proxies[k], aim / ratio[k], kind)
+        if step is not None:
+            found.append((k, step, encode_analysis(analysis, k, step)))
+    return min(found, key=lambda c: len(c[2]), default=None)
+
+
+def _search_estimate(estimate, proxy, target, kind):
+    """Coarsest step whose estimated error is at most ``target``, by secant steps in log-log; None if unreachable."""
     # Below the step where quantization adds 2 % to the truncation error,
     # a finer step only costs bits: no search goes there.
     finest = _step_for_proxy(proxy, FLOOR_FACTOR * proxy.floor) if proxy.floor > 0 else STEP_RANGE[0]
-    for _ in range(MAX_MEASUREMENTS):
-        step = _bracketed_step(mine, aim) or _step_for_proxy(proxy, SAFETY * max_error / ratio, lo=finest)
-        predicted = ratio * proxy(step)
-        if any(t["step"] == step for t in mine):
+    step = _step_for_proxy(proxy, target / INITIAL_RATIO[kind], lo=finest)
+    below = above = None
+    points = []
+    for _ in range(MAX_ESTIMATES):
+        value = estimate.value(step)
+        points.append((np.log(step), np.log(max(value, MIN_PROXY))))
+        if value <= target:
+            below = (step, value) if below is None or step > below[0] else below
+            if value >= (1.0 - ESTIMATE_TOLERANCE) * target or step >= STEP_RANGE[1]:
+                break
+        else:
+            above = (step, value) if above is None or step < above[0] else above
+            if step <= finest:
+                break
+        step = _next_step(below, above, points, target, finest)
+        if step is None:
             break
-        err = _measure(analysis, keep, step, kind)
-        measured = _metric_value(err, kind)
-        mine.append({"keep": keep, "step": step, "predicted": predicted, "measured": measured,
-                     "proxy": proxy(step)})
-        if progress:
-            progress(f"keep {keep:g} step {step:.3g}: predicted {predicted:.3g}, measured {measured:.3g}")
-        if measured <= SAFETY * max_error and (best is None or step > best[0]):
-            best = (step, err, predicted)
-        if ACCEPT_BELOW * max_error <= measured <= SAFETY * max_error:
-            break
-        ratio = _refit_ratio(mine, SAFETY * max_error)
-    trials.extend(mine)
-    if best is None:
-        return None
-    step, err, predicted = best
-    return RateControlResult(encode_analysis(analysis, keep, step), step, keep, err, predicted, mine)
+    return None if below is None else below[0]
 
 
-def _bracketed_step(trials, aim):
-    """Log-log interpolation between the measured steps nearest ``aim`` from both sides, if any."""
-    below = [t for t in trials if t["measured"] <= aim]
-    above = [t for t in trials if t["measured"] > aim]
-    if not below or not above:
-        return None
-    lo = max(below, key=lambda t: t["step"])
-    hi = min(above, key=lambda t: t["step"])
-    x0, x1 = np.log(lo["step"]), np.log(hi["step"])
-    y0, y1 = np.log(lo["measured"]), np.log(hi["measured"])
-    if not x0 < x1 or y1 <= y0:
-        return None
-    # Clipped regula falsi: the error curve is flat where truncation dominates
-    # and steep after, so an unclipped secant can crawl along one end.
-    t = np.clip((np.log(aim) - y0) / (y1 - y0), 0.25, 0.75)
-    return float(np.exp(x0 + t * (x1 - x0)))
-
-
-def _refit_ratio(trials, target):
-    """Metric/proxy ratio to aim with next: from the measured point nearest the target in log error."""
-    nearest = min(trials, key=lambda t: abs(np.log(t["measured"] / target)))
-    ratio = nearest["measured"] / max(nearest["proxy"], MIN_PROXY)
-    # Aim at the middle of the acceptance window.
-    return ratio / (0.5 * (ACCEPT_BELOW / SAFETY + 1))
+def _next_step(below, above, points, target, finest):
+    """The next step to estimate: regula falsi inside a bracket, else a secant (slope from the last two points)."""
+    if below is not None and above is not None:
+        if above[0] / below[0] < PROXY_STEP_RTOL:
+            return None
+        x0, x1 = np.log(below[0]), np.log(above[0])
+        y0, y1 = np.log(max(below[1], MIN_PROXY)), np.log(above[1])
+        # Clipped: the error curve is flat where truncation dominates and
+        # steep after, so an unclipped secant can crawl along one end.
+        t = np.clip((np.log(target) - y0) / (y1 - y0), *REGULA_FALSI_CLIP) if y1 > y0 else 0.5
+        return float(np.exp(x0 + t * (x1 - x0)))
+    slope = 1.0  # error grows about linearly with the step where quantization dominates
+    if len(points) >= 2 and points[-1][0] != points[-2][0]:
+        slope = float(np.clip((points[-1][1] - points[-2][1]) / (points[-1][0] - points[-2][0]), *SECANT_SLOPES))
+    x, y = points[-1]
+    step = float(np.exp(x + (np.log(target) - y) / slope))
+    return float(np.clip(step, finest, STEP_RANGE[1]))
 
 
 def encode_for_size(analysis, max_bytes, keep=None, progress=None, kind="rms"):
@@ -318,8 +405,9 @@ def _fit_size(analysis, max_bytes, keep, progress, kind):
             guess = 0.5 * (lo_x + hi_x)
         step = float(np.exp(guess))
     hi, blob_hi = fits
-    err = _measure(analysis, keep, hi, kind)
     predicted = INITIAL_RATIO[kind] * ParsevalError(analysis, keep)(hi)
+    samples, rse = verification_samples(analysis, _Estimate(analysis, keep, kind)(hi))
+    err = _measure(analysis, keep, hi, samples)
     trial = {"keep": keep, "step": hi, "bytes": len(blob_hi), "measured": _metric_value(err, kind),
-             "predicted": predicted}
+             "predicted": predicted, "samples": samples, "relative_se": rse}
     return RateControlResult(blob_hi, hi, keep, err, predicted, [trial])

@@ -88,8 +88,7 @@ def test_searching_the_kept_fraction_never_loses_to_keeping_everything(analysis)
     bound = 1e-3
     joint = rate_control.encode_for_error(analysis, bound)
     full = rate_control.encode_for_error(analysis, bound, keep=1.0)
-    assert {t["keep"] for t in joint.trials} >= {1.0}
-    assert len({t["keep"] for t in joint.trials}) > 1  # truncated spectra were tried
+    assert joint.keep != 1.0  # a truncated spectrum won: the others were searched too
     assert len(joint.blob) <= len(full.blob)
     V, F = codec.decode(joint.blob)
     assert surface_error(analysis.vertices, analysis.faces, V, F, with_max=False)["rms"] <= bound
