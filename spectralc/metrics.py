@@ -19,6 +19,8 @@ uniform point inside, edges sampled at even arc-length spacing.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from .errors import ParameterError
@@ -27,6 +29,25 @@ from .quiet import native_stdout_to_stderr
 
 MIN_SAMPLES = 60000
 SAMPLING_SEED = 0
+#: Distances are searched exactly (by pymeshlab) up to this fraction of the
+#: larger bbox diagonal. A sample whose nearest vertex or sample of the other
+#: mesh is farther is "far": its distance is that nearest-point distance, an
+#: upper bound within the other mesh's sample spacing. pymeshlab's grid
+#: search costs up to milliseconds per sample far from its mesh (a figure
+#: against a horse took over 15 minutes), and no decoded mesh comes near this.
+SEARCH_RADIUS = 0.05
+#: ... and up to this many median edge lengths: pymeshlab's cost per sample
+#: grows as the cube of the reach in grid cells, which follow the edges.
+SEARCH_EDGES = 16
+#: The near/far split queries a KD-tree of at most this many of the other
+#: surface's points (the full set makes radius queries crawl).
+SPLIT_POINTS = 16384
+#: Far samples: at most this many per point set are measured, as an evenly
+#: strided subset of the (already random) samples, with nearest-point queries
+#: accurate to FAR_TOLERANCE (a KD-tree's exact query degrades to a scan
+#: for points far outside its data).
+FAR_SAMPLES = 4096
+FAR_TOLERANCE = 0.02
 
 
 def bbox_diagonal(vertices):
@@ -226,38 +247,124 @@ def rms_relative_se(estimate, samples):
     return 0.5 * float(np.sqrt(var)) / total
 
 
-def _distance_stats(meshset, points, target_id, maxdist):
-    """RMS, mean and max distance from ``points`` to mesh ``target_id`` of ``meshset``."""
+def _median_edge(V, F):
+    """Median length of the faces' edges (each interior edge counted twice)."""
+    T = V[F]
+    return float(np.median(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2)))
+
+
+def _pymeshlab_stats(V, F, point_sets, maxdist):
+    """pymeshlab's RMS, mean, max and found count of the distances from each point set to the mesh ``(V, F)``."""
     import pymeshlab
 
-    meshset.add_mesh(pymeshlab.Mesh(vertex_matrix=points))
-    sampled_id = meshset.current_mesh_id()
-    result = meshset.get_hausdorff_distance(
-        sampledmesh=sampled_id,
-        targetmesh=target_id,
-        samplevert=True,
-        sampleedge=False,
-        sampleface=False,
-        samplenum=len(points),
-        maxdist=pymeshlab.PureValue(maxdist),
-    )
-    meshset.set_current_mesh(sampled_id)
-    meshset.delete_current_mesh()
-    return {"rms": float(result["RMS"]), "mean": float(result["mean"]), "max": float(result["max"])}
+    meshset = pymeshlab.MeshSet(verbose=False)
+    meshset.add_mesh(pymeshlab.Mesh(V, F))
+    target_id = meshset.current_mesh_id()
+    stats = []
+    for points in point_sets:
+        if len(points) == 0:
+            stats.append({"rms": 0.0, "mean": 0.0, "max": 0.0, "found": 0})
+            continue
+        meshset.add_mesh(pymeshlab.Mesh(vertex_matrix=points))
+        sampled_id = meshset.current_mesh_id()
+        result = meshset.get_hausdorff_distance(
+            sampledmesh=sampled_id, targetmesh=target_id, samplevert=True, sampleedge=False, sampleface=False,
+            samplenum=len(points), maxdist=pymeshlab.PureValue(maxdist))
+        meshset.set_current_mesh(sampled_id)
+        meshset.delete_current_mesh()
+        found = int(result["n_samples"])
+        stats.append({"rms": float(result["RMS"]) if found else 0.0, "mean": float(result["mean"]) if found else 0.0,
+                      "max": float(result["max"]), "found": found})
+    return stats
 
 
-def _one_direction(meshset, sampled, target_id, samplenum, maxdist, with_max, seed):
-    """Distances from the surface ``sampled = (V, F)`` to mesh ``target_id``."""
-    V, F = sampled
-    stats = _distance_stats(meshset, face_samples(V, F, samplenum, seed), target_id, maxdist)
-    if with_max:
-        corners = np.concatenate([V[np.unique(F)], edge_samples(V, F, samplenum)])
-        stats["max"] = max(stats["max"], _distance_stats(meshset, corners, target_id, maxdist)["max"])
+def _interruptible(func, *args):
+    """``func(*args)`` in a daemon thread, so that Ctrl-C is not held up by a long native call.
+
+    pymeshlab releases the GIL while it computes, so the main thread keeps
+    waiting in short, interruptible joins; on KeyboardInterrupt the worker is
+    abandoned (it dies with the process).
+    """
+    box = {}
+
+    def run():
+        try:
+            box["result"] = func(*args)
+        except BaseException as exc:  # re-raised in the caller's thread
+            box["error"] = exc
+
+    worker = threading.Thread(target=run, name="spectralc-metric", daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(0.05)
+    if "error" in box:
+        raise box["error"]
+    return box["result"]
+
+
+def _split_near_far(V, F, point_sets, other, radius):
+    """Per point set on the surface ``(V, F)``: ``(near points, far distances, far count)``.
+
+    Near points lie within ``radius`` of ``other``, points on the other
+    surface, so that pymeshlab finds them within that reach. The other
+    surface's points bound the surface distance from above; the far
+    distances are measured on at most :data:`FAR_SAMPLES` of the far points
+    (``far count`` says how many they stand for), each within
+    :data:`FAR_TOLERANCE` of its nearest point's distance.
+    """
+    from scipy.spatial import cKDTree
+
+    coarse = cKDTree(other[:: max(1, len(other) // SPLIT_POINTS)])
+    # A sample is within its longest edge of a vertex of its face: when every
+    # vertex is that much inside the reach, so is every sample.
+    used = V[np.unique(F)]
+    T = V[F]
+    longest = float(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2).max(initial=0.0))
+    if np.all(coarse.query(used, distance_upper_bound=radius)[0] <= radius - longest):
+        return [(P, np.zeros(0), 0) for P in point_sets]
+    fine = cKDTree(other)
+    split = []
+    for points in point_sets:
+        near = np.isfinite(coarse.query(points, distance_upper_bound=radius)[0]) if len(points) else \
+            np.zeros(0, dtype=bool)
+        far = np.flatnonzero(~near)
+        count = len(far)
+        if count > FAR_SAMPLES:
+            far = far[np.linspace(0, count - 1, FAR_SAMPLES).astype(np.int64)]
+        distances = fine.query(points[far], eps=FAR_TOLERANCE)[0] if len(far) else np.zeros(0)
+        split.append((points[near], distances, count))
+    return split
+
+
+def _exact_direction(V, F, point_sets):
+    """RMS, mean and max of the exact distances from ``(face samples, corners)`` to the mesh ``(V, F)``."""
+    from ._distance import Grid
+
+    grid = Grid(V, F)
+    faces_, corners = point_sets
+    d = grid.distances(faces_)
+    peak = max(float(d.max(initial=0.0)), float(grid.distances(corners).max(initial=0.0)))
+    return {"rms": float(np.sqrt(np.mean(d * d))), "mean": float(np.mean(d)), "max": peak, "face_distances": d}
+
+
+def _direction_stats(near_stats, far, corner_stats=None, corner_far=None):
+    """Combine pymeshlab's figures on the near samples with the nearest-point distances of the far ones."""
+    found = near_stats["found"]
+    _, distances, count = far
+    weight = count / max(len(distances), 1)
+    total = max(found + count, 1)
+    stats = {
+        "rms": float(np.sqrt((found * near_stats["rms"] ** 2 + weight * float(distances @ distances)) / total)),
+        "mean": (found * near_stats["mean"] + weight * float(distances.sum())) / total,
+        "max": max(near_stats["max"], float(distances.max(initial=0.0))),
+    }
+    if corner_stats is not None:
+        stats["max"] = max(stats["max"], corner_stats["max"], float(corner_far[1].max(initial=0.0)))
     return stats
 
 
 def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
-                  seed=SAMPLING_SEED):
+                  seed=SAMPLING_SEED, engine="pymeshlab"):
     """Two-sided surface distance between a reference and a test mesh.
 
     Parameters
@@ -276,6 +383,13 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         when False, ``max`` is over the face samples only.
     seed : int
         Seed of the face sampling.
+    engine : {"pymeshlab", "exact"}
+        Who measures the distances of the same samples: pymeshlab's
+        Hausdorff filter (the reference, and what ``compare`` uses), or
+        :class:`spectralc._distance.Grid`'s exact closest-point queries,
+        which skip pymeshlab's import and round trip (a few times faster on
+        small meshes; rate control's fast path) but search every distance,
+        so they are for meshes that line up.
 
     Returns
     -------
@@ -288,6 +402,12 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         displacement over ``diag`` when both meshes have the same faces
         (same vertex correspondence), else None. Per-vertex displacement is
         not the surface error (it also counts motion along the surface).
+        ``search_radius``: the exact search's reach over ``diag``
+        (:data:`SEARCH_RADIUS` × the larger diagonal, or
+        :data:`SEARCH_EDGES` median edges if less); ``far_fraction``: the
+        fraction of face samples (both directions) farther than it from
+        the other surface, whose distances are nearest-point bounds on a
+        subset (nonzero: the meshes do not line up).
 
     Examples
     --------
@@ -295,8 +415,6 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
     >>> err["rms"] <= 1e-3 / err["diag"]                # doctest: +SKIP
     True
     """
-    import pymeshlab
-
     V_ref, F_ref = validate(V_ref, F_ref)
     V_test, F_test = validate(V_test, F_test)
     if samplenum is None:
@@ -305,18 +423,37 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         raise ParameterError(f"samplenum must be positive, got {samplenum}")
     samplenum = int(samplenum)
     diag = bbox_diagonal(V_ref)
-    # Samples farther than maxdist are dropped by the filter; one diagonal
-    # keeps every sample of any sensible comparison.
-    maxdist = max(diag, bbox_diagonal(V_test), np.finfo(float).tiny)
+    radius = max(min(SEARCH_RADIUS * max(diag, bbox_diagonal(V_test)),
+                     SEARCH_EDGES * max(_median_edge(V_ref, F_ref), _median_edge(V_test, F_test))),
+                 np.finfo(float).tiny)
 
-    with native_stdout_to_stderr():
-        meshset = pymeshlab.MeshSet(verbose=False)
-        meshset.add_mesh(pymeshlab.Mesh(V_ref, F_ref))
-        ref_id = meshset.current_mesh_id()
-        meshset.add_mesh(pymeshlab.Mesh(V_test, F_test))
-        test_id = meshset.current_mesh_id()
-        forward = _one_direction(meshset, (V_ref, F_ref), test_id, samplenum, maxdist, with_max, seed)
-        backward = _one_direction(meshset, (V_test, F_test), ref_id, samplenum, maxdist, with_max, seed)
+    meshes = ((V_ref, F_ref), (V_test, F_test))
+    points = []
+    for V, F in meshes:
+        faces_ = face_samples(V, F, samplenum, seed)
+        corners = np.concatenate([V[np.unique(F)], edge_samples(V, F, samplenum)]) if with_max else V[:0]
+        points.append((faces_, corners))
+    if engine == "exact":
+        forward, backward = (_exact_direction(V, F, sets) for (V, F), sets in zip(meshes[::-1], points))
+        far = sum(int(np.count_nonzero(d > radius)) for d in (forward.pop("face_distances"),
+                                                               backward.pop("face_distances")))
+    elif engine == "pymeshlab":
+        # Every one of a surface's vertices and samples lies on it.
+        on_surface = [np.concatenate([V, *sets]) for (V, _), sets in zip(meshes, points)]
+        split = [_split_near_far(V, F, sets, other, radius)
+                 for (V, F), sets, other in zip(meshes, points, on_surface[::-1])]
+        # Every near sample is within ``radius`` of the other surface, so pymeshlab finds it before this.
+        maxdist = radius * (1.0 + 1e-4)
+        with native_stdout_to_stderr():
+            near = _interruptible(lambda: (
+                _pymeshlab_stats(V_test, F_test, [part[0] for part in split[0]], maxdist),
+                _pymeshlab_stats(V_ref, F_ref, [part[0] for part in split[1]], maxdist)))
+        forward, backward = (
+            _direction_stats(stats[0], parts[0], *((stats[1], parts[1]) if with_max else ()))
+            for stats, parts in zip(near, split))
+        far = sum(parts[0][2] for parts in split)
+    else:
+        raise ParameterError(f"unknown metric engine {engine!r} (use pymeshlab or exact)")
 
     rms_abs = float(np.sqrt((forward["rms"] ** 2 + backward["rms"] ** 2) / 2.0))
     mean_abs = (forward["mean"] + backward["mean"]) / 2.0
@@ -339,4 +476,7 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         "diag": diag,
         "samples": samplenum,
         "vertex_rms": vertex_rms,
+        "search_radius": radius * scale,
+        "far_fraction": far / (2 * samplenum),
+        "far_apart": far > 0,
     }

@@ -12,7 +12,9 @@ measures the real metric once, to verify:
   O(n)): within about 1 % of the metric's RMS. Secant steps on it find the
   coarsest step under the bound.
 * One measurement with :func:`metrics.surface_error` (vertex, edge and face
-  samples, so its ``max`` is ``compare``'s) verifies the chosen step. Its
+  samples, so its ``max`` is ``compare``'s; on small meshes with its exact
+  engine, which measures the same samples without pymeshlab) verifies the
+  chosen step. Its
   face-sample count is the project's 60,000 (``compare`` uses as many, or one
   per vertex on bigger meshes); the estimate's own moments give the relative
   standard error of the measured RMS, and the bound is kept with
@@ -63,6 +65,10 @@ SECANT_SLOPES = (0.2, 2.0)
 #: estimate's variance asks for more to reach :data:`TARGET_RELATIVE_SE`.
 VERIFY_SAMPLES = 60000
 TARGET_RELATIVE_SE = 0.004
+#: Up to this many vertices the verifying measurement uses the metric's
+#: exact engine (the same samples and closest-point distances as pymeshlab,
+#: without its import and round trip); above, pymeshlab itself.
+FAST_METRIC_VERTICES = 20000
 #: Kept fractions rate control tries when the caller does not fix one.
 KEEP_CANDIDATES = (1.0, 0.6, 0.4)
 STEP_RANGE = (1e-7, 0.5)
@@ -186,8 +192,9 @@ def _measure(analysis, keep, step, samplenum):
 
     V = reconstruct(analysis, keep, step)
     # Vertex and edge samples too, so the reported max is ``compare``'s.
+    engine = "exact" if analysis.n_vertices <= FAST_METRIC_VERTICES else "pymeshlab"
     return surface_error(analysis.vertices, analysis.faces, V, analysis.faces, samplenum=samplenum,
-                         with_max=True)
+                         with_max=True, engine=engine)
 
 
 def _metric_value(err, kind):

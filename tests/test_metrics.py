@@ -173,3 +173,172 @@ def test_compare_missing_file_is_one_line_exit_2(tmp_path):
     assert result.stdout == ""
     assert len(result.stderr.strip().splitlines()) == 1
     assert "missing.obj" in result.stderr
+
+
+# --- meshes that do not line up (issue 9, item 3) ------------------------------------------------
+
+def _nearest_point_rms(P, V, F):
+    """Independent reference: RMS distance from P to a dense point sampling of (V, F)."""
+    from scipy.spatial import cKDTree
+
+    dense = np.concatenate([V, metrics.face_samples(V, F, 400000, seed=7)])
+    return float(np.sqrt(np.mean(cKDTree(dense).query(P)[0] ** 2)))
+
+
+@pytest.mark.parametrize("placement", ["scaled x10", "disjoint"])
+def test_far_apart_meshes_are_measured_from_nearest_points(spot, placement):
+    V, F = spot
+    diag = metrics.bbox_diagonal(V)
+    W = 10.0 * V if placement == "scaled x10" else V + [3.0 * diag, 0.0, 0.0]
+    err = metrics.surface_error(V, F, W, F, samplenum=20000)
+    assert err["far_apart"] and err["far_fraction"] == pytest.approx(1.0)
+    forward = _nearest_point_rms(metrics.face_samples(V, F, 5000, seed=3), W, F)
+    backward = _nearest_point_rms(metrics.face_samples(W, F, 5000, seed=3), V, F)
+    # Far distances are nearest-point distances (FAR_TOLERANCE) on a subset of the samples.
+    assert err["ref_to_test"]["rms"] == pytest.approx(forward, rel=0.04)
+    assert err["test_to_ref"]["rms"] == pytest.approx(backward, rel=0.04)
+    if placement == "disjoint":
+        # Every distance lies between the gap and the gap plus a diagonal or so.
+        assert 2.0 <= err["rms"] <= 4.0
+
+
+def test_misaligned_real_meshes(spot):
+    """Two different shapes that partly overlap: near samples exact, the rest estimated."""
+    V, F = spot
+    other = mesh_io.read(SAMPLES / "fandisk.obj")
+    W = other.vertices - other.vertices.mean(axis=0) + V.mean(axis=0)
+    W *= metrics.bbox_diagonal(V) / metrics.bbox_diagonal(W)
+    err = metrics.surface_error(V, F, W, other.faces, samplenum=20000)
+    assert 0.0 < err["far_fraction"] < 1.0 and err["far_apart"]
+    forward = _nearest_point_rms(metrics.face_samples(V, F, 5000, seed=3), W, other.faces)
+    assert err["ref_to_test"]["rms"] == pytest.approx(forward, rel=0.05)
+
+
+def test_meshes_that_line_up_are_not_far_apart(spot):
+    V, F = spot
+    err = metrics.surface_error(V, F, noisy(V, 1e-3 * metrics.bbox_diagonal(V)), F, samplenum=5000)
+    assert not err["far_apart"] and err["far_fraction"] == 0.0
+    assert err["search_radius"] <= 1.01 * metrics.SEARCH_RADIUS  # the larger diagonal sets it
+
+
+def _write(path, V, F):
+    mesh_io.write(path, V, F)
+    return str(path)
+
+
+def test_compare_far_apart_says_so_and_answers(tmp_path, spot):
+    import subprocess
+    import sys
+
+    V, F = spot
+    a = _write(tmp_path / "a.ply", V, F)
+    b = _write(tmp_path / "b.ply", 10.0 * V, F)
+    # Before the fix this took minutes (pymeshlab's grid search far from its mesh);
+    # the timeout only guards against that hang.
+    run = subprocess.run([sys.executable, "-m", "spectralc", "compare", a, b, "--json"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    rep = json.loads(run.stdout)
+    assert rep["far_apart"] is True and rep["far_fraction"] == pytest.approx(1.0)
+    assert len(run.stderr.strip().splitlines()) == 1 and "far apart" in run.stderr
+
+
+def test_compare_reacts_to_ctrl_c_at_once(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import meshgen
+
+    V, F = meshgen.sphere(5)
+    a = _write(tmp_path / "a.ply", V, F)
+    # Shifted by 4 % of the diagonal: inside the exact search, where each of
+    # pymeshlab's queries scans many grid cells, so each call runs for seconds.
+    b = _write(tmp_path / "b.ply", V + 0.04 * metrics.bbox_diagonal(V) / np.sqrt(3), F)
+    proc = subprocess.Popen([sys.executable, "-m", "spectralc", "compare", a, b, "--samples", "300000"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)
+    assert proc.poll() is None  # still measuring
+    proc.send_signal(signal.SIGINT)
+    t = time.monotonic()
+    _, err = proc.communicate(timeout=60)
+    assert time.monotonic() - t < 2.0
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+
+
+# --- the exact engine and the closed-form estimate ------------------------------------------------
+
+@pytest.mark.parametrize("name", ["spot.obj", "fandisk.obj"])
+def test_exact_engine_is_pymeshlabs_metric(name):
+    """Same samples, exact closest points: the same figures as pymeshlab (float32 inside) to 1e-5."""
+    mesh = mesh_io.read(SAMPLES / name)
+    V, F = mesh.vertices, mesh.faces
+    W = noisy(V, 3e-4 * metrics.bbox_diagonal(V), seed=5)
+    ref = metrics.surface_error(V, F, W, F, samplenum=20000)
+    fast = metrics.surface_error(V, F, W, F, samplenum=20000, engine="exact")
+    for key in ("rms", "mean", "max"):
+        assert fast[key] == pytest.approx(ref[key], rel=1e-5)
+    # Against pymeshlab's own Monte Carlo sampler: within the metric's sampling noise.
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(V, F))
+    ms.add_mesh(pymeshlab.Mesh(W, F))
+    rms = [ms.get_hausdorff_distance(sampledmesh=s, targetmesh=t, samplevert=False, sampleface=True,
+                                     samplenum=20000, maxdist=pymeshlab.PureValue(ref["diag"]))["RMS"]
+           for s, t in ((0, 1), (1, 0))]
+    own = np.sqrt(np.mean(np.square(rms))) / ref["diag"]
+    noise = metrics.rms_relative_se(metrics.displacement_error(V, W, F), 20000)
+    assert abs(fast["rms"] - own) <= 4 * np.sqrt(2) * noise * own
+
+
+def test_exact_distances_of_a_single_triangle():
+    from spectralc._distance import Grid
+
+    V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+    P = np.array([[0.25, 0.25, 2.0],   # above the inside: the height
+                  [-1.0, -1.0, 0.0],   # beyond vertex 0
+                  [0.5, -2.0, 1.0],    # beyond edge 0-1
+                  [1.0, 1.0, 0.0]])    # beyond the hypotenuse
+    expected = [2.0, np.sqrt(2), np.sqrt(5), np.sqrt(0.5)]
+    assert Grid(V, np.array([[0, 1, 2]])).distances(P) == pytest.approx(expected, rel=1e-12)
+
+
+def test_displacement_error_moments_are_exact():
+    """The closed-form mean square and fourth moment against Monte Carlo on its own linear model."""
+    rng = np.random.default_rng(4)
+    V = rng.normal(size=(3, 3))
+    delta = rng.normal(size=(3, 3)) * 1e-3
+    est = metrics.displacement_error(V, V + delta, np.array([[0, 1, 2]]))
+    b = rng.dirichlet(np.ones(3), size=400000)
+    for V_face, k in ((V, 0), (V + delta, 1)):
+        n = np.cross(V_face[1] - V_face[0], V_face[2] - V_face[0])
+        d = b @ (delta @ (n / np.linalg.norm(n)))
+        assert est["mean_sq"][k] == pytest.approx(np.mean(d ** 2), rel=0.01)
+        assert est["cv2"][k] == pytest.approx(np.std(d ** 2) / np.mean(d ** 2), rel=0.02)
+
+
+def test_displacement_error_predicts_the_metric_of_a_decoded_mesh():
+    from spectralc import codec
+
+    mesh = mesh_io.read(SAMPLES / "spot.obj")
+    a = codec.analyse(mesh.vertices, mesh.faces)
+    for keep, step in ((1.0, 1e-3), (0.6, 3e-4)):
+        X = codec.reconstruct(a, keep, step)
+        est = metrics.displacement_error(a.vertices, X, a.faces)
+        err = metrics.surface_error(a.vertices, a.faces, X, a.faces, engine="exact")
+        assert est["rms"] == pytest.approx(err["rms"], rel=0.015)
+        assert est["max"] == pytest.approx(err["max"], rel=0.25)
+
+
+def test_rms_standard_error_matches_the_spread_over_seeds(spot):
+    V, F = spot
+    W = noisy(V, 5e-4 * metrics.bbox_diagonal(V), seed=6)
+    n = 3000
+    draws = [metrics.surface_error(V, F, W, F, samplenum=n, with_max=False, seed=s, engine="exact")["rms"]
+             for s in range(24)]
+    predicted = metrics.rms_relative_se(metrics.displacement_error(V, W, F), n)
+    spread = np.std(draws, ddof=1) / np.mean(draws)
+    # 24 draws pin a standard deviation to about ±30 %.
+    assert 0.6 * predicted <= spread <= 1.5 * predicted

@@ -7,7 +7,8 @@ import time
 import click
 
 from . import schema
-from .common import emit_json, format_option, guarded, json_option, quiet_option, read_mesh, verbose_option
+from .common import (emit_json, format_option, guarded, json_option, quiet_option, read_mesh, verbose_option,
+                     warn)
 
 HELP = """Print the surface distance between mesh A (the reference) and mesh B.
 
@@ -15,7 +16,10 @@ HELP = """Print the surface distance between mesh A (the reference) and mesh B.
 The metric is the one every spectralc figure uses: pymeshlab's Hausdorff
 distance in both directions, RMS and mean over area-uniform face samples,
 max over vertex, edge and face samples, relative figures divided by A's
-bounding-box diagonal.
+bounding-box diagonal. Distances are searched exactly up to 5 % of the
+larger diagonal (or 16 median edges); farther samples, which only meshes
+that do not line up have, get their distance to the other mesh's nearest
+sample point, and a warning says how many there were.
 
 \b
 The table (or the JSON object with --json) is this command's data, so it
@@ -82,9 +86,24 @@ def command(mesh_a, mesh_b, samples, input_format, as_json, quiet, verbose):
     t1 = time.perf_counter()
     error = metrics.surface_error(reference.vertices, reference.faces,
                                   test.vertices, test.faces, samplenum=samples)
+    if error["far_fraction"] > 0 and not quiet:
+        warn(far_apart_message(error))
     if as_json:
         emit_json(schema.record("compare", {"a": mesh_a, "b": mesh_b, "error": schema.surface_error(error)}))
     else:
         click.echo(format_table(error))
     if verbose and not quiet:
         click.echo(f"  stages: read {t1 - t0:.2f} s, metric {time.perf_counter() - t1:.2f} s", err=True)
+
+
+def far_apart_message(error: dict) -> str:
+    """One line saying that (part of) the meshes are far apart, for a result with ``far_fraction > 0``.
+
+    Examples
+    --------
+    >>> far_apart_message({"far_fraction": 1.0, "search_radius": 0.05})
+    'the meshes are far apart: 100 % of the samples lie farther than 0.05 of the diagonal from the other mesh (same units and placement?); their distances are nearest-point estimates'
+    """
+    return (f"the meshes are far apart: {100 * error['far_fraction']:.3g} % of the samples lie farther than "
+            f"{error['search_radius']:.3g} of the diagonal from the other mesh (same units and placement?); "
+            "their distances are nearest-point estimates")
