@@ -77,7 +77,7 @@ STEP_RANGE = (1e-7, 0.5)
 #: per-vertex RMS displacement, the maximum far above it).
 INITIAL_RATIO = {"rms": 0.4, "hausdorff": 2.5}
 #: Keeps a ratio finite when an error is zero (lossless steps).
-MIN_PROXY = MIN_PROXY
+MIN_PROXY = 1e-300
 #: The finest step searched is where quantization adds this factor to the truncation error.
 FLOOR_FACTOR = 1.02
 #: Bisection on the Parseval error stops after this many halvings or within this ratio of steps.

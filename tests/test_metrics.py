@@ -320,12 +320,12 @@ def test_displacement_error_moments_are_exact():
 
 
 def test_displacement_error_predicts_the_metric_of_a_decoded_mesh():
-    from spectralc import codec
+    from spectralc.analysis import analyse, reconstruct
 
     mesh = mesh_io.read(SAMPLES / "spot.obj")
-    a = codec.analyse(mesh.vertices, mesh.faces)
+    a = analyse(mesh.vertices, mesh.faces)
     for keep, step in ((1.0, 1e-3), (0.6, 3e-4)):
-        X = codec.reconstruct(a, keep, step)
+        X = reconstruct(a, keep, step)
         est = metrics.displacement_error(a.vertices, X, a.faces)
         err = metrics.surface_error(a.vertices, a.faces, X, a.faces, engine="exact")
         assert est["rms"] == pytest.approx(err["rms"], rel=0.015)

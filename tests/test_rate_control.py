@@ -92,3 +92,42 @@ def test_searching_the_kept_fraction_never_loses_to_keeping_everything(analysis)
     assert len(joint.blob) <= len(full.blob)
     V, F = codec.decode(joint.blob)
     assert surface_error(analysis.vertices, analysis.faces, V, F, with_max=False)["rms"] <= bound
+
+
+def test_default_bound_is_verified_by_one_measurement_with_its_confidence(analysis):
+    r = rate_control.encode_for_error(analysis, codec.DEFAULT_MAX_ERROR, keep=1.0)
+    assert len(r.trials) == 1  # the estimate found the step; the metric only verified it
+    trial = r.trials[0]
+    assert trial["samples"] == rate_control.VERIFY_SAMPLES
+    assert 0 < trial["relative_se"] <= rate_control.TARGET_RELATIVE_SE
+    # The closed-form estimate was within a percent of the measurement.
+    assert trial["estimate"] == pytest.approx(trial["measured"], rel=0.01)
+    # compare's own draw (the decoded file, the input's order) keeps the bound.
+    V, F = codec.decode(r.blob)
+    m = spectralc.read(SAMPLES / "fandisk.obj")
+    assert surface_error(m.vertices, m.faces, V, F)["rms"] <= codec.DEFAULT_MAX_ERROR
+
+
+def test_reported_max_is_compares_max(tmp_path):
+    """Issue 14.7: the rate-controlled encode reported a face-sample-only max (6 % low on fandisk)."""
+    src = SAMPLES / "fandisk.obj"
+    spc, out = tmp_path / "f.spc", tmp_path / "f.ply"
+    r = CliRunner().invoke(main, ["encode", str(src), "-o", str(spc), "--json"])
+    assert r.exit_code == 0, r.output
+    reported = json.loads(r.stdout)["error"]
+    assert CliRunner().invoke(main, ["decode", str(spc), "-o", str(out)]).exit_code == 0
+    r = CliRunner().invoke(main, ["compare", str(src), str(out), "--json"])
+    compared = json.loads(r.stdout)
+    # Vertex, edge and face samples in both directions on each side: the
+    # same quantity, up to the edge samples' placement (other vertex order).
+    assert reported["max"] == pytest.approx(compared["max"], rel=0.01)
+    assert reported["rms"] == pytest.approx(compared["rms"], rel=0.015)
+
+
+def test_fast_metric_engine_is_used_on_small_meshes_and_agrees(analysis):
+    assert analysis.n_vertices <= rate_control.FAST_METRIC_VERTICES
+    X = reconstruct(analysis, 1.0, 1e-3)
+    fast = surface_error(analysis.vertices, analysis.faces, X, analysis.faces, engine="exact")
+    ref = surface_error(analysis.vertices, analysis.faces, X, analysis.faces)
+    for key in ("rms", "mean", "max"):
+        assert fast[key] == pytest.approx(ref[key], rel=1e-5)
