@@ -445,6 +445,10 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         # Every near sample is within ``radius`` of the other surface, so pymeshlab finds it before this.
         maxdist = radius * (1.0 + 1e-4)
         with native_stdout_to_stderr():
+            # Loaded in the main thread: pymeshlab set up from a worker thread
+            # corrupts the heap at exit (Qt's per-thread state dies with it).
+            import pymeshlab  # noqa: F401
+
             near = _interruptible(lambda: (
                 _pymeshlab_stats(V_test, F_test, [part[0] for part in split[0]], maxdist),
                 _pymeshlab_stats(V_ref, F_ref, [part[0] for part in split[1]], maxdist)))

@@ -159,14 +159,23 @@ class _Estimate:
     def __init__(self, analysis, keep, kind):
         self.analysis, self.keep, self.kind = analysis, keep, kind
         self.evaluations = {}
+        self.last = None  # (step, positions): the verification usually measures the last one
 
     def __call__(self, step):
         if step not in self.evaluations:
             from .metrics import displacement_error
 
             a = self.analysis
-            self.evaluations[step] = displacement_error(a.vertices, reconstruct(a, self.keep, step), a.faces)
+            X = reconstruct(a, self.keep, step)
+            self.evaluations[step] = displacement_error(a.vertices, X, a.faces)
+            self.last = (step, X)
         return self.evaluations[step]
+
+    def positions(self, step):
+        """The reconstruction of ``step`` (kept from the last estimate when it is that step)."""
+        if self.last is not None and self.last[0] == step:
+            return self.last[1]
+        return reconstruct(self.analysis, self.keep, step)
 
     def value(self, step):
         return _metric_value(self(step), self.kind)
@@ -187,10 +196,10 @@ def verification_samples(analysis, estimate):
     return samples, rms_relative_se(estimate, samples)
 
 
-def _measure(analysis, keep, step, samplenum):
+def _measure(analysis, keep, step, samplenum, positions=None):
     from .metrics import surface_error
 
-    V = reconstruct(analysis, keep, step)
+    V = reconstruct(analysis, keep, step) if positions is None else positions
     # Vertex and edge samples too, so the reported max is ``compare``'s.
     engine = "exact" if analysis.n_vertices <= FAST_METRIC_VERTICES else "pymeshlab"
     return surface_error(analysis.vertices, analysis.faces, V, analysis.faces, samplenum=samplenum,
@@ -270,7 +279,7 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
         samples, rse = verification_samples(analysis, estimate)
         if kind == "rms":
             margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
-        err = _measure(analysis, k, step, samples)
+        err = _measure(analysis, k, step, samples, estimates[k].positions(step))
         measured = _metric_value(err, kind)
         predicted = ratio[k] * _metric_value(estimate, kind)
         trials.append({"keep": k, "step": step, "bytes": len(blob), "estimate": _metric_value(estimate, kind),
@@ -303,7 +312,12 @@ def _smallest_candidate(analysis, keeps, estimates, proxies, ratio, aim, kind):
 
 
 def _search_estimate(estimate, proxy, target, kind):
-    """Coarsest step whose estimated error is at most ``target``, by secant steps in log-log; None if unreachable."""
+    """Coarsest step whose estimated error is at most ``target``; None if unreachable.
+
+    Each step comes from the Parseval error calibrated by the last estimate
+    (their ratio varies slowly with the step, so this converges in one or
+    two reconstructions), or from regula falsi when that leaves the bracket.
+    """
     # Below the step where quantization adds 2 % to the truncation error,
     # a finer step only costs bits: no search goes there.
     finest = _step_for_proxy(proxy, FLOOR_FACTOR * proxy.floor) if proxy.floor > 0 else STEP_RANGE[0]
@@ -321,14 +335,19 @@ def _search_estimate(estimate, proxy, target, kind):
             above = (step, value) if above is None or step < above[0] else above
             if step <= finest:
                 break
-        step = _next_step(below, above, points, target, finest)
+        calibrated = _step_for_proxy(proxy, target * proxy(step) / max(value, MIN_PROXY), lo=finest)
+        inside = (below is None or calibrated > below[0]) and (above is None or calibrated < above[0])
+        step = calibrated if inside else _next_step(below, above, points, target, finest)
         if step is None:
             break
     return None if below is None else below[0]
 
 
 def _next_step(below, above, points, target, finest):
-    """The next step to estimate: regula falsi inside a bracket, else a secant (slope from the last two points)."""
+    """A step to estimate when the calibrated Parseval step leaves the bracket.
+
+    Regula falsi inside a bracket, else a secant (slope from the last two points).
+    """
     if below is not None and above is not None:
         if above[0] / below[0] < PROXY_STEP_RTOL:
             return None
