@@ -12,8 +12,10 @@ Three tables, each timed in one run (medians of ``--repeats``):
    each mesh, noise 2e-4 of the diagonal): seconds and the largest relative
    difference of rms, mean and max.
 3. Rate control on a ~1,000-vertex mesh (spot decimated by pymeshlab), in
-   process: the search alone (analysis excluded) next to DracoPy's encode
-   plus decode of the same mesh at its default 11 bits.
+   process: the search alone (analysis excluded), wall and CPU time, next
+   to DracoPy's encode plus decode of the same mesh at its default 11 bits.
+   Run it on the tree before a change too for the comparison (it uses only
+   ``analysis.analyse`` and ``rate_control.encode_for_error``).
 
 Usage::
 
@@ -40,12 +42,12 @@ ENGINE_MESHES = ("spot.obj", "fandisk.obj", "cheburashka.obj", "stanford-bunny.o
 DEFAULT_RMS = 1.9e-4
 
 
-def _median_time(fn, repeats):
+def _median_time(fn, repeats, clock=time.perf_counter):
     times, result = [], None
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = clock()
         result = fn()
-        times.append(time.perf_counter() - t)
+        times.append(clock() - t)
     return statistics.median(times), result
 
 
@@ -103,16 +105,19 @@ def small_mesh(repeats):
     V, F = ms.current_mesh().vertex_matrix(), ms.current_mesh().face_matrix()
     a = analyse(V, F, workers=1)
     seconds, r = _median_time(lambda: rate_control.encode_for_error(a, DEFAULT_RMS, keep=1.0), repeats)
+    # CPU time is steadier than wall time on a shared machine.
+    cpu, _ = _median_time(lambda: rate_control.encode_for_error(a, DEFAULT_RMS, keep=1.0), repeats,
+                          time.process_time)
 
     def draco():
         blob = DracoPy.encode(V, F, quantization_bits=11, compression_level=7)
         return DracoPy.decode(blob)
 
     t_draco, _ = _median_time(draco, repeats)
-    print("| mesh | vertices | rate control s (in process) | measurements | estimates | bytes | "
+    print("| mesh | vertices | rate control s (in process) | CPU s | measurements | bytes | "
           "DracoPy encode + decode s |")
     print("|---|---|---|---|---|---|---|")
-    print(f"| spot decimated | {len(V)} | {seconds:.3f} | {len(r.trials)} | {r.estimates} | {len(r.blob)} | "
+    print(f"| spot decimated | {len(V)} | {seconds:.3f} | {cpu:.3f} | {len(r.trials)} | {len(r.blob)} | "
           f"{t_draco:.4f} |", flush=True)
 
 

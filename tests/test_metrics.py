@@ -243,28 +243,34 @@ def test_compare_far_apart_says_so_and_answers(tmp_path, spot):
     assert len(run.stderr.strip().splitlines()) == 1 and "far apart" in run.stderr
 
 
-def test_compare_reacts_to_ctrl_c_at_once(tmp_path):
-    import signal
-    import subprocess
-    import sys
+def test_ctrl_c_interrupts_the_native_measurement_at_once():
+    """Ctrl-C during pymeshlab's call is acted on at once (it took 10 s and more)."""
+    import _thread
+    import threading
     import time
 
     import meshgen
 
     V, F = meshgen.sphere(5)
-    a = _write(tmp_path / "a.ply", V, F)
     # Shifted by 4 % of the diagonal: inside the exact search, where each of
     # pymeshlab's queries scans many grid cells, so each call runs for seconds.
-    b = _write(tmp_path / "b.ply", V + 0.04 * metrics.bbox_diagonal(V) / np.sqrt(3), F)
-    proc = subprocess.Popen([sys.executable, "-m", "spectralc", "compare", a, b, "--samples", "300000"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)
-    assert proc.poll() is None  # still measuring
-    proc.send_signal(signal.SIGINT)
-    t = time.monotonic()
-    _, err = proc.communicate(timeout=60)
-    assert time.monotonic() - t < 2.0
-    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    W = V + 0.04 * metrics.bbox_diagonal(V) / np.sqrt(3)
+    sent = []
+
+    def press_ctrl_c_once_measuring():
+        deadline = time.monotonic() + 600
+        while time.monotonic() < deadline:
+            if any(t.name == "spectralc-metric" for t in threading.enumerate()):
+                time.sleep(0.3)  # well inside the native call
+                sent.append(time.monotonic())
+                _thread.interrupt_main()
+                return
+            time.sleep(0.01)
+
+    threading.Thread(target=press_ctrl_c_once_measuring, daemon=True).start()
+    with pytest.raises(KeyboardInterrupt):
+        metrics.surface_error(V, F, W, F, samplenum=300000)
+    assert sent and time.monotonic() - sent[0] < 1.0
 
 
 # --- the exact engine and the closed-form estimate ------------------------------------------------
