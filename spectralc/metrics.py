@@ -39,9 +39,11 @@ SEARCH_RADIUS = 0.05
 #: ... and up to this many median edge lengths: pymeshlab's cost per sample
 #: grows as the cube of the reach in grid cells, which follow the edges.
 SEARCH_EDGES = 16
-#: The near/far split queries a KD-tree of at most this many of the other
-#: surface's points (the full set makes radius queries crawl).
+#: The near/far split queries a KD-tree of a subset of the other surface's
+#: points (the full set makes radius queries crawl): at least this many, and
+#: enough that their spacing is at most a quarter of the search radius.
 SPLIT_POINTS = 16384
+SPLIT_SPACING = 0.25
 #: Far samples: at most this many per point set are measured, as an evenly
 #: strided subset of the (already random) samples, with nearest-point queries
 #: accurate to FAR_TOLERANCE (a KD-tree's exact query degrades to a scan
@@ -247,6 +249,12 @@ def rms_relative_se(estimate, samples):
     return 0.5 * float(np.sqrt(var)) / total
 
 
+def _area(V, F):
+    """Total area of the faces."""
+    T = V[F]
+    return 0.5 * float(np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1).sum())
+
+
 def _median_edge(V, F):
     """Median length of the faces' edges (each interior edge counted twice)."""
     T = V[F]
@@ -302,7 +310,7 @@ def _interruptible(func, *args):
     return box["result"]
 
 
-def _split_near_far(V, F, point_sets, other, radius):
+def _split_near_far(V, F, point_sets, other, other_area, radius):
     """Per point set on the surface ``(V, F)``: ``(near points, far distances, far count)``.
 
     Near points lie within ``radius`` of ``other``, points on the other
@@ -314,7 +322,9 @@ def _split_near_far(V, F, point_sets, other, radius):
     """
     from scipy.spatial import cKDTree
 
-    coarse = cKDTree(other[:: max(1, len(other) // SPLIT_POINTS)])
+    # n points spread over an area A are about sqrt(A / n) apart.
+    wanted = max(SPLIT_POINTS, other_area / (SPLIT_SPACING * radius) ** 2)
+    coarse = cKDTree(other[:: max(1, int(len(other) // wanted))])
     # A sample is within its longest edge of a vertex of its face: when every
     # vertex is that much inside the reach, so is every sample.
     used = V[np.unique(F)]
@@ -440,8 +450,9 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
     elif engine == "pymeshlab":
         # Every one of a surface's vertices and samples lies on it.
         on_surface = [np.concatenate([V, *sets]) for (V, _), sets in zip(meshes, points)]
-        split = [_split_near_far(V, F, sets, other, radius)
-                 for (V, F), sets, other in zip(meshes, points, on_surface[::-1])]
+        areas = [_area(V, F) for V, F in meshes]
+        split = [_split_near_far(V, F, sets, other, area, radius)
+                 for (V, F), sets, other, area in zip(meshes, points, on_surface[::-1], areas[::-1])]
         # Every near sample is within ``radius`` of the other surface, so pymeshlab finds it before this.
         maxdist = radius * (1.0 + 1e-4)
         with native_stdout_to_stderr():

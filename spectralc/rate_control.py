@@ -267,7 +267,8 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
     proxies = {k: ParsevalError(analysis, k) for k in keeps}
     ratio = {k: 1.0 for k in keeps}  # measured / estimated, learnt per kept fraction
     margin = 1.0 - SAFETY
-    best, trials = None, []
+    # ``under``: measured under the bound but inside the margin; better than failing.
+    best, under, trials = None, None, []
     # More measurements only while none has met the bound (a mis-estimated maximum).
     while len(trials) < MAX_MEASUREMENTS or (best is None and len(trials) < 2 * MAX_MEASUREMENTS):
         aim = (1.0 - margin - ESTIMATE_SLACK) * max_error
@@ -288,10 +289,13 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
             progress(f"keep {k:g} step {step:.3g}: predicted {predicted:.3g}, measured {measured:.3g}")
         if measured <= (1.0 - margin) * max_error and (best is None or len(blob) < len(best.blob)):
             best = RateControlResult(blob, step, k, err, predicted)
+        elif measured <= max_error and (under is None or len(blob) < len(under.blob)):
+            under = RateControlResult(blob, step, k, err, predicted)
         if ACCEPT_BELOW * max_error <= measured <= (1.0 - margin) * max_error:
             break
         if np.isfinite(measured) and measured > 0:
             ratio[k] = measured / max(_metric_value(estimate, kind), MIN_PROXY)
+    best = best or under
     if best is None:
         measured = [t["measured"] for t in trials]
         raise ParameterError(f"could not reach a {kind} error of {max_error:g}"

@@ -239,7 +239,7 @@ def test_compare_far_apart_says_so_and_answers(tmp_path, spot):
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     rep = json.loads(run.stdout)
-    assert rep["far_apart"] is True and rep["far_fraction"] == pytest.approx(1.0)
+    assert rep["error"]["far_apart"] is True and rep["error"]["far_fraction"] == pytest.approx(1.0)
     assert len(run.stderr.strip().splitlines()) == 1 and "far apart" in run.stderr
 
 

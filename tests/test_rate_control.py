@@ -120,8 +120,8 @@ def test_reported_max_is_compares_max(tmp_path):
     compared = json.loads(r.stdout)
     # Vertex, edge and face samples in both directions on each side: the
     # same quantity, up to the edge samples' placement (other vertex order).
-    assert reported["max"] == pytest.approx(compared["max"], rel=0.01)
-    assert reported["rms"] == pytest.approx(compared["rms"], rel=0.015)
+    assert reported["max_rel"] == pytest.approx(compared["error"]["max_rel"], rel=0.01)
+    assert reported["rms_rel"] == pytest.approx(compared["error"]["rms_rel"], rel=0.015)
 
 
 def test_fast_metric_engine_is_used_on_small_meshes_and_agrees(analysis):
