@@ -19,6 +19,8 @@ uniform point inside, edges sampled at even arc-length spacing.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from .errors import ParameterError
@@ -27,6 +29,27 @@ from .quiet import native_stdout_to_stderr
 
 MIN_SAMPLES = 60000
 SAMPLING_SEED = 0
+#: Distances are searched exactly (by pymeshlab) up to this fraction of the
+#: larger bbox diagonal. A sample whose nearest vertex or sample of the other
+#: mesh is farther is "far": its distance is that nearest-point distance, an
+#: upper bound within the other mesh's sample spacing. pymeshlab's grid
+#: search costs up to milliseconds per sample far from its mesh (a figure
+#: against a horse took over 15 minutes), and no decoded mesh comes near this.
+SEARCH_RADIUS = 0.05
+#: ... and up to this many median edge lengths: pymeshlab's cost per sample
+#: grows as the cube of the reach in grid cells, which follow the edges.
+SEARCH_EDGES = 16
+#: The near/far split queries a KD-tree of a subset of the other surface's
+#: points (the full set makes radius queries crawl): at least this many, and
+#: enough that their spacing is at most a quarter of the search radius.
+SPLIT_POINTS = 16384
+SPLIT_SPACING = 0.25
+#: Far samples: at most this many per point set are measured, as an evenly
+#: strided subset of the (already random) samples, with nearest-point queries
+#: accurate to FAR_TOLERANCE (a KD-tree's exact query degrades to a scan
+#: for points far outside its data).
+FAR_SAMPLES = 4096
+FAR_TOLERANCE = 0.02
 
 
 def bbox_diagonal(vertices):
@@ -128,38 +151,230 @@ def edge_samples(vertices, faces, count):
     return (1.0 - t) * V[E[edge, 0]] + t * V[E[edge, 1]]
 
 
-def _distance_stats(meshset, points, target_id, maxdist):
-    """RMS, mean and max distance from ``points`` to mesh ``target_id`` of ``meshset``."""
+def displacement_error(V_ref, V_test, faces):
+    """First-order surface error of a displaced copy of a mesh, in closed form.
+
+    For two meshes with the same faces (a decoded mesh and its original), a
+    point with barycentric coordinates ``b`` on face ``f`` moves by
+    ``sum(b_i * delta_i)``; to first order its distance to the other surface
+    is the component of that motion along the face normal. Over area-uniform
+    samples ``b`` is Dirichlet(1, 1, 1), whose moments give the mean square
+    (``h2(a) / 6``) and the fourth moment (``h4(a) / 15``) of that distance
+    on each face exactly, with ``a_i = n_f . delta_i`` and ``h_k`` the
+    complete homogeneous symmetric polynomial. Each direction uses its own
+    faces' normals and areas, as the metric samples each surface in turn.
+
+    This is what rate control searches on: O(m), deterministic, and within
+    about 1 % of :func:`surface_error`'s RMS on the sample meshes; the maximum
+    is the largest normal component at a face corner (within about 6 % with
+    the full spectrum, up to 20 % with a truncated one).
+
+    Parameters
+    ----------
+    V_ref, V_test : (n, 3) float arrays
+        Positions of the same vertices; ``V_ref``'s bbox diagonal normalises.
+    faces : (m, 3) int array
+
+    Returns
+    -------
+    dict
+        ``rms``, ``max`` relative to ``diag`` (combined as in
+        :func:`surface_error`); ``cv2``: per direction, the coefficient of
+        variation of the squared distance over area-uniform samples, which
+        sets the sampling noise of a measured RMS
+        (:func:`rms_relative_se`); ``diag``.
+
+    Examples
+    --------
+    >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+    >>> e = displacement_error(V, V + [0, 0, 0.1], np.array([[0, 1, 2]]))
+    >>> round(e["rms"] * e["diag"], 12), round(e["max"] * e["diag"], 12)
+    (0.1, 0.1)
+    """
+    V_ref = np.asarray(V_ref, dtype=np.float64)
+    V_test = np.asarray(V_test, dtype=np.float64)
+    F = np.asarray(faces)
+    delta = (V_test - V_ref)[F]  # (m, 3 corners, 3)
+    mean_sq, cv2, peak = [], [], 0.0
+    for V in (V_ref, V_test):
+        T = V[F]
+        n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+        area2 = np.linalg.norm(n, axis=1)
+        unit = n / np.where(area2 > 0, area2, 1.0)[:, None]
+        a = np.einsum("fij,fj->fi", delta, unit)
+        power = [np.sum(a ** k, axis=1) for k in (1, 2, 3, 4)]
+        h1 = power[0]
+        h2 = (power[0] * h1 + power[1]) / 2
+        h3 = (power[0] * h2 + power[1] * h1 + power[2]) / 3
+        h4 = (power[0] * h3 + power[1] * h2 + power[2] * h1 + power[3]) / 4
+        w = area2 / max(float(area2.sum()), np.finfo(float).tiny)
+        m2, m4 = float(w @ (h2 / 6)), float(w @ (h4 / 15))
+        mean_sq.append(m2)
+        cv2.append(float(np.sqrt(max(m4 - m2 * m2, 0.0))) / m2 if m2 > 0 else 0.0)
+        peak = max(peak, float(np.abs(a).max(initial=0.0)))
+    diag = bbox_diagonal(V_ref)
+    scale = 1.0 / diag if diag > 0 else float("nan")
+    return {"rms": float(np.sqrt(sum(mean_sq) / 2)) * scale, "max": peak * scale,
+            "mean_sq": mean_sq, "cv2": cv2, "diag": diag}
+
+
+def rms_relative_se(estimate, samples):
+    """Relative standard error of a measured RMS with ``samples`` face samples per direction.
+
+    The metric's RMS is a Monte Carlo estimate: with ``N`` independent
+    area-uniform samples per direction, the mean square of each direction
+    has variance ``(cv * ms)^2 / N``, and the RMS's relative error is half
+    the mean square's (delta method).
+
+    Parameters
+    ----------
+    estimate : dict
+        From :func:`displacement_error` (``mean_sq`` and ``cv2`` per direction).
+    samples : int
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> round(rms_relative_se({"mean_sq": [1.0, 1.0], "cv2": [2.0, 2.0]}, 40000), 6)
+    0.003536
+    """
+    ms, cv = np.asarray(estimate["mean_sq"]), np.asarray(estimate["cv2"])
+    total = float(ms.sum())
+    if total <= 0:
+        return 0.0
+    var = float(np.sum((cv * ms) ** 2)) / samples
+    return 0.5 * float(np.sqrt(var)) / total
+
+
+def _area(V, F):
+    """Total area of the faces."""
+    T = V[F]
+    return 0.5 * float(np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1).sum())
+
+
+def _median_edge(V, F):
+    """Median length of the faces' edges (each interior edge counted twice)."""
+    T = V[F]
+    return float(np.median(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2)))
+
+
+def _pymeshlab_stats(V, F, point_sets, maxdist):
+    """pymeshlab's RMS, mean, max and found count of the distances from each point set to the mesh ``(V, F)``."""
     import pymeshlab
 
-    meshset.add_mesh(pymeshlab.Mesh(vertex_matrix=points))
-    sampled_id = meshset.current_mesh_id()
-    result = meshset.get_hausdorff_distance(
-        sampledmesh=sampled_id,
-        targetmesh=target_id,
-        samplevert=True,
-        sampleedge=False,
-        sampleface=False,
-        samplenum=len(points),
-        maxdist=pymeshlab.PureValue(maxdist),
-    )
-    meshset.set_current_mesh(sampled_id)
-    meshset.delete_current_mesh()
-    return {"rms": float(result["RMS"]), "mean": float(result["mean"]), "max": float(result["max"])}
+    meshset = pymeshlab.MeshSet(verbose=False)
+    meshset.add_mesh(pymeshlab.Mesh(V, F))
+    target_id = meshset.current_mesh_id()
+    stats = []
+    for points in point_sets:
+        if len(points) == 0:
+            stats.append({"rms": 0.0, "mean": 0.0, "max": 0.0, "found": 0})
+            continue
+        meshset.add_mesh(pymeshlab.Mesh(vertex_matrix=points))
+        sampled_id = meshset.current_mesh_id()
+        result = meshset.get_hausdorff_distance(
+            sampledmesh=sampled_id, targetmesh=target_id, samplevert=True, sampleedge=False, sampleface=False,
+            samplenum=len(points), maxdist=pymeshlab.PureValue(maxdist))
+        meshset.set_current_mesh(sampled_id)
+        meshset.delete_current_mesh()
+        found = int(result["n_samples"])
+        stats.append({"rms": float(result["RMS"]) if found else 0.0, "mean": float(result["mean"]) if found else 0.0,
+                      "max": float(result["max"]), "found": found})
+    return stats
 
 
-def _one_direction(meshset, sampled, target_id, samplenum, maxdist, with_max, seed):
-    """Distances from the surface ``sampled = (V, F)`` to mesh ``target_id``."""
-    V, F = sampled
-    stats = _distance_stats(meshset, face_samples(V, F, samplenum, seed), target_id, maxdist)
-    if with_max:
-        corners = np.concatenate([V[np.unique(F)], edge_samples(V, F, samplenum)])
-        stats["max"] = max(stats["max"], _distance_stats(meshset, corners, target_id, maxdist)["max"])
+def _interruptible(func, *args):
+    """``func(*args)`` in a daemon thread, so that Ctrl-C is not held up by a long native call.
+
+    pymeshlab releases the GIL while it computes, so the main thread keeps
+    waiting in short, interruptible joins; on KeyboardInterrupt the worker is
+    abandoned (it dies with the process).
+    """
+    box = {}
+
+    def run():
+        try:
+            box["result"] = func(*args)
+        except BaseException as exc:  # re-raised in the caller's thread
+            box["error"] = exc
+
+    worker = threading.Thread(target=run, name="spectralc-metric", daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(0.05)
+    if "error" in box:
+        raise box["error"]
+    return box["result"]
+
+
+def _split_near_far(V, F, point_sets, other, other_area, radius):
+    """Per point set on the surface ``(V, F)``: ``(near points, far distances, far count)``.
+
+    Near points lie within ``radius`` of ``other``, points on the other
+    surface, so that pymeshlab finds them within that reach. The other
+    surface's points bound the surface distance from above; the far
+    distances are measured on at most :data:`FAR_SAMPLES` of the far points
+    (``far count`` says how many they stand for), each within
+    :data:`FAR_TOLERANCE` of its nearest point's distance.
+    """
+    from scipy.spatial import cKDTree
+
+    # n points spread over an area A are about sqrt(A / n) apart.
+    wanted = max(SPLIT_POINTS, other_area / (SPLIT_SPACING * radius) ** 2)
+    coarse = cKDTree(other[:: max(1, int(len(other) // wanted))])
+    # A sample is within its longest edge of a vertex of its face: when every
+    # vertex is that much inside the reach, so is every sample.
+    used = V[np.unique(F)]
+    T = V[F]
+    longest = float(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2).max(initial=0.0))
+    if np.all(coarse.query(used, distance_upper_bound=radius)[0] <= radius - longest):
+        return [(P, np.zeros(0), 0) for P in point_sets]
+    fine = cKDTree(other)
+    split = []
+    for points in point_sets:
+        near = np.isfinite(coarse.query(points, distance_upper_bound=radius)[0]) if len(points) else \
+            np.zeros(0, dtype=bool)
+        far = np.flatnonzero(~near)
+        count = len(far)
+        if count > FAR_SAMPLES:
+            far = far[np.linspace(0, count - 1, FAR_SAMPLES).astype(np.int64)]
+        distances = fine.query(points[far], eps=FAR_TOLERANCE)[0] if len(far) else np.zeros(0)
+        split.append((points[near], distances, count))
+    return split
+
+
+def _exact_direction(V, F, point_sets):
+    """RMS, mean and max of the exact distances from ``(face samples, corners)`` to the mesh ``(V, F)``."""
+    from ._distance import Grid
+
+    grid = Grid(V, F)
+    faces_, corners = point_sets
+    d = grid.distances(faces_)
+    peak = max(float(d.max(initial=0.0)), float(grid.distances(corners).max(initial=0.0)))
+    return {"rms": float(np.sqrt(np.mean(d * d))), "mean": float(np.mean(d)), "max": peak, "face_distances": d}
+
+
+def _direction_stats(near_stats, far, corner_stats=None, corner_far=None):
+    """Combine pymeshlab's figures on the near samples with the nearest-point distances of the far ones."""
+    found = near_stats["found"]
+    _, distances, count = far
+    weight = count / max(len(distances), 1)
+    total = max(found + count, 1)
+    stats = {
+        "rms": float(np.sqrt((found * near_stats["rms"] ** 2 + weight * float(distances @ distances)) / total)),
+        "mean": (found * near_stats["mean"] + weight * float(distances.sum())) / total,
+        "max": max(near_stats["max"], float(distances.max(initial=0.0))),
+    }
+    if corner_stats is not None:
+        stats["max"] = max(stats["max"], corner_stats["max"], float(corner_far[1].max(initial=0.0)))
     return stats
 
 
 def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
-                  seed=SAMPLING_SEED):
+                  seed=SAMPLING_SEED, engine="pymeshlab"):
     """Two-sided surface distance between a reference and a test mesh.
 
     Parameters
@@ -178,6 +393,13 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         when False, ``max`` is over the face samples only.
     seed : int
         Seed of the face sampling.
+    engine : {"pymeshlab", "exact"}
+        Who measures the distances of the same samples: pymeshlab's
+        Hausdorff filter (the reference, and what ``compare`` uses), or
+        :class:`spectralc._distance.Grid`'s exact closest-point queries,
+        which skip pymeshlab's import and round trip (a few times faster on
+        small meshes; rate control's fast path) but search every distance,
+        so they are for meshes that line up.
 
     Returns
     -------
@@ -190,6 +412,12 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         displacement over ``diag`` when both meshes have the same faces
         (same vertex correspondence), else None. Per-vertex displacement is
         not the surface error (it also counts motion along the surface).
+        ``search_radius``: the exact search's reach over ``diag``
+        (:data:`SEARCH_RADIUS` × the larger diagonal, or
+        :data:`SEARCH_EDGES` median edges if less); ``far_fraction``: the
+        fraction of face samples (both directions) farther than it from
+        the other surface, whose distances are nearest-point bounds on a
+        subset (nonzero: the meshes do not line up).
 
     Examples
     --------
@@ -197,8 +425,6 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
     >>> err["rms"] <= 1e-3 / err["diag"]                # doctest: +SKIP
     True
     """
-    import pymeshlab
-
     V_ref, F_ref = validate(V_ref, F_ref)
     V_test, F_test = validate(V_test, F_test)
     if samplenum is None:
@@ -207,18 +433,42 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         raise ParameterError(f"samplenum must be positive, got {samplenum}")
     samplenum = int(samplenum)
     diag = bbox_diagonal(V_ref)
-    # Samples farther than maxdist are dropped by the filter; one diagonal
-    # keeps every sample of any sensible comparison.
-    maxdist = max(diag, bbox_diagonal(V_test), np.finfo(float).tiny)
+    radius = max(min(SEARCH_RADIUS * max(diag, bbox_diagonal(V_test)),
+                     SEARCH_EDGES * max(_median_edge(V_ref, F_ref), _median_edge(V_test, F_test))),
+                 np.finfo(float).tiny)
 
-    with native_stdout_to_stderr():
-        meshset = pymeshlab.MeshSet(verbose=False)
-        meshset.add_mesh(pymeshlab.Mesh(V_ref, F_ref))
-        ref_id = meshset.current_mesh_id()
-        meshset.add_mesh(pymeshlab.Mesh(V_test, F_test))
-        test_id = meshset.current_mesh_id()
-        forward = _one_direction(meshset, (V_ref, F_ref), test_id, samplenum, maxdist, with_max, seed)
-        backward = _one_direction(meshset, (V_test, F_test), ref_id, samplenum, maxdist, with_max, seed)
+    meshes = ((V_ref, F_ref), (V_test, F_test))
+    points = []
+    for V, F in meshes:
+        faces_ = face_samples(V, F, samplenum, seed)
+        corners = np.concatenate([V[np.unique(F)], edge_samples(V, F, samplenum)]) if with_max else V[:0]
+        points.append((faces_, corners))
+    if engine == "exact":
+        forward, backward = (_exact_direction(V, F, sets) for (V, F), sets in zip(meshes[::-1], points))
+        far = sum(int(np.count_nonzero(d > radius)) for d in (forward.pop("face_distances"),
+                                                               backward.pop("face_distances")))
+    elif engine == "pymeshlab":
+        # Every one of a surface's vertices and samples lies on it.
+        on_surface = [np.concatenate([V, *sets]) for (V, _), sets in zip(meshes, points)]
+        areas = [_area(V, F) for V, F in meshes]
+        split = [_split_near_far(V, F, sets, other, area, radius)
+                 for (V, F), sets, other, area in zip(meshes, points, on_surface[::-1], areas[::-1])]
+        # Every near sample is within ``radius`` of the other surface, so pymeshlab finds it before this.
+        maxdist = radius * (1.0 + 1e-4)
+        with native_stdout_to_stderr():
+            # Loaded in the main thread: pymeshlab set up from a worker thread
+            # corrupts the heap at exit (Qt's per-thread state dies with it).
+            import pymeshlab  # noqa: F401
+
+            near = _interruptible(lambda: (
+                _pymeshlab_stats(V_test, F_test, [part[0] for part in split[0]], maxdist),
+                _pymeshlab_stats(V_ref, F_ref, [part[0] for part in split[1]], maxdist)))
+        forward, backward = (
+            _direction_stats(stats[0], parts[0], *((stats[1], parts[1]) if with_max else ()))
+            for stats, parts in zip(near, split))
+        far = sum(parts[0][2] for parts in split)
+    else:
+        raise ParameterError(f"unknown metric engine {engine!r} (use pymeshlab or exact)")
 
     rms_abs = float(np.sqrt((forward["rms"] ** 2 + backward["rms"] ** 2) / 2.0))
     mean_abs = (forward["mean"] + backward["mean"]) / 2.0
@@ -241,4 +491,7 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         "diag": diag,
         "samples": samplenum,
         "vertex_rms": vertex_rms,
+        "search_radius": radius * scale,
+        "far_fraction": far / (2 * samplenum),
+        "far_apart": far > 0,
     }
