@@ -6,7 +6,7 @@ import time
 
 import click
 
-from . import schema
+from . import curve_cmds, schema
 from .common import emit_json, format_option, guarded, json_option, quiet_option, read_mesh, verbose_option
 
 HELP = """Print the surface distance between mesh A (the reference) and mesh B.
@@ -69,19 +69,23 @@ def format_table(error: dict) -> str:
 @click.option("--samples", type=click.IntRange(min=1), default=None,
               help="Face samples per direction [default: max(60000, vertex count)].")
 @format_option
+@curve_cmds.open_option
 @json_option
 @quiet_option
 @verbose_option
 @guarded
-def command(mesh_a, mesh_b, samples, input_format, as_json, quiet, verbose):
+def command(mesh_a, mesh_b, samples, input_format, open_curve, as_json, quiet, verbose):
     from .. import metrics
 
-    t0 = time.perf_counter()
-    reference = read_mesh(mesh_a, input_format)
-    test = read_mesh(mesh_b, input_format)
-    t1 = time.perf_counter()
-    error = metrics.surface_error(reference.vertices, reference.faces,
-                                  test.vertices, test.faces, samplenum=samples)
+    t0 = t1 = time.perf_counter()
+    if curve_cmds.is_curve_input(mesh_a) and curve_cmds.is_curve_input(mesh_b):
+        error = curve_cmds.compare_curves(mesh_a, mesh_b, samples, open_curve)
+    else:
+        reference = read_mesh(mesh_a, input_format)
+        test = read_mesh(mesh_b, input_format)
+        t1 = time.perf_counter()
+        error = metrics.surface_error(reference.vertices, reference.faces,
+                                      test.vertices, test.faces, samplenum=samples)
     if as_json:
         emit_json(schema.record("compare", {"a": mesh_a, "b": mesh_b, "error": schema.surface_error(error)}))
     else:

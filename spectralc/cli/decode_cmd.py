@@ -8,7 +8,7 @@ import time
 import click
 
 from ..errors import ParameterError
-from . import batch, common, schema
+from . import batch, common, curve_cmds, schema
 
 #: Output format of a derived name when no --output-format is given (``bunny.spc`` -> ``bunny.ply``).
 DEFAULT_OUTPUT_FORMAT = "ply"
@@ -54,7 +54,7 @@ def command(inputs, output, output_dir, output_format, workers, jobs, force, as_
         raise ParameterError("--json and -o - would both write to stdout; write the mesh to a file")
     extension = "." + (output_format or DEFAULT_OUTPUT_FORMAT)
     targets = batch.output_paths(inputs, output, output_dir, extension)
-    formats = [common.output_format(t, output_format) for t in targets]
+    formats = [curve_cmds.output_format_of(t, output_format) for t in targets]
     batch.prepare_output_dir(output_dir)
     settings = dict(workers=workers, force=force, progress=not quiet and common.stderr_is_terminal())
     items = [(path, (target, fmt)) for path, target, fmt in zip(inputs, targets, formats)]
@@ -75,6 +75,8 @@ def decode_file(path, target, fmt, workers=None, force=False, progress=False):
 
     t0 = time.perf_counter()
     data = common.read_bytes(path)
+    if curve_cmds.is_curve_blob(data):
+        return curve_cmds.decode_file(path, target, fmt, data, force)
     stages = {}
     name = "stdin" if path == "-" else os.path.basename(path)
     try:

@@ -11,7 +11,7 @@ import click
 from .. import codec
 from ..errors import ParameterError
 from ..metrics import surface_error
-from . import batch, common, schema
+from . import batch, common, curve_cmds, schema
 
 HELP = f"""Compress triangle meshes (OBJ, PLY, OFF, STL) into .spc files.
 
@@ -84,6 +84,7 @@ def _parse_keep(text):
               "the triangles.")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
               help="Files encoded at once (several inputs).")
+@curve_cmds.open_option
 @click.option("--metrics", is_flag=True, help="Also measure the error against the input (surface distance).")
 @common.format_option
 @common.force_option
@@ -92,8 +93,8 @@ def _parse_keep(text):
 @common.verbose_option
 @common.guarded
 def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian, workers, max_error,
-            max_error_kind, target_bpv, target_size, preserve_order, jobs, metrics, input_format, force, as_json,
-            quiet, verbose):
+            max_error_kind, target_bpv, target_size, preserve_order, jobs, open_curve, metrics, input_format, force,
+            as_json, quiet, verbose):
     if as_json and output == "-":
         raise ParameterError("--json and -o - would both write to stdout; write the .spc to a file")
     targets = batch.output_paths(inputs, output, output_dir, ".spc")
@@ -102,7 +103,7 @@ def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian,
                               patch_size=patch_size, laplacian=laplacian, workers=workers,
                               preserve_order=preserve_order)
     options = dict(settings=settings, workers=workers, metrics=metrics, input_format=input_format, force=force,
-                   quiet=quiet, progress=not quiet and common.stderr_is_terminal())
+                   quiet=quiet, progress=not quiet and common.stderr_is_terminal(), open_curve=open_curve)
     batch.prepare_output_dir(output_dir)
     batch.run("encode", _encode_one, list(zip(inputs, targets)), options, jobs, as_json,
               report=lambda r: None if quiet else _report(r, verbose), quiet=quiet)
@@ -119,6 +120,9 @@ def _encode_one(item, options):
     common.check_writable(target, options["force"])
     # batch.map_inputs gives each of several parallel files one eigensolver worker.
     settings = dataclasses.replace(options["settings"], workers=options["workers"])
+    if curve_cmds.is_curve_input(path):
+        return curve_cmds.encode_file(path, target, settings, options["open_curve"], options["metrics"],
+                                      options["force"])
     return encode_file(path, target, settings, options["metrics"], options["input_format"], options["force"],
                        options["quiet"], options["progress"])
 
@@ -171,6 +175,8 @@ def _connectivity_note(c):
 
 
 def _report_line(r):
+    if "curves" in r:
+        return curve_cmds.report_line(r)
     line = (f"{r['input']}: {r['vertices']} V {r['faces']} F -> {r['output']} {r['bytes']} bytes, "
             f"{r['bpv']:.2f} bpv (geometry {r['geometry_bpv']:.2f}, connectivity {r['connectivity_bpv']:.2f}"
             f"{_connectivity_note(r.get('connectivity'))}), {r['seconds']:.2f} s")

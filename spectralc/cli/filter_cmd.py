@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import filtering, mesh_io
 from ..errors import ParameterError, SpectralcError
-from . import common
+from . import common, curve_cmds
 
 EXAMPLE = """\b
 Examples:
@@ -113,6 +113,7 @@ def spectrum_png(eigenvalues, coefficients, gains, title):
 @click.option("--plot", "plot_path", default=None, metavar="PNG",
               help=f"Plot coefficients and response to PNG (above {filtering.DENSE_LIMIT} vertices: "
                    f"the eigenpairs computed, or the lowest {PLOT_EIGENPAIRS}).")
+@curve_cmds.open_option
 @common.format_option
 @common.output_format_option
 @common.force_option
@@ -121,7 +122,7 @@ def spectrum_png(eigenvalues, coefficients, gains, title):
 @common.verbose_option
 @common.guarded
 def command(input_path, output_path, lowpass, heat, smooth_steps, enhance, band, expression, laplacian, eigenpairs,
-            plot_path, input_format, output_format, force, as_json, quiet, verbose):
+            plot_path, open_curve, input_format, output_format, force, as_json, quiet, verbose):
     """Filter the geometry of IN in a Laplacian eigenbasis, X' = E diag(f) E^T M X, and write OUT.
 
     Heat, smooth-steps and expressions of lam alone are functions of the
@@ -132,6 +133,9 @@ def command(input_path, output_path, lowpass, heat, smooth_steps, enhance, band,
     if as_json and output_path == "-":
         raise SpectralcError("--json and -o - would both write to stdout; write the mesh to a file")
     response = build_response(lowpass, heat, smooth_steps, enhance, band, expression)
+    if curve_cmds.is_curve_input(input_path):
+        return curve_cmds.filter_curves(input_path, output_path, response, plot_path, open_curve, output_format,
+                                        force, as_json, quiet, spectrum_png)
     fmt = common.output_format(output_path, output_format)
     common.check_writable(output_path, force)
     if plot_path:

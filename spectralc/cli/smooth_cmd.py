@@ -9,7 +9,7 @@ import click
 from .. import mesh_io
 from ..errors import SpectralcError
 from ..smoothing import DEFAULT_FAIRING_TIME, DEFAULT_ITERATIONS, DEFAULT_METHOD, METHODS, WEIGHTS, smooth
-from . import common
+from . import common, curve_cmds
 
 EXAMPLE = """\b
 Examples:
@@ -39,6 +39,7 @@ Examples:
               help=f"Implicit time step, in mean squared edge lengths (scale-free) "
                    f"[default: {DEFAULT_FAIRING_TIME:g}].")
 @click.option("--fix-boundary", is_flag=True, help="Keep boundary vertices in place.")
+@curve_cmds.open_option
 @common.format_option
 @common.output_format_option
 @common.force_option
@@ -47,7 +48,7 @@ Examples:
 @common.verbose_option
 @common.guarded
 def command(input_path, output_path, method, iterations, iterations_m, lam, mu, weights, time_step, fix_boundary,
-            input_format, output_format, force, as_json, quiet, verbose):
+            open_curve, input_format, output_format, force, as_json, quiet, verbose):
     """Smooth the mesh IN and write it to OUT (positions change, triangles do not)."""
     if iterations_m is not None:
         if iterations is not None:
@@ -59,6 +60,9 @@ def command(input_path, output_path, method, iterations, iterations_m, lam, mu, 
         iterations = DEFAULT_ITERATIONS[method]
     if as_json and output_path == "-":
         raise SpectralcError("--json and -o - would both write to stdout; write the mesh to a file")
+    if curve_cmds.is_curve_input(input_path):
+        return curve_cmds.smooth_curves(input_path, output_path, method, iterations, lam, mu, fix_boundary,
+                                        open_curve, output_format, force, as_json, quiet)
     fmt = common.output_format(output_path, output_format)
     common.check_writable(output_path, force)
     t0 = time.perf_counter()
