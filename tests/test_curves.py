@@ -355,8 +355,6 @@ def test_a_third_party_decodes_a_curve_file_from_the_spec():
         assert closed == c.closed and np.abs(P - c.points).max() < 1e-12
 
 
-
-
 @pytest.mark.parametrize("args, words", [
     (("decode", "{spc}", "-o", "{tmp}/x.ply"), "curves are written as OBJ or text"),
     (("encode", HEART, "-o", "{tmp}/y.spc", "--target-bpv", "3"), "--target-bpv"),
