@@ -10,8 +10,12 @@ encoder can record the few cases where round-off could tip a decision.
 
 from __future__ import annotations
 
+import ctypes
+import functools
+
 import numpy as np
 import scipy.linalg as sla
+import scipy.linalg.lapack as lapack
 import scipy.sparse as sp
 
 from .errors import InternalError, ParameterError
@@ -60,6 +64,111 @@ def dense_eigenpairs(L, M=None, k=None):
     else:
         lam, E = sla.eigh(A, B, subset_by_index=[0, max(int(k), 1) - 1], check_finite=False)
     return lam, E
+
+
+@functools.lru_cache(maxsize=None)
+def _dstedc():
+    """LAPACK's ``dstedc`` (tridiagonal divide and conquer), which ``scipy.linalg.lapack`` does not wrap.
+
+    It is the solver inside ``eigh(driver="evd")``; ``scipy.linalg.cython_lapack``
+    exports it, and ctypes calls it through that capsule.
+    """
+    import scipy.linalg.cython_lapack as cython_lapack
+
+    capsule = cython_lapack.__pyx_capi__["dstedc"]
+    get_name = ctypes.pythonapi.PyCapsule_GetName
+    get_name.restype, get_name.argtypes = ctypes.c_char_p, [ctypes.py_object]
+    get_pointer = ctypes.pythonapi.PyCapsule_GetPointer
+    get_pointer.restype, get_pointer.argtypes = ctypes.c_void_p, [ctypes.py_object, ctypes.c_char_p]
+    address = get_pointer(capsule, get_name(capsule))
+    dp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
+    return ctypes.CFUNCTYPE(None, ctypes.c_char_p, ip, dp, dp, dp, ip, dp, ip, ip, ip, ip)(address)
+
+
+def tridiagonal_eigenpairs(d, e):
+    """All eigenpairs of the symmetric tridiagonal matrix with diagonal ``d`` and off-diagonal ``e``.
+
+    LAPACK divide and conquer (``dstedc``), the same routine and results as
+    the tridiagonal step of ``scipy.linalg.eigh(driver="evd")``.
+
+    Returns
+    -------
+    lam : (n,) float array, ascending
+    Z : (n, n) float array, orthonormal eigenvectors (Fortran order)
+
+    Examples
+    --------
+    >>> lam, Z = tridiagonal_eigenpairs(np.array([2.0, 2.0]), np.array([-1.0]))
+    >>> np.round(lam, 12).tolist()
+    [1.0, 3.0]
+    """
+    n = len(d)
+    lam = np.array(d, dtype=np.float64, copy=True)
+    off = np.zeros(max(n, 1), dtype=np.float64)
+    off[: n - 1] = e
+    Z = np.zeros((n, n), dtype=np.float64, order="F")
+    if n == 0:
+        return lam, Z
+    lwork, liwork = 1 + 4 * n + n * n, 3 + 5 * n
+    work = np.empty(lwork)
+    iwork = np.empty(liwork, dtype=np.intc)
+    info = ctypes.c_int(0)
+    dp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
+
+    def ref(x):
+        return ctypes.byref(ctypes.c_int(x))
+
+    _dstedc()(b"I", ref(n), lam.ctypes.data_as(dp), off.ctypes.data_as(dp), Z.ctypes.data_as(dp), ref(n),
+              work.ctypes.data_as(dp), ref(lwork), iwork.ctypes.data_as(ip), ref(liwork), ctypes.byref(info))
+    if info.value:
+        raise SpectralcError(f"internal: dstedc failed (info {info.value})")
+    return lam, Z
+
+
+class Tridiagonalisation:
+    """``A = Q T Qᵀ`` of a dense symmetric matrix (LAPACK ``dsytrd``), with ``Q`` kept as reflectors.
+
+    The eigenvectors of ``A`` are ``Q Z`` for those ``Z`` of ``T``. A decoder
+    needs ``Q`` applied to a few vectors only (coefficients and probes), which
+    costs O(n²) per vector instead of the O(n³) of forming ``Q Z``.
+
+    Examples
+    --------
+    >>> A = np.array([[2.0, -1, -1], [-1, 2, -1], [-1, -1, 2]])
+    >>> t = Tridiagonalisation(A)
+    >>> lam, Z = tridiagonal_eigenpairs(t.d, t.e)
+    >>> E = t.apply(Z)
+    >>> bool(np.allclose(A @ E, E * lam))
+    True
+    """
+
+    def __init__(self, A):
+        A = np.asarray(A, dtype=np.float64)
+        n = A.shape[0]
+        lwork = int(lapack.dsytrd_lwork(n, lower=1)[0]) if n > 1 else 1
+        self.reflectors, self.d, self.e, self.tau, info = lapack.dsytrd(A, lower=1, lwork=max(lwork, 1))
+        if info:
+            raise SpectralcError(f"internal: dsytrd failed (info {info})")
+        self.n = n
+
+    def _multiply(self, C, trans):
+        C = np.array(C, dtype=np.float64, order="F", copy=True)
+        if self.n < 2 or C.shape[1] == 0:
+            return C
+        H = self.reflectors[1:, :-1]
+        lwork = max(1, C.shape[1]) * 64
+        C[1:], _, info = lapack.dormqr(b"L", trans, H, self.tau, C[1:], lwork=lwork, overwrite_c=1)
+        if info:
+            raise SpectralcError(f"internal: dormqr failed (info {info})")
+        return C
+
+    def apply(self, C):
+        """``Q C`` for an ``(n, m)`` array."""
+        return self._multiply(C, b"N")
+
+    def apply_transpose(self, C):
+        """``Qᵀ C`` for an ``(n, m)`` array."""
+        return self._multiply(C, b"T")
 
 
 def sparse_lowest_eigenpairs(L, k, M=None, sigma=None):
@@ -152,7 +261,7 @@ def eigenvalue_clusters(lam, scale, rtol=CLUSTER_RTOL):
     return np.concatenate([[0], cuts, [lam.size]]).astype(np.int64)
 
 
-def canonical_basis(lam, E, k, scale, seeds=None, M=None):
+def canonical_basis(lam, E, k, scale, seeds=None, M=None, to_coordinates=None):
     """Canonical eigenbasis of the lowest ``k`` eigenpairs, independent of the solver's choices.
 
     Inside each cluster of (nearly) equal eigenvalues the basis is the
@@ -178,6 +287,11 @@ def canonical_basis(lam, E, k, scale, seeds=None, M=None):
         Probe-set overrides recorded by an encoder for low-margin clusters.
     M : (n, n) sparse or dense matrix, optional
         Mass matrix of a generalised problem.
+    to_coordinates : callable, optional
+        When ``E`` holds eigenvectors in other orthonormal coordinates
+        (``Qᵀe`` for a :class:`Tridiagonalisation`), the map ``G ↦ QᵀG`` of
+        probe vectors into them; ``B`` is then in those coordinates too, and
+        ``Q B`` is the canonical basis.
 
     Returns
     -------
@@ -207,23 +321,24 @@ def canonical_basis(lam, E, k, scale, seeds=None, M=None):
     B = np.array(E[:, :k], dtype=np.float64, copy=True)
     margins = np.ones(len(starts))
     inner = (lambda A: M @ A) if M is not None else (lambda A: A)
+    mapped = to_coordinates or (lambda G: G)
 
     # Simple eigenvectors with the default probe: one matrix product for all.
     simple = np.flatnonzero((sizes == 1) & ~np.isin(starts, list(seeds)))
     if simple.size:
         g = probe_vectors(n, 1, 0)
         cols = starts[simple]
-        dots = (inner(B[:, cols]).T @ g).ravel() / np.linalg.norm(g)
+        dots = (inner(B[:, cols]).T @ mapped(g)).ravel() / np.linalg.norm(g)
         B[:, cols] *= np.where(dots < 0, -1.0, 1.0)
         margins[simple] = np.abs(dots)
 
     for c in np.flatnonzero((sizes > 1) | np.isin(starts, list(seeds))):
         a, m = starts[c], sizes[c]
-        B[:, a : a + m], margins[c] = cluster_basis(E[:, a : a + m], seeds.get(int(a), 0), M)
+        B[:, a : a + m], margins[c] = cluster_basis(E[:, a : a + m], seeds.get(int(a), 0), M, to_coordinates)
     return B, margins, starts
 
 
-def cluster_basis(Ec, seed=0, M=None):
+def cluster_basis(Ec, seed=0, M=None, to_coordinates=None):
     """Canonical basis of one eigenspace from probe set ``seed``, and its margin.
 
     Parameters
@@ -232,6 +347,8 @@ def cluster_basis(Ec, seed=0, M=None):
         Any (``M``-)orthonormal basis of the eigenspace.
     seed : int
     M : mass matrix, optional
+    to_coordinates : callable, optional
+        See :func:`canonical_basis`.
 
     Returns
     -------
@@ -242,7 +359,7 @@ def cluster_basis(Ec, seed=0, M=None):
     n, m = Ec.shape
     G = probe_vectors(n, m, seed)
     MEc = M @ Ec if M is not None else Ec
-    P = Ec @ (MEc.T @ G)  # probes projected on the eigenspace
+    P = Ec @ (MEc.T @ (to_coordinates(G) if to_coordinates else G))  # probes projected on the eigenspace
     Q, R = _gram_schmidt(P, M)
     return Q, float(np.min(np.abs(np.diag(R)) / np.linalg.norm(G, axis=0)))
 

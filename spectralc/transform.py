@@ -174,12 +174,21 @@ def synthesise_patch(kind, local_edges, n, coefficients, seeds):
     """
     k = len(coefficients)
     K, M, scale = patch_operator(kind, local_edges, n)
-    lam, E = eigenbasis.dense_eigenpairs(K, M)
+    if M is None:
+        # The encoder's solver (eigh, driver evd) is dsytrd + dstedc + forming
+        # Q Z; the decoder needs Q applied to a few vectors only, which skips
+        # a quarter of the work and rounds the same up to the last products.
+        t = eigenbasis.Tridiagonalisation(K)
+        lam, E = eigenbasis.tridiagonal_eigenpairs(t.d, t.e)
+        to_coordinates, back = t.apply_transpose, t.apply
+    else:
+        lam, E = eigenbasis.dense_eigenpairs(K, M)
+        to_coordinates, back = None, (lambda Y: Y)
     # The encoder only cuts at cluster boundaries, so k must be one here too.
     if k not in eigenbasis.eigenvalue_clusters(lam, scale):
         raise ContainerError("basis mismatch: a kept coefficient count cuts an eigenvalue cluster")
-    B, _, _ = eigenbasis.canonical_basis(lam, E, k, scale, seeds=seeds, M=M)
-    return B @ coefficients, lam[:k]
+    B, _, _ = eigenbasis.canonical_basis(lam, E, k, scale, seeds=seeds, M=M, to_coordinates=to_coordinates)
+    return back(B @ coefficients), lam[:k]
 
 
 def patch_layout(faces, n_vertices, patch_size):
