@@ -70,8 +70,9 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
         Processes for the per-patch eigendecompositions (default: all CPUs).
     keep_bases : bool or "auto"
         Keep every patch basis (8·Σn_p² bytes) so that :func:`reconstruct`
-        needs no second eigendecomposition; "auto" keeps them when they fit
-        in :data:`KEEP_BASES_LIMIT`.
+        needs no second eigendecomposition; "auto" keeps what fits in
+        :data:`KEEP_BASES_LIMIT` (:func:`transform.basis_dtypes`: rounded
+        bases, then only some of them, for big meshes).
     progress : callable, optional
         Called as ``progress(done, total)`` after each patch (for a progress bar).
     preserve_order : bool
@@ -104,8 +105,10 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     X = V - origin
     R = bitstream.checksum_probes(len(V))
     if keep_bases == "auto":
-        keep_bases = 8 * sum(len(idx) ** 2 for idx in members) <= KEEP_BASES_LIMIT
-    jobs = [(laplacian, e, X[idx], R[idx], keep_bases) for idx, e in zip(members, local_edges)]
+        storage = transform.basis_dtypes([len(idx) for idx in members], KEEP_BASES_LIMIT)
+    else:
+        storage = [np.float64 if keep_bases else None] * len(members)
+    jobs = [(laplacian, e, X[idx], R[idx], dt) for idx, e, dt in zip(members, local_edges, storage)]
     patches = transform.run_patches(transform.analyse_patch, jobs, workers, progress)
     timings["transform"] = time.perf_counter() - t
     return Analysis(V, F, conn, origin, step_unit(V), patch_size, laplacian, members, patches, timings)
@@ -210,14 +213,20 @@ def reconstruct(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR, wo
 def spectral_positions(analysis, counts, levels, quantizer, workers=None):
     """Centred reconstruction from integer levels, with kept bases or by re-solving each patch."""
     coeffs = [quantizer.dequantize(q) for q in levels]
-    if all(p.basis is not None for p in analysis.patches):
-        X = np.empty((analysis.n_vertices, 3))
-        for idx, p, k, c in zip(analysis.members, analysis.patches, counts, coeffs):
-            X[idx] = p.basis[:, :k] @ c
+    X = np.empty((analysis.n_vertices, 3))
+    centred = analysis.vertices - analysis.origin
+    for idx, p, c in zip(analysis.members, analysis.patches, coeffs):
+        if p.basis is not None:
+            X[idx] = p.synthesise(centred[idx], c)
+    unsolved = [i for i, p in enumerate(analysis.patches) if p.basis is None]
+    if not unsolved:
         return X
     ids = np.empty(analysis.n_vertices, dtype=np.int64)
     for p, idx in enumerate(analysis.members):
         ids[idx] = p
     local_edges = transform.patch_edges(analysis.faces, ids, analysis.members)
-    return transform.synthesise(analysis.laplacian, analysis.members, local_edges, coeffs,
-                                [p.seeds for p in analysis.patches], workers)
+    jobs = [(analysis.laplacian, local_edges[i], len(analysis.members[i]), coeffs[i], analysis.patches[i].seeds)
+            for i in unsolved]
+    for i, (Xp, _) in zip(unsolved, transform.run_patches(transform.synthesise_patch, jobs, workers)):
+        X[analysis.members[i]] = Xp
+    return X

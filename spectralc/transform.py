@@ -24,6 +24,10 @@ from .laplacian import edges, graph_operator_pair
 
 # Seeds tried for a cluster whose default probes have a thin margin.
 MAX_PROBE_SEED = 15
+# How a kept basis may be stored, most precise first: exact float64 when all
+# of them fit the memory budget, else rounded (used in error form, see
+# PatchAnalysis.synthesise), else not at all for the patches past the budget.
+BASIS_DTYPES = (np.float64, np.float32, np.float16)
 
 
 @dataclass
@@ -44,7 +48,8 @@ class PatchAnalysis:
         Where a truncation may cut (see :func:`eigenbasis.eigenvalue_clusters`).
     basis : (n, n) float array or None
         The canonical basis itself, kept only on request (rate control uses it
-        to reconstruct without another eigendecomposition; it costs 8·n² bytes).
+        to reconstruct without another eigendecomposition; it costs n² entries
+        of its dtype, see :func:`basis_dtypes`).
     """
 
     eigenvalues: np.ndarray
@@ -53,6 +58,51 @@ class PatchAnalysis:
     seeds: dict
     cluster_bounds: np.ndarray
     basis: np.ndarray | None = None
+
+    def synthesise(self, X, coefficients):
+        """The patch rebuilt from its lowest ``k`` coefficients with the kept basis.
+
+        A float64 basis gives ``B[:, :k] c``, what the decoder computes. A
+        rounded one is used in error form, ``X − B (a − c)`` with ``a`` all the
+        analysed coefficients (``c`` padded with zeros): then its rounding
+        scales with the coding error (about 3e-4 of it for float16), not with
+        the coordinates.
+
+        Parameters
+        ----------
+        X : (n, 3) float array
+            The patch's coordinates as analysed (centred).
+        coefficients : (k, 3) float array
+        """
+        k = len(coefficients)
+        if self.basis.dtype == np.float64:
+            return self.basis[:, :k] @ coefficients
+        residual = self.coefficients.copy()
+        residual[:k] -= coefficients
+        return X - self.basis.astype(np.float64) @ residual
+
+
+def basis_dtypes(sizes, limit):
+    """How to keep each patch basis within ``limit`` bytes: a dtype per patch, or None.
+
+    The most precise of :data:`BASIS_DTYPES` in which all of them fit;
+    otherwise the least precise one for as many patches (in order) as fit,
+    and None for the rest (those are solved again when needed).
+
+    Examples
+    --------
+    >>> basis_dtypes([600, 600], 8 * 2 * 600**2)
+    [<class 'numpy.float64'>, <class 'numpy.float64'>]
+    >>> basis_dtypes([600, 600], 2 * 600**2)
+    [<class 'numpy.float16'>, None]
+    """
+    entries = np.asarray(sizes, dtype=np.int64) ** 2
+    for dtype in BASIS_DTYPES:
+        if np.dtype(dtype).itemsize * entries.sum() <= limit:
+            return [dtype] * len(entries)
+    dtype = BASIS_DTYPES[-1]
+    fits = np.cumsum(entries) * np.dtype(dtype).itemsize <= limit
+    return [dtype if f else None for f in fits]
 
 
 def patch_edges(faces, patch_ids, members):
@@ -128,8 +178,9 @@ def analyse_patch(kind, local_edges, X, R, keep_basis=False):
         Patch coordinates (already centred).
     R : (n, q) float array
         Checksum probes on the patch's vertices.
-    keep_basis : bool
-        Return the basis too (see :attr:`PatchAnalysis.basis`).
+    keep_basis : bool or numpy dtype
+        Return the basis too (see :attr:`PatchAnalysis.basis`), in this dtype
+        (True: float64).
 
     Returns
     -------
@@ -149,8 +200,14 @@ def analyse_patch(kind, local_edges, X, R, keep_basis=False):
         probe_projection=B.T @ R,
         seeds=seeds,
         cluster_bounds=eigenbasis.eigenvalue_clusters(lam, scale),
-        basis=B if keep_basis else None,
+        basis=_stored(B, keep_basis),
     )
+
+
+def _stored(B, keep_basis):
+    if keep_basis is None or keep_basis is False:
+        return None
+    return B if keep_basis is True or np.dtype(keep_basis) == np.float64 else B.astype(keep_basis)
 
 
 def synthesise_patch(kind, local_edges, n, coefficients, seeds):
@@ -178,6 +235,9 @@ def synthesise_patch(kind, local_edges, n, coefficients, seeds):
         # The encoder's solver (eigh, driver evd) is dsytrd + dstedc + forming
         # Q Z; the decoder needs Q applied to a few vectors only, which skips
         # a quarter of the work and rounds the same up to the last products.
+        # (MRRR for only the kept vectors, dstemr, was 0.3-0.8x the time at
+        # 5-15 % kept, but moved decoded positions up to 8e-13 of the
+        # diagonal on horse: too close to what reference files allow.)
         t = eigenbasis.Tridiagonalisation(K)
         lam, E = eigenbasis.tridiagonal_eigenpairs(t.d, t.e)
         to_coordinates, back = t.apply_transpose, t.apply
