@@ -36,6 +36,9 @@ from .quantization import Quantizer, check_bits, check_step
 # truncated up front by default: keeping everything has about half the
 # maximum error of a truncated spectrum, for a few % more bytes.
 DEFAULT_KEEP = 1.0
+#: ``--speed`` presets, the patch size each encodes with (a patch costs its
+#: size cubed to solve): their measured table is in bench/RESULTS.md.
+SPEED_PATCH_SIZES = {"fast": 300, "default": DEFAULT_PATCH_SIZE, "small": 1000}
 # With no step given, rate control finds the coarsest step whose measured
 # relative surface RMS error is at most this (Draco's default file is ~7e-5).
 DEFAULT_MAX_ERROR = 1.9e-4
@@ -80,7 +83,12 @@ class Settings:
         Which error ``max_error`` bounds, and the target modes minimise.
     target_bpv, target_size : float, int, optional
         Rate control: the least error in at most this many bits per vertex or bytes.
-    patch_size : int
+    speed : {"fast", "default", "small"}
+        Preset for the patch size (:data:`SPEED_PATCH_SIZES`) when
+        ``patch_size`` is not given: "fast" encodes and decodes about 3× faster
+        for larger files, "small" the other way round.
+    patch_size : int, optional
+        Target vertices per patch (default: from ``speed``).
     laplacian : {"kirchhoff", "tutte"}
     workers : int, optional
         Processes for the eigendecompositions (default: all CPUs).
@@ -102,7 +110,8 @@ class Settings:
     error_kind: str = "rms"
     target_bpv: float | None = None
     target_size: int | None = None
-    patch_size: int = DEFAULT_PATCH_SIZE
+    speed: str = "default"
+    patch_size: int | None = None
     laplacian: str = "kirchhoff"
     workers: int | None = None
     preserve_order: bool = False
@@ -131,7 +140,10 @@ class Settings:
         if self.workers is not None and (int(self.workers) != self.workers or self.workers < 1):
             raise ParameterError(f"workers must be a whole number of at least 1, got {self.workers}")
         bitstream.check_laplacian(self.laplacian)
-        fields["patch_size"] = bitstream.check_patch_size(self.patch_size)
+        if self.speed not in SPEED_PATCH_SIZES:
+            raise ParameterError(f"unknown speed preset {self.speed!r} (use {', '.join(SPEED_PATCH_SIZES)})")
+        patch_size = SPEED_PATCH_SIZES[self.speed] if self.patch_size is None else self.patch_size
+        fields["patch_size"] = bitstream.check_patch_size(patch_size)
         for name, value in fields.items():
             object.__setattr__(self, name, value)
 
@@ -230,7 +242,7 @@ def encode_bytes(vertices, faces, **options):
     **options
         The fields of :class:`Settings`: ``keep``, ``step``, ``bits``,
         ``max_error``, ``error_kind``, ``target_bpv``, ``target_size``,
-        ``patch_size``, ``laplacian``, ``workers``, ``preserve_order``.
+        ``speed``, ``patch_size``, ``laplacian``, ``workers``, ``preserve_order``.
         With none of ``step``/``bits``/``max_error``/``target_*``, rate control
         keeps the surface RMS error under :data:`DEFAULT_MAX_ERROR`.
 

@@ -68,9 +68,10 @@ def _parse_keep(text):
               "or a whole count above 1 [all; searched by --max-error/--target-*].")
 @click.option("--bits", type=int, help="Quantization like an N-bit vertex grid over the longest bbox side.")
 @click.option("--step", type=float, help="Quantization step relative to the bbox diagonal.")
-@click.option("--patch-size", type=int, default=codec.DEFAULT_PATCH_SIZE, show_default=True,
-              help="Target vertices per patch, 2 to 20000 (bigger: smaller files, slower; "
-                   "dense eigenproblems cost the cube of it).")
+@click.option("--speed", type=click.Choice(list(codec.SPEED_PATCH_SIZES)), default="default", show_default=True,
+              help="Speed/size preset: fast (patches of 300), default (600), small (1000); see bench/RESULTS.md.")
+@click.option("--patch-size", type=int, help="Target vertices per patch, 2 to 20000, overriding --speed "
+              "(bigger: smaller files, slower; dense eigenproblems cost the cube of it).")
 @click.option("--laplacian", type=click.Choice(codec.LAPLACIANS), default="kirchhoff", show_default=True)
 @click.option("--workers", type=click.IntRange(min=1), default=None,
               help="Processes for the eigendecompositions [all CPUs].")
@@ -91,7 +92,7 @@ def _parse_keep(text):
 @common.quiet_option
 @common.verbose_option
 @common.guarded
-def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian, workers, max_error,
+def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, laplacian, workers, max_error,
             max_error_kind, target_bpv, target_size, preserve_order, jobs, metrics, input_format, force, as_json,
             quiet, verbose):
     if as_json and output == "-":
@@ -99,7 +100,7 @@ def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian,
     targets = batch.output_paths(inputs, output, output_dir, ".spc")
     settings = codec.Settings(keep=_parse_keep(keep), step=step, bits=bits, max_error=max_error,
                               error_kind=max_error_kind, target_bpv=target_bpv, target_size=target_size,
-                              patch_size=patch_size, laplacian=laplacian, workers=workers,
+                              speed=speed, patch_size=patch_size, laplacian=laplacian, workers=workers,
                               preserve_order=preserve_order)
     options = dict(settings=settings, workers=workers, metrics=metrics, input_format=input_format, force=force,
                    quiet=quiet, progress=not quiet and common.stderr_is_terminal())
