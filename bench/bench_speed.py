@@ -17,7 +17,9 @@ Usage::
 
     python bench/bench_speed.py --meshes horse --runs 3
     python bench/bench_speed.py --meshes big --runs 1
-    python bench/bench_speed.py --meshes horse --runs 3 --speed fast default small
+    python bench/bench_speed.py --meshes horse --runs 3 --patch-sizes 300 600 1000
+    python bench/bench_speed.py --meshes horse --runs 3 --code ../main .   # two checkouts, same run
+    python bench/bench_speed.py --sizes --patch-sizes 300 600 1000   # default-file bytes per patch size
 """
 
 from __future__ import annotations
@@ -98,10 +100,9 @@ API_CHILD = r"""
 import json, sys, time
 import spectralc
 from spectralc import codec
-path, speed = sys.argv[1], sys.argv[2]
+path, patch_size = sys.argv[1], int(sys.argv[2])
 mesh = spectralc.read(path)
-kwargs = {} if speed == "none" else {"speed": speed}
-t = time.perf_counter(); blob = spectralc.encode(mesh.vertices, mesh.faces, **kwargs); enc = time.perf_counter() - t
+t = time.perf_counter(); blob = codec.encode(mesh.vertices, mesh.faces, codec.Settings(patch_size=patch_size)).blob; enc = time.perf_counter() - t
 stages = {}
 t = time.perf_counter(); codec.decode(blob, timings=stages); dec = time.perf_counter() - t
 print(json.dumps({"encode_s": enc, "decode_s": dec, "bytes": len(blob), "decode_stages": stages}))
@@ -119,48 +120,79 @@ print(json.dumps({"encode_s": statistics.median(enc), "decode_s": statistics.med
 """
 
 
-def measure(name, runs, speed):
-    """Medians over ``runs`` of CLI and API times, peak memory, and Draco's times from the same run."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(HERE.parent) + os.pathsep + env.get("PYTHONPATH", "")
+def measure(name, runs, patch_size, codes):
+    """Per checkout: medians over ``runs`` of CLI and API times, peak memory, and Draco's times.
+
+    Checkouts and Draco alternate inside every run, so they share the load.
+    """
     src = mesh_path(name)
-    work = Path(tempfile.mkdtemp(prefix="spectralc_speed_"))
-    spc, out = work / "m.spc", work / "m.ply"
-    preset = [] if speed == "none" else ["--speed", speed]
-    rows = {"cli_encode": [], "cli_decode": [], "api_encode": [], "api_decode": [], "draco_encode": [],
-            "draco_decode": [], "encode_rss": [], "decode_rss": []}
-    api = None
+    keys = ("cli_encode", "cli_decode", "api_encode", "api_decode", "draco_encode", "draco_decode",
+            "encode_rss", "decode_rss")
+    rows = {code: {k: [] for k in keys} for code in codes}
+    api, sizes, draco = {}, {}, None
     for _ in range(runs):
-        wall, rss, _ = run_measured([sys.executable, "-m", "spectralc", "encode", str(src), "-o", str(spc),
-                                     "--force", "-q", *preset], env)
-        rows["cli_encode"].append(wall)
-        rows["encode_rss"].append(rss)
-        wall, rss, _ = run_measured([sys.executable, "-m", "spectralc", "decode", str(spc), "-o", str(out),
-                                     "--force", "-q"], env)
-        rows["cli_decode"].append(wall)
-        rows["decode_rss"].append(rss)
-        _, _, res = run_measured([sys.executable, "-c", API_CHILD, str(src), speed], env)
-        api = json.loads(res)
-        rows["api_encode"].append(api["encode_s"])
-        rows["api_decode"].append(api["decode_s"])
-        _, _, res = run_measured([sys.executable, "-c", DRACO_CHILD, str(src), "5"], env)
-        draco = json.loads(res)
-        rows["draco_encode"].append(draco["encode_s"])
-        rows["draco_decode"].append(draco["decode_s"])
-    med = {k: statistics.median(v) for k, v in rows.items()}
-    med.update(bytes=spc.stat().st_size, draco_bytes=draco["bytes"], decode_stages=api["decode_stages"],
-               runs=rows, speed=speed, load=os.getloadavg())
-    return med
+        for code in codes:
+            env = dict(os.environ)
+            env["PYTHONPATH"] = str(Path(code).resolve()) + os.pathsep + env.get("PYTHONPATH", "")
+            work = Path(tempfile.mkdtemp(prefix="spectralc_speed_"))
+            spc, out = work / "m.spc", work / "m.ply"
+            r = rows[code]
+            wall, rss, _ = run_measured([sys.executable, "-m", "spectralc", "encode", str(src), "-o", str(spc),
+                                         "--force", "-q", "--patch-size", str(patch_size)], env)
+            r["cli_encode"].append(wall)
+            r["encode_rss"].append(rss)
+            sizes[code] = spc.stat().st_size
+            wall, rss, _ = run_measured([sys.executable, "-m", "spectralc", "decode", str(spc), "-o", str(out),
+                                         "--force", "-q"], env)
+            r["cli_decode"].append(wall)
+            r["decode_rss"].append(rss)
+            _, _, res = run_measured([sys.executable, "-c", API_CHILD, str(src), str(patch_size)], env)
+            api[code] = json.loads(res)
+            r["api_encode"].append(api[code]["encode_s"])
+            r["api_decode"].append(api[code]["decode_s"])
+            _, _, res = run_measured([sys.executable, "-c", DRACO_CHILD, str(src), "5"], env)
+            draco = json.loads(res)
+            r["draco_encode"].append(draco["encode_s"])
+            r["draco_decode"].append(draco["decode_s"])
+    results = {}
+    for code in codes:
+        med = {k: statistics.median(v) for k, v in rows[code].items()}
+        med.update(bytes=sizes[code], draco_bytes=draco["bytes"], decode_stages=api[code]["decode_stages"],
+                   runs=rows[code], load=os.getloadavg())
+        results[code] = med
+    return results
+
+
+def default_sizes(names, patch_sizes):
+    """Bytes, measured RMS and encode seconds of the default file (rate control) per mesh and patch size."""
+    import spectralc
+    from spectralc import codec
+
+    rows = []
+    for name in names:
+        mesh = spectralc.read(mesh_path(name))
+        for patch_size in patch_sizes:
+            t = time.perf_counter()
+            result = codec.encode(mesh.vertices, mesh.faces, codec.Settings(patch_size=patch_size))
+            rows.append((name, patch_size, len(result.blob), result.rate_control.error["rms"],
+                         time.perf_counter() - t))
+            print(rows[-1], file=sys.stderr, flush=True)
+    lines = ["| mesh | P | bytes | vs P = 600 | rms | encode s |", "|---|---|---|---|---|---|"]
+    base = {r[0]: r[2] for r in rows if r[1] == 600}
+    for name, patch_size, size, rms, secs in rows:
+        rel = f"{size / base[name] - 1:+.1%}" if name in base else "–"
+        lines.append(f"| {name} | {patch_size} | {size} | {rel} | {rms:.3g} | {secs:.1f} |")
+    return "\n".join(lines)
 
 
 def table(results):
-    lines = ["| mesh | preset | bytes | CLI encode s (×Draco) | CLI decode s (×Draco) | API encode s (×Draco) "
+    lines = ["| mesh | code | P | bytes | CLI encode s (×Draco) | CLI decode s (×Draco) | API encode s (×Draco) "
              "| API decode s (×Draco) | Draco enc / dec s | peak RSS enc / dec GB | load avg |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for (name, speed), r in results.items():
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for (name, code, patch_size), r in results.items():
         de, dd = r["draco_encode"], r["draco_decode"]
         lines.append(
-            f"| {name} | {speed} | {r['bytes']} | {r['cli_encode']:.2f} ({r['cli_encode'] / de:.0f}×) "
+            f"| {name} | {code} | {patch_size} | {r['bytes']} | {r['cli_encode']:.2f} ({r['cli_encode'] / de:.0f}×) "
             f"| {r['cli_decode']:.2f} ({r['cli_decode'] / dd:.0f}×) | {r['api_encode']:.2f} ({r['api_encode'] / de:.0f}×) "
             f"| {r['api_decode']:.2f} ({r['api_decode'] / dd:.0f}×) | {de:.4f} / {dd:.4f} "
             f"| {r['encode_rss'] / 1e9:.2f} / {r['decode_rss'] / 1e9:.2f} | {r['load'][0]:.1f} |")
@@ -171,20 +203,29 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--meshes", nargs="*", default=["horse"], help="stems in ../shared/meshes, or 'big'")
     ap.add_argument("--runs", type=int, default=3)
-    ap.add_argument("--speed", nargs="*", default=["none"],
-                    help="--speed presets to run ('none' runs without the option)")
+    ap.add_argument("--patch-sizes", nargs="*", type=int, default=[600])
+    ap.add_argument("--code", nargs="*", default=[str(HERE.parent)],
+                    help="checkouts of spectralc to time (each goes first on PYTHONPATH)")
     ap.add_argument("--json", help="Also write the raw numbers here.")
+    ap.add_argument("--sizes", action="store_true", help="only the default file's bytes per patch size")
     args = ap.parse_args()
+    if args.sizes:
+        names = args.meshes if args.meshes != ["horse"] else [p.stem for p in sorted(MESH_DIR.glob("*.*"))
+                                                               if p.suffix != ".md"]
+        print(f"Command: `python bench/bench_speed.py {' '.join(sys.argv[1:])}`\n")
+        print(default_sizes(names, args.patch_sizes))
+        return
     results = {}
     for name in args.meshes:
-        for speed in args.speed:
-            print(f"{name} {speed} ...", file=sys.stderr, flush=True)
-            results[(name, speed)] = measure(name, args.runs, speed)
+        for patch_size in args.patch_sizes:
+            print(f"{name} P={patch_size} ...", file=sys.stderr, flush=True)
+            for code, r in measure(name, args.runs, patch_size, args.code).items():
+                results[(name, code, patch_size)] = r
     print(f"Command: `python bench/bench_speed.py {' '.join(sys.argv[1:])}` ({platform.machine()}, "
           f"{psutil.cpu_count()} cores, medians of {args.runs})\n")
     print(table(results))
     if args.json:
-        Path(args.json).write_text(json.dumps({f"{k[0]}/{k[1]}": v for k, v in results.items()}, indent=1))
+        Path(args.json).write_text(json.dumps({"/".join(map(str, k)): v for k, v in results.items()}, indent=1))
 
 
 if __name__ == "__main__":
