@@ -30,10 +30,12 @@ def metis_version() -> str:
 def _metis_labels(E, n_vertices, n_parts):
     import pymetis
 
-    i = np.concatenate([E[:, 0], E[:, 1]])
-    j = np.concatenate([E[:, 1], E[:, 0]])
-    order = np.lexsort((j, i))
-    adjncy = j[order].astype(np.int32)
+    # Both directions of every edge, sorted by (i, j): one sort of i·n + j
+    # (unique keys) gives the order of a lexsort in a third of the time.
+    key = np.concatenate([E[:, 0] * n_vertices + E[:, 1], E[:, 1] * n_vertices + E[:, 0]])
+    key.sort()
+    i, j = np.divmod(key, n_vertices)
+    adjncy = j.astype(np.int32)
     xadj = np.zeros(n_vertices + 1, dtype=np.int32)
     np.cumsum(np.bincount(i, minlength=n_vertices), out=xadj[1:])
     options = pymetis.Options(seed=METIS_SEED)
@@ -72,7 +74,7 @@ def connected_patches(labels, E, n_vertices):
     return rank[comp]
 
 
-def partition(faces, n_vertices, patch_size):
+def partition(faces, n_vertices, patch_size, mesh_edges=None):
     """Patch id of every vertex: METIS parts of about ``patch_size``, split into connected pieces.
 
     Parameters
@@ -81,6 +83,8 @@ def partition(faces, n_vertices, patch_size):
     n_vertices : int
     patch_size : int
         Target vertices per patch.
+    mesh_edges : (e, 2) int array, optional
+        ``laplacian.edges(faces)``, if the caller has it already.
 
     Returns
     -------
@@ -95,7 +99,7 @@ def partition(faces, n_vertices, patch_size):
     >>> partition(F, 6, 1000).tolist()
     [0, 0, 0, 1, 1, 1]
     """
-    E = edges(faces)
+    E = edges(faces) if mesh_edges is None else mesh_edges
     n_parts = int(np.ceil(n_vertices / max(int(patch_size), 1)))
     if n_parts <= 1 or len(E) == 0:
         labels = np.zeros(n_vertices, dtype=np.int64)

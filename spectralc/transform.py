@@ -105,7 +105,7 @@ def basis_dtypes(sizes, limit):
     return [dtype if f else None for f in fits]
 
 
-def patch_edges(faces, patch_ids, members):
+def patch_edges(faces, patch_ids, members, mesh_edges=None):
     """Local edge lists of every patch: edges with both ends in the patch, in local indices.
 
     Parameters
@@ -113,12 +113,14 @@ def patch_edges(faces, patch_ids, members):
     faces : (m, 3) int array
     patch_ids : (n,) int array
     members : list of (n_p,) int arrays, ascending (from :func:`partition.patch_members`)
+    mesh_edges : (e, 2) int array, optional
+        ``laplacian.edges(faces)``, if the caller has it already.
 
     Returns
     -------
     list of (e_p, 2) int arrays
     """
-    E = edges(faces)
+    E = edges(faces) if mesh_edges is None else mesh_edges
     local = np.empty(len(patch_ids), dtype=np.int64)
     for idx in members:
         local[idx] = np.arange(len(idx))
@@ -261,9 +263,10 @@ def patch_layout(faces, n_vertices, patch_size):
     local_edges : list of (e_p, 2) int arrays
         Each patch's inner edges in its local indices (:func:`patch_edges`).
     """
-    ids = partition.partition(faces, n_vertices, patch_size)
+    E = edges(faces)
+    ids = partition.partition(faces, n_vertices, patch_size, E)
     members = partition.patch_members(ids)
-    return members, patch_edges(faces, ids, members)
+    return members, patch_edges(faces, ids, members, E)
 
 
 def synthesise(kind, members, local_edges, coefficients, seeds, workers=None, progress=None):
