@@ -16,7 +16,7 @@ shared mesh subdivides to exactly 1M).
 Usage::
 
     python bench/bench_speed.py --meshes horse --runs 3
-    python bench/bench_speed.py --meshes big --runs 1
+    python bench/bench_speed.py --meshes big --runs 1 --cli-only --encode-args="--step 1e-3"
     python bench/bench_speed.py --meshes horse --runs 3 --patch-sizes 300 600 1000
     python bench/bench_speed.py --meshes horse --runs 3 --code ../main .   # two checkouts, same run
     python bench/bench_speed.py --sizes --patch-sizes 300 600 1000   # default-file bytes per patch size
@@ -120,7 +120,7 @@ print(json.dumps({"encode_s": statistics.median(enc), "decode_s": statistics.med
 """
 
 
-def measure(name, runs, patch_size, codes):
+def measure(name, runs, patch_size, codes, encode_args=(), cli_only=False):
     """Per checkout: medians over ``runs`` of CLI and API times, peak memory, and Draco's times.
 
     Checkouts and Draco alternate inside every run, so they share the load.
@@ -138,7 +138,7 @@ def measure(name, runs, patch_size, codes):
             spc, out = work / "m.spc", work / "m.ply"
             r = rows[code]
             wall, rss, _ = run_measured([sys.executable, "-m", "spectralc", "encode", str(src), "-o", str(spc),
-                                         "--force", "-q", "--patch-size", str(patch_size)], env)
+                                         "--force", "-q", "--patch-size", str(patch_size), *encode_args], env)
             r["cli_encode"].append(wall)
             r["encode_rss"].append(rss)
             sizes[code] = spc.stat().st_size
@@ -146,8 +146,11 @@ def measure(name, runs, patch_size, codes):
                                          "--force", "-q"], env)
             r["cli_decode"].append(wall)
             r["decode_rss"].append(rss)
-            _, _, res = run_measured([sys.executable, "-c", API_CHILD, str(src), str(patch_size)], env)
-            api[code] = json.loads(res)
+            if cli_only:
+                api[code] = {"encode_s": float("nan"), "decode_s": float("nan"), "decode_stages": {}}
+            else:
+                _, _, res = run_measured([sys.executable, "-c", API_CHILD, str(src), str(patch_size)], env)
+                api[code] = json.loads(res)
             r["api_encode"].append(api[code]["encode_s"])
             r["api_decode"].append(api[code]["decode_s"])
             _, _, res = run_measured([sys.executable, "-c", DRACO_CHILD, str(src), "5"], env)
@@ -208,6 +211,8 @@ def main():
                     help="checkouts of spectralc to time (each goes first on PYTHONPATH)")
     ap.add_argument("--json", help="Also write the raw numbers here.")
     ap.add_argument("--sizes", action="store_true", help="only the default file's bytes per patch size")
+    ap.add_argument("--encode-args", default="", help="extra CLI encode options, e.g. '--step 1e-3'")
+    ap.add_argument("--cli-only", action="store_true", help="skip the in-process API timing")
     args = ap.parse_args()
     if args.sizes:
         names = args.meshes if args.meshes != ["horse"] else [p.stem for p in sorted(MESH_DIR.glob("*.*"))
@@ -219,7 +224,8 @@ def main():
     for name in args.meshes:
         for patch_size in args.patch_sizes:
             print(f"{name} P={patch_size} ...", file=sys.stderr, flush=True)
-            for code, r in measure(name, args.runs, patch_size, args.code).items():
+            for code, r in measure(name, args.runs, patch_size, args.code, args.encode_args.split(),
+                                   args.cli_only).items():
                 results[(name, code, patch_size)] = r
     print(f"Command: `python bench/bench_speed.py {' '.join(sys.argv[1:])}` ({platform.machine()}, "
           f"{psutil.cpu_count()} cores, medians of {args.runs})\n")
