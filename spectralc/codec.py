@@ -85,8 +85,9 @@ class Settings:
         Rate control: the least error in at most this many bits per vertex or bytes.
     speed : {"fast", "default", "small"}
         Preset for the patch size (:data:`SPEED_PATCH_SIZES`) when
-        ``patch_size`` is not given: "fast" encodes and decodes about 3× faster
-        for larger files, "small" the other way round.
+        ``patch_size`` is not given: "fast" encoded horse and the bunny in
+        about half the time for files 5–6 % larger, "small" took 1.6× the
+        time for files 2–3 % smaller (bench/RESULTS.md).
     patch_size : int, optional
         Target vertices per patch (default: from ``speed``).
     laplacian : {"kirchhoff", "tutte"}

@@ -1,0 +1,78 @@
+"""What one patch's eigendecomposition costs with each LAPACK route (one BLAS thread, medians).
+
+The patch is horse's median-sized METIS patch at P = 600 (Kirchhoff operator).
+The decoder's route is ``dsytrd`` + ``dstedc`` + the reflectors applied to a
+few vectors (``eigenbasis.Tridiagonalisation``); the encoder's is
+``eigh(driver="evd")``, which is the same plus forming all eigenvectors.
+
+Usage::
+
+    python bench/bench_solvers.py [--repeats 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg as sla
+from threadpoolctl import threadpool_limits
+
+import spectralc
+from spectralc import eigenbasis, transform
+
+MESH = Path(__file__).resolve().parent.parent.parent / "shared" / "meshes" / "horse.ply"
+
+
+def median_ms(f, repeats):
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(times))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=7)
+    args = ap.parse_args()
+    mesh = spectralc.read(MESH)
+    members, local_edges = transform.patch_layout(mesh.faces, len(mesh.vertices), 600)
+    p = int(np.argsort([len(m) for m in members])[len(members) // 2])
+    K, _, _ = transform.patch_operator("kirchhoff", local_edges[p], len(members[p]))
+    n, r = len(K), args.repeats
+    t = eigenbasis.Tridiagonalisation(K)
+    lam, Z = eigenbasis.tridiagonal_eigenpairs(t.d, t.e)
+    few = Z[:, :3]
+    rows = [
+        ("eigh, driver evd (the encoder)", lambda: sla.eigh(K, driver="evd", check_finite=False)),
+        ("eigh, driver evr", lambda: sla.eigh(K, driver="evr", check_finite=False)),
+        ("eigh evr, lowest n/8 pairs", lambda: sla.eigh(K, subset_by_index=[0, n // 8], driver="evr",
+                                                         check_finite=False)),
+        ("eigh evx, lowest n/8 pairs", lambda: sla.eigh(K, subset_by_index=[0, n // 8], driver="evx",
+                                                         check_finite=False)),
+        ("eigh evd, float32", lambda: sla.eigh(K.astype(np.float32), driver="evd", check_finite=False)),
+        ("dsytrd (Tridiagonalisation)", lambda: eigenbasis.Tridiagonalisation(K)),
+        ("dstedc, all vectors (tridiagonal_eigenpairs)", lambda: eigenbasis.tridiagonal_eigenpairs(t.d, t.e)),
+        ("dstemr, all vectors", lambda: sla.eigh_tridiagonal(t.d, t.e, lapack_driver="stemr")),
+        ("dstemr, lowest n/8", lambda: sla.eigh_tridiagonal(t.d, t.e, select="i", select_range=(0, n // 8),
+                                                             lapack_driver="stemr")),
+        ("reflectors applied to all n vectors (dormqr)", lambda: t.apply(Z)),
+        ("reflectors applied to 3 vectors", lambda: t.apply(few)),
+        ("decoder patch solve (synthesise_patch, all kept)",
+         lambda: transform.synthesise_patch("kirchhoff", local_edges[p], n, np.ones((n, 3)), {})),
+    ]
+    print(f"Command: `python bench/bench_solvers.py --repeats {r}` (n = {n}, one BLAS thread, "
+          f"load average {os.getloadavg()[0]:.1f})\n")
+    print("| route | ms |\n|---|---|")
+    with threadpool_limits(1):
+        for name, f in rows:
+            print(f"| {name} | {median_ms(f, r):.1f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
