@@ -27,6 +27,10 @@ from .laplacian import edges, graph_operator_pair
 
 # Seeds tried for a cluster whose default probes have a thin margin.
 MAX_PROBE_SEED = 15
+# How a kept basis may be stored, most precise first: exact float64 when all
+# of them fit the memory budget, else rounded (used in error form, see
+# PatchAnalysis.synthesise), else not at all for the patches past the budget.
+BASIS_DTYPES = (np.float64, np.float32, np.float16)
 
 
 @dataclass
@@ -47,7 +51,8 @@ class PatchAnalysis:
         Where a truncation may cut (see :func:`eigenbasis.eigenvalue_clusters`).
     basis : (n, n) float array or None
         The canonical basis itself, kept only on request (rate control uses it
-        to reconstruct without another eigendecomposition; it costs 8·n² bytes).
+        to reconstruct without another eigendecomposition; it costs n² entries
+        of its dtype, see :func:`basis_dtypes`).
     """
 
     eigenvalues: np.ndarray
@@ -57,8 +62,53 @@ class PatchAnalysis:
     cluster_bounds: np.ndarray
     basis: np.ndarray | None = None
 
+    def synthesise(self, X, coefficients):
+        """The patch rebuilt from its lowest ``k`` coefficients with the kept basis.
 
-def patch_edges(faces, patch_ids, members):
+        A float64 basis gives ``B[:, :k] c``, what the decoder computes. A
+        rounded one is used in error form, ``X − B (a − c)`` with ``a`` all the
+        analysed coefficients (``c`` padded with zeros): then its rounding
+        scales with the coding error (about 3e-4 of it for float16), not with
+        the coordinates.
+
+        Parameters
+        ----------
+        X : (n, 3) float array
+            The patch's coordinates as analysed (centred).
+        coefficients : (k, 3) float array
+        """
+        k = len(coefficients)
+        if self.basis.dtype == np.float64:
+            return self.basis[:, :k] @ coefficients
+        residual = self.coefficients.copy()
+        residual[:k] -= coefficients
+        return X - self.basis.astype(np.float64) @ residual
+
+
+def basis_dtypes(sizes, limit):
+    """How to keep each patch basis within ``limit`` bytes: a dtype per patch, or None.
+
+    The most precise of :data:`BASIS_DTYPES` in which all of them fit;
+    otherwise the least precise one for as many patches (in order) as fit,
+    and None for the rest (those are solved again when needed).
+
+    Examples
+    --------
+    >>> basis_dtypes([600, 600], 8 * 2 * 600**2)
+    [<class 'numpy.float64'>, <class 'numpy.float64'>]
+    >>> basis_dtypes([600, 600], 2 * 600**2)
+    [<class 'numpy.float16'>, None]
+    """
+    entries = np.asarray(sizes, dtype=np.int64) ** 2
+    for dtype in BASIS_DTYPES:
+        if np.dtype(dtype).itemsize * entries.sum() <= limit:
+            return [dtype] * len(entries)
+    dtype = BASIS_DTYPES[-1]
+    fits = np.cumsum(entries) * np.dtype(dtype).itemsize <= limit
+    return [dtype if f else None for f in fits]
+
+
+def patch_edges(faces, patch_ids, members, mesh_edges=None):
     """Local edge lists of every patch: edges with both ends in the patch, in local indices.
 
     Parameters
@@ -66,12 +116,14 @@ def patch_edges(faces, patch_ids, members):
     faces : (m, 3) int array
     patch_ids : (n,) int array
     members : list of (n_p,) int arrays, ascending (from :func:`partition.patch_members`)
+    mesh_edges : (e, 2) int array, optional
+        ``laplacian.edges(faces)``, if the caller has it already.
 
     Returns
     -------
     list of (e_p, 2) int arrays
     """
-    E = edges(faces)
+    E = edges(faces) if mesh_edges is None else mesh_edges
     local = np.empty(len(patch_ids), dtype=np.int64)
     for idx in members:
         local[idx] = np.arange(len(idx))
@@ -131,8 +183,9 @@ def analyse_patch(kind, local_edges, X, R, keep_basis=False):
         Patch coordinates (already centred).
     R : (n, q) float array
         Checksum probes on the patch's vertices.
-    keep_basis : bool
-        Return the basis too (see :attr:`PatchAnalysis.basis`).
+    keep_basis : bool or numpy dtype
+        Return the basis too (see :attr:`PatchAnalysis.basis`), in this dtype
+        (True: float64).
 
     Returns
     -------
@@ -152,8 +205,14 @@ def analyse_patch(kind, local_edges, X, R, keep_basis=False):
         probe_projection=B.T @ R,
         seeds=seeds,
         cluster_bounds=eigenbasis.eigenvalue_clusters(lam, scale),
-        basis=B if keep_basis else None,
+        basis=_stored(B, keep_basis),
     )
+
+
+def _stored(B, keep_basis):
+    if keep_basis is None or keep_basis is False:
+        return None
+    return B if keep_basis is True or np.dtype(keep_basis) == np.float64 else B.astype(keep_basis)
 
 
 def synthesise_patch(kind, local_edges, n, coefficients, seeds):
@@ -177,12 +236,24 @@ def synthesise_patch(kind, local_edges, n, coefficients, seeds):
     """
     k = len(coefficients)
     K, M, scale = patch_operator(kind, local_edges, n)
-    lam, E = eigenbasis.dense_eigenpairs(K, M)
+    if M is None:
+        # The encoder's solver (eigh, driver evd) is dsytrd + dstedc + forming
+        # Q Z; the decoder needs Q applied to a few vectors only, which skips
+        # a quarter of the work and rounds the same up to the last products.
+        # (MRRR for only the kept vectors, dstemr, was 0.3-0.8x the time at
+        # 5-15 % kept, but moved decoded positions up to 8e-13 of the
+        # diagonal on horse: too close to what reference files allow.)
+        t = eigenbasis.Tridiagonalisation(K)
+        lam, E = eigenbasis.tridiagonal_eigenpairs(t.d, t.e)
+        to_coordinates, back = t.apply_transpose, t.apply
+    else:
+        lam, E = eigenbasis.dense_eigenpairs(K, M)
+        to_coordinates, back = None, (lambda Y: Y)
     # The encoder only cuts at cluster boundaries, so k must be one here too.
     if k not in eigenbasis.eigenvalue_clusters(lam, scale):
         raise ContainerError("basis mismatch: a kept coefficient count cuts an eigenvalue cluster")
-    B, _, _ = eigenbasis.canonical_basis(lam, E, k, scale, seeds=seeds, M=M)
-    return B @ coefficients, lam[:k]
+    B, _, _ = eigenbasis.canonical_basis(lam, E, k, scale, seeds=seeds, M=M, to_coordinates=to_coordinates)
+    return back(B @ coefficients), lam[:k]
 
 
 def patch_layout(faces, n_vertices, patch_size):
@@ -195,9 +266,10 @@ def patch_layout(faces, n_vertices, patch_size):
     local_edges : list of (e_p, 2) int arrays
         Each patch's inner edges in its local indices (:func:`patch_edges`).
     """
-    ids = partition.partition(faces, n_vertices, patch_size)
+    E = edges(faces)
+    ids = partition.partition(faces, n_vertices, patch_size, E)
     members = partition.patch_members(ids)
-    return members, patch_edges(faces, ids, members)
+    return members, patch_edges(faces, ids, members, E)
 
 
 def synthesise(kind, members, local_edges, coefficients, seeds, workers=None, progress=None):
