@@ -7,11 +7,14 @@ whole basis once (rate control reuses it for any truncation and step);
 synthesis rebuilds positions from the kept coefficients.
 
 Patches are independent, so both run in a process pool (LAPACK holds the GIL
-in scipy's wrappers, threads do not help).
+in scipy's wrappers, threads do not help), or on any other executor given by
+:func:`patches_on` (a dask cluster, see :mod:`spectralc.cluster`).
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -223,10 +226,54 @@ def synthesise(kind, members, local_edges, coefficients, seeds, workers=None, pr
     return X
 
 
-def _limit_blas_threads():
-    from threadpoolctl import threadpool_limits
+# The executor set by :func:`patches_on`. A context variable, not a parameter,
+# so that it reaches every stage that solves patches (analysis, rate control's
+# reconstructions, decoding) without each API growing an argument, as
+# ``joblib.parallel_config`` does.
+_PATCH_EXECUTOR = contextvars.ContextVar("spectralc_patch_executor", default=None)
+# The process whose BLAS was limited to one thread, so that is done once per process.
+_blas_limited_pid = None
 
-    threadpool_limits(1)
+
+@contextlib.contextmanager
+def patches_on(executor):
+    """Run every patch solve inside the block on ``executor``.
+
+    Parameters
+    ----------
+    executor : concurrent.futures.Executor
+        Anything with ``submit``, whose workers are other processes: a
+        ``ProcessPoolExecutor``, or ``distributed.Client.get_executor()``
+        (see :func:`spectralc.cluster.executor`). Each worker process is
+        limited to one BLAS thread for good on its first patch, which keeps
+        results bit-identical to a local run.
+
+    Examples
+    --------
+    >>> from spectralc import cluster, decode, transform
+    >>> with cluster.connect("tcp://10.0.0.5:8786") as client:  # doctest: +SKIP
+    ...     with transform.patches_on(cluster.executor(client)):
+    ...         V, F = decode(blob)
+    """
+    token = _PATCH_EXECUTOR.set(executor)
+    try:
+        yield executor
+    finally:
+        _PATCH_EXECUTOR.reset(token)
+
+
+def _limit_blas_threads():
+    global _blas_limited_pid
+    if _blas_limited_pid != os.getpid():
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+        _blas_limited_pid = os.getpid()
+
+
+def _one_blas_thread(func, job):
+    _limit_blas_threads()
+    return func(*job)
 
 
 def default_workers():
@@ -239,6 +286,9 @@ def default_workers():
 
 def run_patches(func, jobs, workers=None, progress=None):
     """Apply ``func(*job)`` to every job, in a process pool when there is enough work.
+
+    Inside :func:`patches_on`, the jobs run on that executor instead, and
+    ``workers`` is not used.
 
     The order of results matches ``jobs``. Every patch is solved with a
     single BLAS thread wherever it runs, so results are bit-identical for any
@@ -258,6 +308,14 @@ def run_patches(func, jobs, workers=None, progress=None):
     jobs = list(jobs)
     workers = default_workers() if workers is None else max(1, int(workers))
     results = []
+    executor = _PATCH_EXECUTOR.get()
+    if executor is not None and len(jobs) >= 2:
+        futures = [executor.submit(_one_blas_thread, func, job) for job in jobs]
+        for future in futures:
+            results.append(future.result())
+            if progress:
+                progress(len(results))
+        return results
     if workers == 1 or len(jobs) < 2:
         with threadpool_limits(1):
             for job in jobs:

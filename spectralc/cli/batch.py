@@ -8,6 +8,7 @@ extension unless ``-o FILE`` or ``-d DIR`` says otherwise.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import traceback
 
@@ -99,23 +100,55 @@ def prepare_output_dir(output_dir) -> None:
             raise SpectralcError(f"{output_dir}: cannot create the folder ({exc.strerror or exc})") from None
 
 
-def map_inputs(func, items, settings, jobs):
+def map_inputs(func, items, settings, jobs, scheduler=None):
     """Yield ``(item, func(item, settings) or the exception it raised)`` per item, in order.
 
     With ``jobs > 1`` the items run in that many processes, each with one
-    eigensolver worker unless ``settings["workers"]`` says otherwise.
+    eigensolver worker unless ``settings["workers"]`` says otherwise. With
+    ``scheduler`` (a dask scheduler address) they run on its workers instead,
+    or, for a single item, here with its patches solved on the workers.
     """
+    if scheduler is not None and len(items) > 1:
+        from .. import cluster
+
+        with cluster.connect(scheduler) as client:
+            yield from _map_on(cluster.executor(client, directory=os.getcwd()), func, items, settings)
+        return
     if jobs <= 1 or len(items) <= 1:
         for item in items:
-            yield item, _call(func, item, settings)
+            with patches_on_scheduler(scheduler):
+                result = _call(func, item, settings)
+            yield item, result
         return
     from concurrent.futures import ProcessPoolExecutor
 
-    settings = dict(settings, progress=False, workers=settings.get("workers") or 1)
     with ProcessPoolExecutor(max_workers=min(jobs, len(items))) as pool:
-        futures = [pool.submit(_call, func, item, settings) for item in items]
-        for item, future in zip(items, futures):
-            yield item, future.result()
+        yield from _map_on(pool, func, items, settings)
+
+
+def _map_on(executor, func, items, settings):
+    """``map_inputs`` on an executor, with a bar counting the files done."""
+    worker_settings = dict(settings, progress=False, workers=settings.get("workers") or 1)
+    futures = [executor.submit(_call, func, item, worker_settings) for item in items]
+    with common.progress_bar(settings.get("progress"), "files", unit="file") as bar:
+        for done, (item, future) in enumerate(zip(items, futures), 1):
+            result = future.result()
+            if bar:
+                bar(done, len(items))
+            with bar.paused() if bar else contextlib.nullcontext():
+                yield item, result
+
+
+@contextlib.contextmanager
+def patches_on_scheduler(address):
+    """Solve the patches of the block on the dask cluster at ``address``; nothing if ``None``."""
+    if address is None:
+        yield
+        return
+    from .. import cluster, transform
+
+    with cluster.connect(address) as client, transform.patches_on(cluster.executor(client)):
+        yield
 
 
 def _call(func, item, settings):
@@ -130,7 +163,7 @@ def _call(func, item, settings):
         return exc
 
 
-def run(command, func, items, settings, jobs, as_json, report, quiet=False):
+def run(command, func, items, settings, jobs, as_json, report, quiet=False, scheduler=None):
     """Run ``func`` on every ``(input, output)`` item and report each result or failure.
 
     A failure is one line on stderr naming the input (and, with ``as_json``,
@@ -147,7 +180,7 @@ def run(command, func, items, settings, jobs, as_json, report, quiet=False):
     """
     common.ensure_kernels(quiet)  # before the workers start, so that they load, not compile
     failed = internal = 0
-    for (path, target), result in map_inputs(func, items, settings, jobs):
+    for (path, target), result in map_inputs(func, items, settings, jobs, scheduler):
         if not isinstance(result, BaseException):
             if as_json:
                 common.emit_json(result)

@@ -275,6 +275,12 @@ force_option = click.option("--force", "-f", is_flag=True, help="Overwrite an ex
 json_option = click.option("--json", "as_json", is_flag=True,
                            help="Print the report as JSON on stdout (one object per input; docs/json.md).")
 quiet_option = click.option("--quiet", "-q", is_flag=True, help="No report line, notes, warnings or progress bar.")
+scheduler_option = click.option(
+    "--scheduler", metavar="ADDRESS", default=None,
+    help="Run on the dask.distributed scheduler at ADDRESS (tcp://host:port): several inputs are spread over "
+         "its workers (instead of --jobs), one input's patches are. Workers need the same files at the same "
+         "paths (a shared filesystem).",
+)
 verbose_option = click.option("-v", "--verbose", is_flag=True, help="Also print the time spent in each stage.")
 
 
@@ -305,4 +311,6 @@ def progress_bar(enabled, description, unit="patch"):
             bar.update(done - bar.n)
 
         update.set_postfix_str = bar.set_postfix_str
+        # A context in which other lines may be printed on stderr.
+        update.paused = functools.partial(tqdm.external_write_mode, file=sys.stderr)
         yield update

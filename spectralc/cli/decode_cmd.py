@@ -47,12 +47,14 @@ of the same run succeeded).
               help="Processes for the eigendecompositions [all CPUs].")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
               help="Files decoded at once (several inputs).")
+@common.scheduler_option
 @common.force_option
 @common.json_option
 @common.quiet_option
 @common.verbose_option
 @common.guarded
-def command(inputs, output, output_dir, output_format, precision, workers, jobs, force, as_json, quiet, verbose):
+def command(inputs, output, output_dir, output_format, precision, workers, jobs, scheduler, force, as_json, quiet,
+            verbose):
     if as_json and output == "-":
         raise ParameterError("--json and -o - would both write to stdout; write the mesh to a file")
     extension = "." + (output_format or DEFAULT_OUTPUT_FORMAT)
@@ -65,7 +67,7 @@ def command(inputs, output, output_dir, output_format, precision, workers, jobs,
                     precision=mesh_io.parse_precision(precision))
     items = [(path, (target, fmt)) for path, target, fmt in zip(inputs, targets, formats)]
     batch.run("decode", _decode_one, items, settings, jobs, as_json,
-              report=lambda r: None if quiet else _report(r, verbose), quiet=quiet)
+              report=lambda r: None if quiet else _report(r, verbose), quiet=quiet, scheduler=scheduler)
 
 
 def _decode_one(item, settings):

@@ -87,15 +87,15 @@ def _parse_keep(text):
 @click.option("--metrics", is_flag=True, help="Also measure the error against the input (surface distance).")
 @click.option("--keep-unreferenced", is_flag=True, help="Keep vertices that no face uses (dropped by default).")
 @common.format_option
+@common.scheduler_option
 @common.force_option
 @common.json_option
 @common.quiet_option
 @common.verbose_option
 @common.guarded
 def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian, workers, max_error,
-            max_error_kind, target_bpv, target_size, preserve_order, jobs, metrics, keep_unreferenced, input_format,
-            force, as_json,
-            quiet, verbose):
+            max_error_kind, target_bpv, target_size, preserve_order, jobs, metrics, keep_unreferenced, scheduler,
+            input_format, force, as_json, quiet, verbose):
     if as_json and output == "-":
         raise ParameterError("--json and -o - would both write to stdout; write the .spc to a file")
     targets = batch.output_paths(inputs, output, output_dir, ".spc")
@@ -107,7 +107,7 @@ def command(inputs, output, output_dir, keep, bits, step, patch_size, laplacian,
                    quiet=quiet, progress=not quiet and common.stderr_is_terminal(), keep_unreferenced=keep_unreferenced)
     batch.prepare_output_dir(output_dir)
     batch.run("encode", _encode_one, list(zip(inputs, targets)), options, jobs, as_json,
-              report=lambda r: None if quiet else _report(r, verbose), quiet=quiet)
+              report=lambda r: None if quiet else _report(r, verbose), quiet=quiet, scheduler=scheduler)
 
 
 def _report(r, verbose):
