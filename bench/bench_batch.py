@@ -140,8 +140,7 @@ def main():
         f"{os.cpu_count()} cores shared with other jobs. {n} meshes of {min(sizes)}-{max(sizes)} vertices "
         f"(median {int(statistics.median(sizes))}): perturbed icospheres, tori and suzannes. Default settings "
         "(rate control to RMS <= 1.9e-4). The one-process-per-file columns are medians over the first "
-        f"{len(subset)} files. At this date the per-file encode time is mostly rate control's pymeshlab "
-        "measurements, which another branch is speeding up.",
+        f"{len(subset)} files.",
         "",
         "| | seconds per file | total |",
         "|---|---|---|",
