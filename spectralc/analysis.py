@@ -183,6 +183,32 @@ def probe_sums(analysis, counts, levels, quantizer):
     return sums
 
 
+def coefficient_terms(analysis, counts, levels, quantizer):
+    """What each kept coefficient adds to the probe-0 checksum sum and takes off the squared error.
+
+    Parseval in coefficient space: a decode from any subset of the kept
+    coefficients has squared error ``total − Σ gain`` over the subset, where
+    ``total = Σ c²`` over every coefficient (kept or not) and a kept
+    coefficient's gain is ``c² − (c − ĉ)²`` (``ĉ`` dequantized). Exact for
+    the orthonormal Kirchhoff basis, in the ``M`` norm for Tutte's.
+
+    Returns
+    -------
+    probe : (Σ counts,) float array
+        Rows in patch order, then eigenvalue order (as :func:`entropy.band_contexts`).
+    gain : (Σ counts,) float array
+    total : float
+    """
+    probe, gain = [], []
+    total = 0.0
+    for p, k, q in zip(analysis.patches, counts, levels):
+        c, c_hat = p.coefficients[:k], quantizer.dequantize(q)
+        probe.append(np.einsum("ka,ka->k", p.probe_projection[:k, :3], c_hat))
+        gain.append(np.sum(c**2 - (c - c_hat) ** 2, axis=1))
+        total += float(np.sum(p.coefficients**2))
+    return np.concatenate(probe), np.concatenate(gain), total
+
+
 def outlier_corrections(analysis, counts, levels, quantizer, factor, workers=None):
     """Indices and residual levels of :mod:`spectralc.outliers` for this reconstruction (none for ``factor <= 0``)."""
     if factor <= 0:

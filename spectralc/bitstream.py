@@ -4,10 +4,12 @@ The format is specified in ``docs/container.md``. This module owns what is
 the format's business rather than a stage's: the parameters object
 (:class:`Params`, the ``PARM`` section) with its explicit code tables and
 limits, the kept-count table (``KEEP``), the probe-seed table (``SEED``) and
-the basis checksum (``CHCK``). Stages that own a payload write and read it
-themselves: connectivity (``CONN``), entropy (``GEOM``), outliers (``OUTL``);
-:func:`assemble` and :func:`read_sections` put them together and take them
-apart in :data:`SECTION_TAGS` order.
+the basis checksum (``CHCK``, version 1). Stages that own a payload write and
+read it themselves: connectivity (``CONN``), entropy (``GEOM``), outliers
+(``OUTL``), the progressive layout (``BAND`` and the chunked ``GEOM`` of
+version 2, :mod:`spectralc.progressive`); :func:`assemble` and
+:func:`read_sections` put them together and take them apart in
+:data:`SECTION_TAGS` order.
 
 Every reader raises :class:`ContainerError` on a payload the writer cannot
 have produced; every writer raises :class:`ParameterError` on values the
@@ -26,8 +28,13 @@ from .eigenbasis import probe_vectors, resolve_count
 from .errors import ContainerError, ParameterError
 from .quantization import Quantizer
 
-#: The sections of format version 1, in the order they are written. All are required.
-SECTION_TAGS = ("PARM", "CONN", "KEEP", "SEED", "GEOM", "CHCK", "OUTL")
+#: The sections of each format version, in the order they are written. All are required.
+#: Version 2 puts everything a partial decode needs before the band-ordered
+#: geometry and the outlier corrections (applied only to a complete file) last.
+SECTION_TAGS = {1: ("PARM", "CONN", "KEEP", "SEED", "GEOM", "CHCK", "OUTL"),
+                2: ("PARM", "CONN", "KEEP", "SEED", "BAND", "GEOM", "OUTL")}
+#: Sections a version-2 prefix must hold whole before any geometry decodes.
+PREFIX_TAGS = ("PARM", "CONN", "KEEP", "SEED", "BAND")
 
 #: PARM's Laplacian byte. Explicit: a reordered tuple must never change the format.
 LAPLACIAN_CODES = {"kirchhoff": 0, "tutte": 1}
@@ -225,10 +232,14 @@ def verify_checksum(payload, X, params):
     """:class:`ContainerError` unless the centred reconstruction ``X`` reproduces the stored sums."""
     if len(payload) != 8 * CHECKSUM_PROBES:
         raise ContainerError("checksum section has the wrong length")
-    n = len(X)
-    R = checksum_probes(n).reshape(n, CHECKSUM_PROBES, 3)
+    check_probe_sums(np.frombuffer(payload, dtype="<f8"), X, params)
+
+
+def check_probe_sums(expected, X, params):
+    """:class:`ContainerError` unless ``X`` reproduces the first ``len(expected)`` checksum sums."""
+    n, q = len(X), len(expected)
+    R = checksum_probes(n)[:, : 3 * q].reshape(n, q, 3)
     got = np.einsum("nja,na->j", R, X)
-    expected = np.frombuffer(payload, dtype="<f8")
     tol = CHECKSUM_RTOL * params.quantizer.diagonal * np.sqrt(3 * n + 1)
     if not np.all(np.abs(got - expected) <= tol):  # written so that a NaN fails too
         raise ContainerError(
@@ -240,25 +251,57 @@ def verify_checksum(payload, X, params):
 # --- the container --------------------------------------------------------------
 
 
-def assemble(payloads):
-    """Container bytes of ``{tag: payload}``, written in :data:`SECTION_TAGS` order."""
-    if set(payloads) != set(SECTION_TAGS):
-        raise ValueError(f"the codec writes exactly the sections {', '.join(SECTION_TAGS)}")
-    return container.pack({tag: payloads[tag] for tag in SECTION_TAGS})
+def assemble(payloads, version=container.FORMAT_VERSION):
+    """Container bytes of ``{tag: payload}``, written in the :data:`SECTION_TAGS` order of ``version``."""
+    tags = SECTION_TAGS[version]
+    if set(payloads) != set(tags):
+        raise ValueError(f"the codec writes exactly the sections {', '.join(tags)}")
+    return container.pack({tag: payloads[tag] for tag in tags}, version)
 
 
-def read_sections(data):
-    """``{tag: payload}`` of a verified container holding every section of :data:`SECTION_TAGS`."""
-    sections = container.unpack(data)
-    for tag in SECTION_TAGS:
-        if tag not in sections:
+def read_sections(data, partial=False):
+    """Version and sections of a verified container holding every section its version has.
+
+    Parameters
+    ----------
+    data : bytes
+    partial : bool
+        Accept a version-2 file cut short after its :data:`PREFIX_TAGS`.
+
+    Returns
+    -------
+    version : int
+    sections : dict {tag: payload}
+        With ``partial``, a ``GEOM`` cut short holds the part that arrived.
+    complete : bool
+        Whether every section arrived whole.
+    """
+    version = container.version(data)
+    if partial:
+        sections, cut = container.unpack_prefix(data)
+        if cut is not None:
+            required = PREFIX_TAGS if version == 2 else SECTION_TAGS[version]
+            missing = [tag for tag in required if tag not in sections]
+            if missing:
+                if version == 1:
+                    raise ContainerError("file is truncated, and a version-1 file cannot be decoded from a prefix")
+                raise ContainerError(f"file is truncated before its {missing[0]} section, "
+                                     "which even a partial decode needs")
+            if cut[0] == "GEOM":
+                sections["GEOM"] = cut[1]
+            sections.setdefault("GEOM", b"")
+    else:
+        sections, cut = container.unpack(data), None
+    for tag in SECTION_TAGS[version]:
+        if tag not in sections and cut is None:
             raise ContainerError(f"missing section {tag}")
-    return sections
+    return version, sections, cut is None
 
 
-def read_params(data):
-    """The parameter section of a container, as a dict (for ``spectralc info``)."""
-    return unpack_params(container.unpack(data).get("PARM", b"")).as_dict()
+def read_params(data, partial=False):
+    """The parameter section of a container (with ``partial``, of a prefix), as a dict (for ``spectralc info``)."""
+    sections = container.unpack_prefix(data)[0] if partial else container.unpack(data)
+    return unpack_params(sections.get("PARM", b"")).as_dict()
 
 
 def describe(data):
@@ -273,7 +316,7 @@ def describe(data):
     n = max(params.n_vertices, 1)
     conn = sizes.get("CONN", 0)
     info = {
-        "format_version": container.FORMAT_VERSION,
+        "format_version": container.version(data),
         "bytes": len(data),
         "sections": sizes,
         "connectivity_bytes": conn,

@@ -95,6 +95,9 @@ class Settings:
         Processes for the eigendecompositions (default: all CPUs).
     preserve_order : bool
         Decode with the input's vertex order (costs the permutation's bits).
+    progressive : bool
+        Write format version 2, band-ordered, whose every prefix decodes
+        (:mod:`spectralc.progressive`); False writes the single-payload version 1.
 
     Examples
     --------
@@ -116,6 +119,7 @@ class Settings:
     laplacian: str = "kirchhoff"
     workers: int | None = None
     preserve_order: bool = False
+    progressive: bool = True
 
     def __post_init__(self):
         modes = {"step": self.step, "bits": self.bits, "max_error": self.max_error,
@@ -218,7 +222,8 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
             step = Quantizer.from_bits(settings.bits, analysis.vertices).step
         else:
             step = settings.step
-        keep, blob = settings.keep, encode_analysis(analysis, settings.keep, step)
+        keep, blob = settings.keep, encode_analysis(analysis, settings.keep, step,
+                                                    progressive_layout=settings.progressive)
     else:
         kind, value = rate
         if kind == "error":
@@ -229,6 +234,8 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
             searched = rate_control.encode_for_size(analysis, max_bytes, settings.keep, progress=status,
                                                     kind=settings.error_kind)
         blob, step, keep = searched.blob, searched.step, searched.keep
+        if not settings.progressive:  # the search wrote version 2; same levels, one payload
+            blob = encode_analysis(analysis, keep, step, progressive_layout=False)
     timings = {**analysis.timings, ("rate control" if rate else "quantize+entropy"): time.perf_counter() - t}
     return EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched)
 
@@ -243,7 +250,7 @@ def encode_bytes(vertices, faces, **options):
     **options
         The fields of :class:`Settings`: ``keep``, ``step``, ``bits``,
         ``max_error``, ``error_kind``, ``target_bpv``, ``target_size``,
-        ``speed``, ``patch_size``, ``laplacian``, ``workers``, ``preserve_order``.
+        ``speed``, ``patch_size``, ``laplacian``, ``workers``, ``preserve_order``, ``progressive``.
         With none of ``step``/``bits``/``max_error``/``target_*``, rate control
         keeps the surface RMS error under :data:`DEFAULT_MAX_ERROR`.
 

@@ -3,7 +3,7 @@
 Layout (all integers little-endian)::
 
     magic        8 bytes   89 53 50 43 0D 0A 1A 0A   ("\\x89SPC\\r\\n\\x1a\\n")
-    version      u16       FORMAT_VERSION
+    version      u16       FORMAT_VERSION (or an older one of READABLE_VERSIONS)
     flags        u16       reserved, 0
     n_sections   u16
     reserved     u16       0
@@ -11,7 +11,8 @@ Layout (all integers little-endian)::
     sections     n_sections × { tag: 4 ASCII bytes, length: u32, crc32: u32, payload }
 
 This module knows sections only as tagged byte strings; what is inside each
-is the business of the stage that wrote it.
+is the business of the stage that wrote it. :func:`unpack_prefix` reads the
+complete sections of a truncated file (progressive decoding).
 """
 
 from __future__ import annotations
@@ -22,15 +23,18 @@ import zlib
 from .errors import ContainerError
 
 MAGIC = b"\x89SPC\r\n\x1a\n"
-FORMAT_VERSION = 1
+#: Version 2 (band-ordered, progressive geometry) is written by default.
+FORMAT_VERSION = 2
+#: Versions :func:`unpack` reads; version 1 (one geometry section) stays readable and writable.
+READABLE_VERSIONS = (1, 2)
 _HEADER = struct.Struct("<8sHHHH")
 _SECTION = struct.Struct("<4sII")
 SECTION_HEADER_SIZE = _SECTION.size
 MAX_SECTIONS = 64
 
 
-def pack(sections) -> bytes:
-    """Serialise ``{tag: payload}`` (tags: 4 ASCII characters) into a container.
+def pack(sections, version=FORMAT_VERSION) -> bytes:
+    """Serialise ``{tag: payload}`` (tags: 4 ASCII characters) into a container of ``version``.
 
     Examples
     --------
@@ -38,7 +42,9 @@ def pack(sections) -> bytes:
     >>> unpack(blob)["TEST"]
     b'hello'
     """
-    head = _HEADER.pack(MAGIC, FORMAT_VERSION, 0, len(sections), 0)
+    if version not in READABLE_VERSIONS:
+        raise ValueError(f"unknown container version {version}")
+    head = _HEADER.pack(MAGIC, version, 0, len(sections), 0)
     parts = [head, struct.pack("<I", zlib.crc32(head))]
     for tag, payload in sections.items():
         tag_bytes = tag.encode("ascii")
@@ -47,6 +53,38 @@ def pack(sections) -> bytes:
         parts.append(_SECTION.pack(tag_bytes, len(payload), zlib.crc32(payload)))
         parts.append(bytes(payload))
     return b"".join(parts)
+
+
+def version(data):
+    """The format version of a container, after checking its magic and header CRC.
+
+    Raises
+    ------
+    ContainerError
+        Wrong magic, truncated or corrupted header, or a version this
+        spectralc does not read.
+    """
+    return _read_header(memoryview(bytes(data[: _HEADER.size + 4])), verify=True)[0]
+
+
+def _read_header(data, verify):
+    """``(version, n_sections)`` of a header, checked."""
+    if len(data) == 0:
+        raise ContainerError("empty file (not a spectralc file)")
+    if bytes(data[:8]) != MAGIC[: len(data)]:
+        raise ContainerError("not a spectralc file")
+    if len(data) < _HEADER.size + 4:
+        raise ContainerError("file is truncated (incomplete header)")
+    magic, version, flags, n_sections, _ = _HEADER.unpack_from(data)
+    (header_crc,) = struct.unpack_from("<I", data, _HEADER.size)
+    if verify and zlib.crc32(data[: _HEADER.size]) != header_crc:
+        raise ContainerError("header is corrupted (CRC mismatch)")
+    if version not in READABLE_VERSIONS:
+        readable = " and ".join(str(v) for v in READABLE_VERSIONS)
+        raise ContainerError(f"unsupported container version {version} (this spectralc reads versions {readable})")
+    if n_sections > MAX_SECTIONS:
+        raise ContainerError(f"header declares {n_sections} sections (corrupted?)")
+    return version, n_sections
 
 
 def unpack(data, verify=True):
@@ -58,27 +96,40 @@ def unpack(data, verify=True):
         Wrong magic, unknown version, truncation, a section running past the
         end, trailing garbage or a CRC mismatch.
     """
-    data = memoryview(bytes(data))
-    if len(data) == 0:
-        raise ContainerError("empty file (not a spectralc file)")
-    if bytes(data[:8]) != MAGIC[: len(data)]:
-        raise ContainerError("not a spectralc file")
-    if len(data) < _HEADER.size + 4:
-        raise ContainerError("file is truncated (incomplete header)")
-    magic, version, flags, n_sections, _ = _HEADER.unpack_from(data)
-    (header_crc,) = struct.unpack_from("<I", data, _HEADER.size)
-    if verify and zlib.crc32(data[: _HEADER.size]) != header_crc:
-        raise ContainerError("header is corrupted (CRC mismatch)")
-    if version != FORMAT_VERSION:
-        raise ContainerError(
-            f"unsupported container version {version} (this spectralc reads version {FORMAT_VERSION})"
-        )
-    if n_sections > MAX_SECTIONS:
-        raise ContainerError(f"header declares {n_sections} sections (corrupted?)")
+    return _sections(memoryview(bytes(data)), verify, partial=False)[0]
+
+
+def unpack_prefix(data):
+    """The complete sections of a possibly truncated container, and the start of the one cut short.
+
+    A complete section must still pass its CRC (corruption is an error,
+    truncation is not); the section the end of ``data`` cuts cannot be
+    checked here, so its owner must check what it uses of it.
+
+    Returns
+    -------
+    sections : dict {tag: payload}
+        The sections that arrived whole, in file order.
+    cut : (str or None, bytes) or None
+        None when the file is complete; else the tag of the section cut short
+        (None when its header is cut too) and the part of its payload that arrived.
+
+    Raises
+    ------
+    ContainerError
+        As :func:`unpack`, except for truncation after the header.
+    """
+    return _sections(memoryview(bytes(data)), True, partial=True)
+
+
+def _sections(data, verify, partial):
+    version, n_sections = _read_header(data, verify)
     pos = _HEADER.size + 4
     sections = {}
     for _ in range(n_sections):
         if pos + _SECTION.size > len(data):
+            if partial:
+                return sections, (None, b"")
             raise ContainerError("file is truncated (section header missing)")
         tag, length, crc = _SECTION.unpack_from(data, pos)
         pos += _SECTION.size
@@ -87,6 +138,8 @@ def unpack(data, verify=True):
         except UnicodeDecodeError:
             raise ContainerError("corrupted section tag") from None
         if length > len(data) - pos:
+            if partial:
+                return sections, (name, bytes(data[pos:]))
             raise ContainerError(f"file is truncated (section {name} runs past the end)")
         payload = bytes(data[pos : pos + length])
         pos += length
@@ -97,4 +150,4 @@ def unpack(data, verify=True):
         sections[name] = payload
     if pos != len(data):
         raise ContainerError(f"{len(data) - pos} unexpected bytes after the last section")
-    return sections
+    return sections, None

@@ -1,9 +1,12 @@
 """Decoder stage: container bytes to ``(vertices, faces)``.
 
 Read the sections (:mod:`spectralc.bitstream`), decode the connectivity,
-recompute the encoder's patches from it, decode the coefficients, rebuild each
-patch basis, verify the checksum and add the outlier corrections. Nothing is
-trusted before it is checked against what the file itself backs.
+recompute the encoder's patches from it, decode the coefficients (one payload
+in version 1; the band-ordered chunks of :mod:`spectralc.progressive` in
+version 2, as many as arrived or were asked for), rebuild each patch basis,
+verify the checksum and add the outlier corrections (to a complete decode
+only). Nothing is trusted before it is checked against what the file itself
+backs.
 """
 
 from __future__ import annotations
@@ -12,11 +15,11 @@ import time
 
 import numpy as np
 
-from . import bitstream, connectivity, entropy, outliers, partition, transform
-from .errors import ContainerError
+from . import bitstream, connectivity, entropy, outliers, partition, progressive, transform
+from .errors import ContainerError, ParameterError
 
 
-def decode(data, workers=None, timings=None, progress=None):
+def decode(data, workers=None, timings=None, progress=None, partial=False, bands=None, report=None):
     """Decompress ``.spc`` container bytes into ``(vertices, faces)``.
 
     The triangles are the input's, each with its orientation, in the
@@ -32,6 +35,23 @@ def decode(data, workers=None, timings=None, progress=None):
         Filled with seconds per stage.
     progress : callable, optional
         Called as ``progress(done, total)`` after each patch rebuilt.
+    partial : bool
+        Accept a prefix of a version-2 file: the geometry chunks that arrived
+        whole decode, the missing coefficients count as zero. Without it a
+        truncated file is an error.
+    bands : int, optional
+        Decode only the first ``bands`` frequency bands (in the file's
+        order: patch means first, then low to high frequency), for level of
+        detail; version 2 only.
+    report : dict, optional
+        Filled with ``complete`` (all the geometry and the outlier
+        corrections were used) and, for a version-2 file, what the decode
+        used against what the file holds (``geometry_bytes``, ``chunks``,
+        ``bands``, ``coefficients``, each also ``..._in_file``) and
+        ``predicted_rms``: the RMS vertex error against the original mesh,
+        relative to the bbox diagonal, that Parseval predicts from the band
+        table (before outlier corrections; exact for Kirchhoff, in the
+        degree-weighted norm for Tutte).
 
     Returns
     -------
@@ -41,12 +61,26 @@ def decode(data, workers=None, timings=None, progress=None):
     Raises
     ------
     ContainerError
-        On any corrupted, truncated or foreign input, and when the rebuilt
-        basis does not reproduce the encoder's checksum.
+        On any corrupted, truncated (unless ``partial``) or foreign input, and
+        when the rebuilt basis does not reproduce the encoder's checksum.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> from spectralc import codec
+    >>> s = trimesh.creation.icosphere(3)
+    >>> blob = codec.encode(s.vertices, s.faces, codec.Settings(step=1e-3)).blob
+    >>> info = {}
+    >>> V, F = decode(blob[: len(blob) // 2], partial=True, report=info)
+    >>> F.shape, info["complete"], 0 < info["chunks"] < info["chunks_in_file"]
+    ((1280, 3), False, True)
     """
+    if bands is not None and (isinstance(bands, bool) or int(bands) != bands or bands < 1):
+        raise ParameterError(f"bands must be a whole number of at least 1, got {bands}")
     timings = {} if timings is None else timings
+    report = {} if report is None else report
     t = time.perf_counter()
-    sections = bitstream.read_sections(data)
+    version, sections, complete = bitstream.read_sections(data, partial=partial)
     params = bitstream.unpack_params(sections["PARM"])
     n, m = params.n_vertices, params.n_faces
     faces, n_conn = connectivity.decode(sections["CONN"])
@@ -74,18 +108,83 @@ def decode(data, workers=None, timings=None, progress=None):
 
     t = time.perf_counter()
     contexts, n_contexts = entropy.band_contexts(sizes, counts)
-    values = entropy.decode_integers(sections["GEOM"], contexts, n_contexts)
-    if len(values) != 3 * int(counts.sum()):
-        raise ContainerError("geometry section has the wrong number of coefficients")
+    if version == 1:
+        if bands is not None:
+            raise ContainerError("this is a version-1 file, which has no band layout: decode it whole")
+        values = entropy.decode_integers(sections["GEOM"], contexts, n_contexts)
+        if len(values) != 3 * int(counts.sum()):
+            raise ContainerError("geometry section has the wrong number of coefficients")
+        rows, shown, used = values.reshape(-1, 3), None, None
+    else:
+        rows, shown, used = _decode_bands(sections, contexts, n_contexts, bands, complete)
     timings["entropy"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    splits = np.cumsum(3 * counts)[:-1]
-    coeffs = [params.quantizer.dequantize(q.reshape(-1, 3)) for q in np.split(values, splits)]
+    levels = rows if shown is None else np.hstack([rows, shown])
+    splits = np.cumsum(counts)[:-1]
+    coeffs = [params.quantizer.dequantize(q) for q in np.split(levels, splits)]
     X = transform.synthesise(params.laplacian, members, local_edges, coeffs, seeds, workers, progress)
     timings["transform"] = time.perf_counter() - t
 
-    bitstream.verify_checksum(sections["CHCK"], X, params)
-    fix_idx, fix_levels = outliers.unpack(sections["OUTL"], n)
-    outliers.apply(X, fix_idx, fix_levels, params.quantizer)
+    if version == 1:
+        bitstream.verify_checksum(sections["CHCK"], X, params)
+        whole = True
+    else:
+        table, n_chunks, energy, facts = used
+        if n_chunks:
+            bitstream.check_probe_sums(table.probe_sums[n_chunks - 1 : n_chunks], X[:, :3], params)
+        if shown is not None:
+            energy += float(np.sum(params.quantizer.dequantize(rows - shown) ** 2))
+        whole = complete and n_chunks == table.n_chunks and shown is None
+        mass = transform.basis_mass(params.laplacian, members, local_edges)
+        report.update(facts, predicted_rms=progressive.predicted_rms(energy, mass, params.quantizer.diagonal))
+    if shown is not None:
+        X = X[:, 3:]
+    if whole:
+        fix_idx, fix_levels = outliers.unpack(sections["OUTL"], n)
+        outliers.apply(X, fix_idx, fix_levels, params.quantizer)
+    report["complete"] = whole
     return X + params.origin, faces
+
+
+def _decode_bands(sections, contexts, n_contexts, bands, complete):
+    """Levels of a version-2 file's rows (patch order) from the chunks that arrived or were asked for.
+
+    Returns
+    -------
+    rows : (N, 3) int64 array
+        Levels of the decoded chunks, 0 elsewhere.
+    shown : (N, 3) int64 array or None
+        ``rows`` with the bands past ``bands`` zeroed, when that cuts a chunk.
+    used : (ChunkTable, int, float, dict)
+        The table, the chunks decoded, the predicted squared error of
+        ``rows`` and the decode's facts for the report.
+    """
+    ranks = progressive.band_ranks(contexts, n_contexts)
+    table = progressive.unpack_table(sections["BAND"], n_contexts // 3 - 1)
+    order = np.argsort(ranks, kind="stable")
+    chunks = progressive.chunk_of(ranks[order], table.last_ranks)
+    if chunks.size and (chunks[-1] != table.n_chunks - 1 or np.unique(chunks).size != table.n_chunks):
+        raise ContainerError("band table does not match the kept coefficients (corrupted?)")
+    geometry = sections["GEOM"]
+    if complete and len(geometry) != int(table.lengths.sum()):
+        raise ContainerError("geometry section does not match its band table (corrupted?)")
+    n_chunks = progressive.received_chunks(table, len(geometry))
+    present = np.unique(ranks)
+    limit = present[min(bands, present.size) - 1] if bands is not None and present.size else None
+    if limit is not None:
+        n_chunks = min(n_chunks, int(progressive.chunk_of(limit, table.last_ranks)) + 1)
+    decoded = progressive.decode_chunks(geometry, table, n_chunks, contexts[order], n_contexts, chunks)
+    rows = np.empty_like(decoded)
+    rows[order] = decoded
+    energy = table.remaining[n_chunks - 1] if n_chunks else table.energy
+    shown = None
+    last = table.last_ranks[n_chunks - 1] if n_chunks else -1
+    if limit is not None and limit < last:
+        shown = np.where((ranks > limit)[:, None], 0, rows)
+        last = limit
+    facts = {"geometry_bytes": int(table.lengths[:n_chunks].sum()), "geometry_bytes_in_file": int(table.lengths.sum()),
+             "chunks": n_chunks, "chunks_in_file": table.n_chunks,
+             "bands": int(np.count_nonzero(present <= last)), "bands_in_file": int(present.size),
+             "coefficients": 3 * int(np.count_nonzero(ranks <= last)), "coefficients_in_file": 3 * int(ranks.size)}
+    return rows, shown, (table, n_chunks, energy, facts)

@@ -474,6 +474,32 @@ def encode_integers(values, contexts, n_contexts):
     return bytes([FORMAT_TAG]) + crc.to_bytes(4, "little") + words
 
 
+def estimate_bits(values, contexts, n_contexts):
+    """Estimated bits per context of :func:`encode_integers`, from the models it would fit.
+
+    The parameters of each model are not counted (about
+    :data:`HEADER_BITS_ESTIMATE` bits a context).
+
+    Returns
+    -------
+    (n_contexts,) float array
+
+    Examples
+    --------
+    >>> bits = estimate_bits([0, 0, 5, -7], [0, 0, 1, 1], 2)
+    >>> bool(bits[1] > bits[0])
+    True
+    """
+    vals = np.asarray(values, dtype=np.int64).ravel()
+    ctx = _check_contexts(contexts, n_contexts, vals.size)
+    order, bounds = _group(ctx, n_contexts)
+    grouped = vals[order]
+    bits = np.zeros(n_contexts)
+    for c in np.flatnonzero(np.diff(bounds)):
+        bits[c] = _fit_context(grouped[bounds[c] : bounds[c + 1]])[1]
+    return bits
+
+
 def decode_integers(payload, contexts, n_contexts):
     """Inverse of :func:`encode_integers`.
 

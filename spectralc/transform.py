@@ -256,6 +256,18 @@ def synthesise_patch(kind, local_edges, n, coefficients, seeds):
     return back(B @ coefficients), lam[:k]
 
 
+def basis_mass(kind, members, local_edges):
+    """Total mass of the patch bases: ``n`` for Kirchhoff (``M = I``), the summed degrees for Tutte.
+
+    Parseval's ``Σ c² = ‖X‖²_M`` divided by it is a mean squared displacement per vertex.
+    """
+    total = 0.0
+    for idx, e in zip(members, local_edges):
+        mass = graph_operator_pair(kind, e, len(idx))[1]
+        total += len(idx) if mass is None else float(mass.sum())
+    return total
+
+
 def patch_layout(faces, n_vertices, patch_size):
     """The patches of a mesh, as encoder and decoder both compute them from the connectivity.
 
@@ -280,19 +292,21 @@ def synthesise(kind, members, local_edges, coefficients, seeds, workers=None, pr
     kind : str
         The patch operator.
     members, local_edges : lists from :func:`patch_layout`
-    coefficients : list of (k_p, 3) float arrays
+    coefficients : list of (k_p, d) float arrays
+        ``d = 3`` for one set of positions; several sets side by side
+        (``d = 6``: two) share one basis rebuild.
     seeds : list of dicts, per patch (see :func:`synthesise_patch`)
     workers : int, optional
     progress : callable, optional
 
     Returns
     -------
-    (n, 3) float array
+    (n, d) float array
         Centred positions.
     """
     n = sum(len(idx) for idx in members)
     jobs = [(kind, e, len(idx), c, s) for idx, e, c, s in zip(members, local_edges, coefficients, seeds)]
-    X = np.empty((n, 3))
+    X = np.empty((n, coefficients[0].shape[1] if coefficients else 3))
     for idx, (Xp, _) in zip(members, run_patches(synthesise_patch, jobs, workers, progress)):
         X[idx] = Xp
     return X

@@ -2,8 +2,10 @@
 
 ``tests/reference_files/*.spc`` were written by the format-version-1 codec of
 December 2026 (``make_reference_files.py``), with the decoded arrays beside
-them. A change that alters what they decode to must bump the container
-version and keep a reader for the old one.
+them; ``tests/reference_files/v2/`` holds the same cases in format version 2
+(the band-ordered, progressive layout, now the default). A change that alters
+what they decode to must bump the container version and keep a reader for the
+old one. Version 1 is still written with ``progressive=False``, byte for byte.
 """
 
 from pathlib import Path
@@ -12,20 +14,26 @@ import numpy as np
 import pytest
 
 import spectralc
+from spectralc import container
 
 HERE = Path(__file__).resolve().parent / "reference_files"
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_meshes"
+FOLDERS = {1: HERE, 2: HERE / "v2"}
 NAMES = sorted(p.stem for p in HERE.glob("*.spc"))
+FILES = [(version, name) for version in FOLDERS for name in NAMES]
 
 
 def test_the_reference_files_are_there():
     assert len(NAMES) >= 5
+    for version, folder in FOLDERS.items():
+        assert sorted(p.stem for p in folder.glob("*.spc")) == NAMES
+        assert all(container.version((folder / f"{name}.spc").read_bytes()) == version for name in NAMES)
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_reference_file_decodes_to_the_recorded_mesh(name):
-    blob = (HERE / f"{name}.spc").read_bytes()
-    expected = np.load(HERE / f"{name}.npz")
+@pytest.mark.parametrize("version, name", FILES, ids=[f"v{v}-{n}" for v, n in FILES])
+def test_reference_file_decodes_to_the_recorded_mesh(version, name):
+    blob = (FOLDERS[version] / f"{name}.spc").read_bytes()
+    expected = np.load(FOLDERS[version] / f"{name}.npz")
     V, F = spectralc.decode(blob)
     assert np.array_equal(F, expected["faces"])
     diag = np.linalg.norm(np.ptp(expected["vertices"], axis=0))
@@ -42,8 +50,21 @@ FIXED_STEP_CASES = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(FIXED_STEP_CASES))
-def test_fixed_step_encode_still_writes_the_reference_bytes(name):
+BYTE_CASES = [(version, name) for version in FOLDERS for name in sorted(FIXED_STEP_CASES)]
+
+
+@pytest.mark.parametrize("version, name", BYTE_CASES, ids=[f"v{v}-{n}" for v, n in BYTE_CASES])
+def test_fixed_step_encode_still_writes_the_reference_bytes(version, name):
     mesh_name, kwargs = FIXED_STEP_CASES[name]
     mesh = spectralc.read(SAMPLES / mesh_name)
-    assert spectralc.encode(mesh.vertices, mesh.faces, **kwargs) == (HERE / f"{name}.spc").read_bytes()
+    blob = spectralc.encode(mesh.vertices, mesh.faces, **kwargs, progressive=version == 2)
+    assert blob == (FOLDERS[version] / f"{name}.spc").read_bytes()
+
+
+@pytest.mark.parametrize("name", sorted(FIXED_STEP_CASES))
+def test_both_layouts_hold_the_same_mesh(name):
+    """Version 2 reorders the same levels: its file decodes to version 1's positions (up to round-off)."""
+    V1, F1 = spectralc.decode((FOLDERS[1] / f"{name}.spc").read_bytes())
+    V2, F2 = spectralc.decode((FOLDERS[2] / f"{name}.spc").read_bytes())
+    assert np.array_equal(F1, F2)
+    assert np.max(np.abs(V1 - V2)) <= 1e-12 * np.linalg.norm(np.ptp(V1, axis=0))

@@ -31,6 +31,14 @@ connectivity coder's order; the vertices are in that order too unless the
 file was encoded with --preserve-order (see encode --help).
 Corrupted, truncated or foreign files exit with code 2 (1 if other inputs
 of the same run succeeded).
+
+\b
+Progressive decoding (files of format version 2, the default):
+  spectralc decode cut.spc -o cut.ply --partial             # a truncated file: the geometry that arrived
+  spectralc decode bunny.spc -o lod.ply --max-bytes 20000   # only the file's first 20000 bytes
+  spectralc decode bunny.spc -o lod.ply --bands 8           # only the 8 lowest frequency bands
+Each says how much of the geometry it used and the RMS error Parseval
+predicts (per vertex, relative to the bbox diagonal).
 """
 
 
@@ -48,13 +56,18 @@ of the same run succeeded).
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
               help="Files decoded at once (several inputs).")
 @common.scheduler_option
+@click.option("--partial", is_flag=True, help="Decode a truncated file from the geometry that arrived.")
+@click.option("--max-bytes", type=click.IntRange(min=0), default=None,
+              help="Decode only the first N bytes of each file (implies --partial).")
+@click.option("--bands", type=click.IntRange(min=1), default=None,
+              help="Decode only the K lowest frequency bands (level of detail).")
 @common.force_option
 @common.json_option
 @common.quiet_option
 @common.verbose_option
 @common.guarded
-def command(inputs, output, output_dir, output_format, precision, workers, jobs, scheduler, force, as_json, quiet,
-            verbose):
+def command(inputs, output, output_dir, output_format, precision, workers, jobs, scheduler, partial, max_bytes, bands,
+            force, as_json, quiet, verbose):
     if as_json and output == "-":
         raise ParameterError("--json and -o - would both write to stdout; write the mesh to a file")
     extension = "." + (output_format or DEFAULT_OUTPUT_FORMAT)
@@ -64,7 +77,8 @@ def command(inputs, output, output_dir, output_format, precision, workers, jobs,
     from .. import mesh_io
 
     settings = dict(workers=workers, force=force, progress=not quiet and common.stderr_is_terminal(),
-                    precision=mesh_io.parse_precision(precision))
+                    precision=mesh_io.parse_precision(precision),
+                    prefix=dict(partial=partial or max_bytes is not None, max_bytes=max_bytes, bands=bands))
     items = [(path, (target, fmt)) for path, target, fmt in zip(inputs, targets, formats)]
     batch.run("decode", _decode_one, items, settings, jobs, as_json,
               report=lambda r: None if quiet else _report(r, verbose), quiet=quiet, scheduler=scheduler)
@@ -74,36 +88,54 @@ def _decode_one(item, settings):
     path, (target, fmt) = item
     common.check_writable(target, settings["force"])
     return decode_file(path, target, fmt, settings["workers"], settings["force"], settings["progress"],
-                       settings["precision"])
+                       settings["precision"], **settings["prefix"])
 
 
-def decode_file(path, target, fmt, workers=None, force=False, progress=False, precision="auto"):
-    """Decode one container file to ``target``; return its JSON record (:mod:`.schema`)."""
+def decode_file(path, target, fmt, workers=None, force=False, progress=False, precision="auto", partial=False,
+                max_bytes=None, bands=None):
+    """Decode one container file (or its first ``max_bytes``) to ``target``; return its JSON record (:mod:`.schema`)."""
     from .. import codec, mesh_io
     from ..errors import ContainerError
 
     t0 = time.perf_counter()
     data = common.read_bytes(path)
+    if max_bytes is not None:
+        data = data[:max_bytes]
     if curve_cmds.is_curve_blob(data):
         return curve_cmds.decode_file(path, target, fmt, data, force)
-    stages = {}
+    stages, prefix = {}, {}
     name = "stdin" if path == "-" else os.path.basename(path)
     try:
         with common.progress_bar(progress, f"{name}: eigenbases") as bar:
-            V, F = codec.decode(data, workers=workers, timings=stages, progress=bar)
-        patches = codec.describe(data)["n_patches"]
-        params = codec.read_params(data)
+            V, F = codec.decode(data, workers=workers, timings=stages, progress=bar, partial=partial, bands=bands,
+                                report=prefix)
+        params = codec.read_params(data, partial=partial)
+        patches = params["n_patches"]
     except ContainerError as exc:
         raise ContainerError(common.naming(path, exc)) from exc
     mesh_bytes = mesh_io.to_bytes(V, F, fmt, precision=precision, step=params["step"] * params["diagonal"])
     common.write_atomic(target, mesh_bytes, force=force)
     return schema.record("decode", {
         "input": path, "output": target, "vertices": len(V), "faces": len(F), "patches": patches,
-        "bytes": len(data), "seconds": time.perf_counter() - t0, "stages": schema.stages(stages)})
+        "bytes": len(data), "seconds": time.perf_counter() - t0, "stages": schema.stages(stages),
+        "progressive": prefix if partial or bands is not None else None})
 
 
 def _report(r, verbose):
     click.echo(f"{r['input']}: {r['bytes']} bytes -> {r['output']} {r['vertices']} V {r['faces']} F, "
                f"{r['seconds']:.2f} s", err=True)
+    if r["progressive"]:
+        click.echo(progressive_line(r["progressive"]), err=True)
     if verbose:
         click.echo("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in r["stages"].items()), err=True)
+
+
+def progressive_line(report):
+    """One line on what a partial or band-limited decode used (``report`` of :func:`codec.decode`)."""
+    if "chunks" not in report:
+        return "  complete: a version-1 file decodes whole"
+    used = "all" if report["complete"] else f"{report['chunks']} of {report['chunks_in_file']}"
+    return (f"  geometry: {used} chunks, {report['geometry_bytes']} of {report['geometry_bytes_in_file']} bytes, "
+            f"{report['bands']} of {report['bands_in_file']} bands, {report['coefficients']} of "
+            f"{report['coefficients_in_file']} coefficients; predicted RMS error {report['predicted_rms']:.2e} "
+            "of the bbox diagonal")

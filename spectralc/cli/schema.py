@@ -11,7 +11,7 @@ in their names (``rms_rel``, ``max_abs``); no key has a space in it.
 Examples
 --------
 >>> r = record("decode", {"input": "a.spc", "output": "a.ply", "vertices": 4, "faces": 4,
-...                       "patches": 1, "bytes": 120, "seconds": 0.1, "stages": {}})
+...                       "patches": 1, "bytes": 120, "seconds": 0.1, "stages": {}, "progressive": None})
 >>> r["schema"], r["command"], r["status"]
 (1, 'decode', 'ok')
 """
@@ -41,7 +41,7 @@ FIELDS = {
                "dropped", "bytes",
                "bpv", "geometry_bpv", "connectivity_bpv", "keep", "step", "patch_size", "laplacian",
                "preserve_order", "connectivity", "error", "rate_control", "seconds", "stages"),
-    "decode": ("input", "output", "vertices", "faces", "patches", "bytes", "seconds", "stages"),
+    "decode": ("input", "output", "vertices", "faces", "patches", "bytes", "seconds", "stages", "progressive"),
     "info": ("input", "format_version", "vertices", "faces", "patches", "patch_size", "laplacian", "keep",
              "step", "diagonal", "origin", "metis", "preserve_order", "bytes", "bpv", "geometry_bpv",
              "connectivity_bpv", "geometry_bytes", "connectivity_bytes", "sections", "connectivity"),

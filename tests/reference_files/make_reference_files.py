@@ -1,15 +1,18 @@
 """Write the reference containers that ``tests/test_reference_files.py`` decodes.
 
-Run once, from the repository root, with the codec whose bytes are to be
-frozen (format version 1, December 2026):
+Run once per format version, from the repository root, with the codec whose
+bytes are to be frozen:
 
-    python tests/reference_files/make_reference_files.py
+    python tests/reference_files/make_reference_files.py --version 1   # December 2026, in this folder
+    python tests/reference_files/make_reference_files.py --version 2   # progressive layout, in v2/
 
 Each ``NAME.spc`` comes with ``NAME.npz``: the decoded vertices and faces at
 the time of writing. A later codec must decode the same ``.spc`` to the same
-arrays, or bump the format version and say why.
+arrays, or bump the format version and say why. Version 1 is written with
+``progressive=False``, version 2 (the default) with the same settings otherwise.
 """
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -29,15 +32,21 @@ CASES = {
 }
 
 
-def main():
+#: Where each format version's files live, and the layout option that writes it.
+FOLDERS = {1: (HERE, dict(progressive=False)), 2: (HERE / "v2", dict(progressive=True))}
+
+
+def main(version):
+    folder, layout = FOLDERS[version]
+    folder.mkdir(exist_ok=True)
     for name, (mesh_name, kwargs) in CASES.items():
         mesh = spectralc.read(SAMPLES / mesh_name)
-        blob = spectralc.encode(mesh.vertices, mesh.faces, **kwargs)
+        blob = spectralc.encode(mesh.vertices, mesh.faces, **kwargs, **layout)
         V, F = spectralc.decode(blob)
-        (HERE / f"{name}.spc").write_bytes(blob)
-        np.savez_compressed(HERE / f"{name}.npz", vertices=V, faces=F)
+        (folder / f"{name}.spc").write_bytes(blob)
+        np.savez_compressed(folder / f"{name}.npz", vertices=V, faces=F)
         print(f"{name}: {len(blob)} bytes")
 
 
 if __name__ == "__main__":
-    main()
+    main(int(sys.argv[sys.argv.index("--version") + 1]) if "--version" in sys.argv else 2)

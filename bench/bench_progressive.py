@@ -1,0 +1,147 @@
+"""Progressive decoding: error against prefix size, and what the band-ordered layout costs.
+
+For each shared mesh, the default file (rate control to ``codec.DEFAULT_MAX_ERROR``,
+format version 2) is cut at a series of prefix sizes and decoded with
+``partial=True``; every decode is measured with the project metric
+(``spectralc.metrics.surface_error``, surface RMS relative to the bbox
+diagonal) beside the per-vertex RMS and the decoder's Parseval prediction.
+The same levels written as a version-1 file (one geometry payload) give the
+layout's size overhead.
+
+Usage::
+
+    python bench/bench_progressive.py                          # writes bench/results/progressive.{json,md}
+    python bench/bench_progressive.py --meshes spot.obj --fractions 0.4 0.7 1
+    python bench/bench_progressive.py --picture docs/progressive.png --picture-mesh stanford-bunny.obj
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import spectralc
+from spectralc import codec, rate_control
+from spectralc.analysis import analyse
+from spectralc.encoder import encode_analysis
+from spectralc.metrics import surface_error
+
+HERE = Path(__file__).resolve().parent
+MESH_DIR = HERE.parent.parent / "shared" / "meshes"
+MESHES = ("stanford-bunny.obj", "horse.ply", "fandisk.obj", "spot.obj", "cheburashka.obj")
+FRACTIONS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+PICTURE_FRACTIONS = (0.3, 0.5, 1.0)
+
+
+def default_files(V, F):
+    """The default (version-2) file, the same levels as a version-1 file, and the chosen step and keep."""
+    analysis = analyse(V, F)
+    searched = rate_control.encode_for_error(analysis, codec.DEFAULT_MAX_ERROR, "rms", codec.DEFAULT_KEEP)
+    v1 = encode_analysis(analysis, searched.keep, searched.step, progressive_layout=False)
+    return searched.blob, v1, searched.step, searched.keep, analysis
+
+
+def measure_prefix(blob, n_bytes, V_ref, F_ref):
+    """Decode the first ``n_bytes`` of ``blob`` and measure it against the original (decoder order)."""
+    report = {}
+    V, F = spectralc.decode(blob[:n_bytes], partial=True, report=report)
+    err = surface_error(V_ref, F_ref, V, F, with_max=False)
+    return {"bytes": n_bytes, "fraction": n_bytes / len(blob), "faces": len(F), "surface_rms": err["rms"],
+            "vertex_rms": err["vertex_rms"], "predicted_rms": report["predicted_rms"], "chunks": report["chunks"],
+            "chunks_in_file": report["chunks_in_file"], "geometry_bytes": report["geometry_bytes"],
+            "geometry_bytes_in_file": report["geometry_bytes_in_file"], "complete": report["complete"]}, V
+
+
+def run_mesh(name, fractions):
+    mesh = spectralc.read(MESH_DIR / name)
+    t = time.perf_counter()
+    blob, v1, step, keep, analysis = default_files(mesh.vertices, mesh.faces)
+    rows = [measure_prefix(blob, int(round(f * len(blob))), analysis.vertices, analysis.faces)[0]
+            for f in fractions]
+    return {"mesh": name, "vertices": len(mesh.vertices), "step": step, "keep": keep, "bytes": len(blob),
+            "bytes_v1": len(v1), "overhead": len(blob) / len(v1) - 1, "prefixes": rows,
+            "seconds": time.perf_counter() - t}
+
+
+def markdown(results, command):
+    lines = ["# Progressive decoding", "", f"`{command}` on {platform.machine()}, {platform.python_version()}.",
+             "Surface RMS: `spectralc.metrics.surface_error` (both directions, relative to the bbox diagonal); "
+             "vertex RMS: per-vertex displacement; predicted: the decoder's Parseval prediction of the vertex RMS "
+             "from the band table (before outlier corrections, which only a complete file gets).", "",
+             "## Size of the band-ordered layout (default files)", "",
+             "| mesh | vertices | version 2 (progressive) bytes | version 1 bytes | overhead | chunks |",
+             "|---|---|---|---|---|---|"]
+    for r in results:
+        lines.append(f"| {r['mesh']} | {r['vertices']} | {r['bytes']} | {r['bytes_v1']} | {100 * r['overhead']:+.2f} % "
+                     f"| {r['prefixes'][-1]['chunks_in_file']} |")
+    for r in results:
+        lines += ["", f"## {r['mesh']}: error against prefix size", "",
+                  "| prefix | bytes | chunks | surface RMS | vertex RMS | predicted vertex RMS |", "|---|---|---|---|---|---|"]
+        for p in r["prefixes"]:
+            lines.append(f"| {100 * p['fraction']:.0f} % | {p['bytes']} | {p['chunks']}/{p['chunks_in_file']} | "
+                         f"{p['surface_rms']:.2e} | {p['vertex_rms']:.2e} | {p['predicted_rms']:.2e} |")
+    return "\n".join(lines) + "\n"
+
+
+def picture(name, path, fractions=PICTURE_FRACTIONS):
+    """The mesh decoded from three prefixes of its default file, side by side (matplotlib, PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    mesh = spectralc.read(MESH_DIR / name)
+    blob, _, _, _, analysis = default_files(mesh.vertices, mesh.faces)
+    fig = plt.figure(figsize=(9, 3.4), dpi=90)
+    light = np.array([0.3, 0.4, 0.85]) / np.linalg.norm([0.3, 0.4, 0.85])
+    for i, f in enumerate(fractions):
+        row, V = measure_prefix(blob, int(round(f * len(blob))), analysis.vertices, analysis.faces)
+        tri = V[analysis.faces][:, :, [0, 2, 1]] * [1, -1, 1]  # y up, looking down -z
+        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+        shade = 0.25 + 0.75 * np.abs(normal @ light)
+        ax = fig.add_subplot(1, len(fractions), i + 1, projection="3d")
+        ax.add_collection3d(Poly3DCollection(tri, facecolors=plt.cm.Greys(0.15 + 0.7 * shade), linewidths=0))
+        lo, hi = analysis.vertices.min(0), analysis.vertices.max(0)
+        centre, half = (lo + hi)[[0, 2, 1]] / 2 * [1, -1, 1], (hi - lo).max() / 2
+        for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+            setter(c - half, c + half)
+        ax.view_init(elev=10, azim=-80)
+        ax.set_axis_off()
+        ax.set_title(f"{100 * f:.0f} % ({row['bytes']} B)\nsurface RMS {row['surface_rms']:.1e}", fontsize=9)
+    fig.subplots_adjust(left=0, right=1, bottom=0, top=0.88, wspace=0)
+    fig.savefig(path)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--meshes", nargs="+", default=list(MESHES))
+    parser.add_argument("--fractions", nargs="+", type=float, default=list(FRACTIONS))
+    parser.add_argument("--name", default="progressive")
+    parser.add_argument("--picture", help="Write the three-prefix picture of --picture-mesh to this PNG instead.")
+    parser.add_argument("--picture-mesh", default="stanford-bunny.obj")
+    args = parser.parse_args(argv)
+    if args.picture:
+        picture(args.picture_mesh, args.picture)
+        return
+    results = []
+    for name in args.meshes:
+        results.append(run_mesh(name, args.fractions))
+        print(f"{name}: {results[-1]['bytes']} B, overhead {100 * results[-1]['overhead']:+.2f} %, "
+              f"{results[-1]['seconds']:.0f} s", file=sys.stderr)
+    command = "python bench/" + Path(__file__).name + ("" if argv is None and len(sys.argv) == 1 else
+                                                       " " + " ".join(sys.argv[1:] if argv is None else argv))
+    out = HERE / "results"
+    (out / f"{args.name}.json").write_text(json.dumps(results, indent=1))
+    (out / f"{args.name}.md").write_text(markdown(results, command))
+
+
+if __name__ == "__main__":
+    main()
