@@ -3,7 +3,8 @@
 The reader here is written from ``docs/container.md`` only (it imports
 nothing of spectralc's format code): framing, CRCs, PARM, the varint tables,
 SEED, CHCK, the outer layout of CONN, GEOM and OUTL, and the probe hash of
-the checksum. ``tests/test_container_doc.py`` checks its results against the
+the checksum, and the progressive layout of version 2 (BAND and the chunked
+GEOM). ``tests/test_container_doc.py`` checks its results against the
 codec's own reader and the doc's example block against this script's output.
 
     python docs/container_example.py            # print the example block
@@ -108,8 +109,8 @@ def read(blob):
     n_sections = head.unpack("<H", "n_sections")
     head.unpack("<H", "reserved")
     crc = head.unpack("<I", "header CRC32", lambda v: f"0x{v:08X}")
-    assert crc == zlib.crc32(blob[:16]) and version == 1
-    rows, fields, pos = head.rows, {"sections": {}}, 20
+    assert crc == zlib.crc32(blob[:16]) and version in (1, 2)
+    rows, fields, pos = head.rows, {"sections": {}, "version": version}, 20
     for _ in range(n_sections):
         frame = Cursor(blob[pos : pos + 12], pos)
         tag = frame.take(4, "section tag").decode("ascii")
@@ -177,11 +178,29 @@ def read_seed(c, fields):
     fields["seeds"] = [c.unpack("<IIB", f"override {i}: patch, cluster start, seed") for i in range(count)]
 
 
-def read_geom(c, fields):
-    c.unpack("<B", "entropy payload tag")
-    c.unpack("<I", "CRC32 of the decoded values", lambda v: f"0x{v:08X}")
-    words = (len(c.data) - c.pos) // 4
+def read_entropy_payload(c, length, prefix=""):
+    c.unpack("<B", prefix + "entropy payload tag")
+    c.unpack("<I", prefix + "CRC32 of the decoded values", lambda v: f"0x{v:08X}")
+    words = (length - 5) // 4
     c.take(4 * words, f"{words} range-coder words (u32)")
+
+
+def read_geom(c, fields):
+    if fields["version"] == 1:
+        read_entropy_payload(c, len(c.data))
+        return
+    for j, length in enumerate(fields["band"]["lengths"]):
+        read_entropy_payload(c, length, f"chunk {j}: ")
+
+
+def read_band(c, fields):
+    n_chunks = c.unpack("<B", "chunk count C")
+    energy = c.unpack("<f", "error energy with no chunk (f32)", repr)
+    lengths = [c.varint(f"chunk {j}: payload length") for j in range(n_chunks)]
+    records = [c.unpack("<Bfd", f"chunk {j}: last band rank, energy left, checksum sum",
+                        lambda v: f"{v[0]}, {v[1]:.6g}, {v[2]!r}") for j in range(n_chunks)]
+    fields["band"] = {"energy": energy, "lengths": lengths, "last_ranks": [r[0] for r in records],
+                      "remaining": [r[1] for r in records], "probe_sums": [r[2] for r in records]}
 
 
 def read_chck(c, fields):
@@ -201,7 +220,16 @@ def read_outl(c, fields):
 LAPLACIAN_NAMES = {0: "kirchhoff", 1: "tutte"}
 CHECKSUM_PROBES = 2
 READERS = {"PARM": read_parm, "CONN": read_conn, "KEEP": read_keep, "SEED": read_seed, "GEOM": read_geom,
-           "CHCK": read_chck, "OUTL": read_outl}
+           "CHCK": read_chck, "OUTL": read_outl, "BAND": read_band}
+N_BANDS = 50  # 2 + B * 24, B = 2 bands per octave
+
+
+def band_rank(i, n_p, bands_per_octave=2):
+    """The doc's band of coefficient ``i`` of a patch of ``n_p`` vertices, as a progressive rank."""
+    if i == 0:
+        return 0
+    band = min(1 + ((n_p**bands_per_octave // i**bands_per_octave).bit_length() - 1), N_BANDS - 1)
+    return N_BANDS - band
 
 
 def target_count(keep, n):

@@ -18,7 +18,7 @@ from spectralc import bitstream, eigenbasis
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = (ROOT / "docs" / "container.md").read_text()
-REFERENCE = sorted((ROOT / "tests" / "reference_files").glob("*.spc"))
+REFERENCE = sorted((ROOT / "tests" / "reference_files").glob("**/*.spc"))
 
 _spec = importlib.util.spec_from_file_location("container_example", ROOT / "docs" / "container_example.py")
 example = importlib.util.module_from_spec(_spec)
@@ -50,7 +50,7 @@ def test_the_documented_probe_hash_is_the_code_s():
         assert np.array_equal(example.probe(n, m, seed), eigenbasis.probe_vectors(n, m, seed))
 
 
-@pytest.mark.parametrize("path", REFERENCE, ids=[p.stem for p in REFERENCE])
+@pytest.mark.parametrize("path", REFERENCE, ids=[f"{p.parent.name}-{p.stem}" for p in REFERENCE])
 def test_a_reader_written_from_the_doc_reads_what_the_codec_reads(path):
     blob = path.read_bytes()
     _, fields = example.read(blob)
@@ -79,10 +79,46 @@ def test_the_documented_kept_count_and_checksum_rules_hold_on_the_example():
     R = example.probe(len(X), 3 * example.CHECKSUM_PROBES, 0x5EC7).reshape(len(X), example.CHECKSUM_PROBES, 3)
     sums = np.einsum("nja,na->j", R, X)
     tol = 1e-10 * p["diagonal"] * np.sqrt(3 * len(X) + 1)
-    assert np.all(np.abs(sums - np.array(fields["checksum"])) <= tol)
+    # The example is version 2: BAND's last sum is the first CHCK sum of version 1.
+    assert abs(sums[0] - fields["band"]["probe_sums"][-1]) <= tol
+    _, fields_v1 = example.read(spectralc.encode(example.OCTAHEDRON_V, example.OCTAHEDRON_F, **example.SETTINGS,
+                                                 progressive=False))
+    assert np.all(np.abs(sums - np.array(fields_v1["checksum"])) <= tol)
 
 
 def test_the_documented_kept_count_rule_is_the_code_s():
     for keep in (0.07, 0.3, 1.0, 2, 600, 1000):
         for n in (1, 7, 10, 100, 599, 600):
             assert example.target_count(eigenbasis.parse_count(keep), n) == eigenbasis.resolve_count(keep, n)
+
+
+@pytest.mark.parametrize("path", [p for p in REFERENCE if p.parent.name == "v2"], ids=lambda p: p.stem)
+def test_the_doc_s_band_table_and_band_order_are_the_code_s(path):
+    """Version 2: the doc reader's BAND fields, chunk lengths and rank rule against progressive.py."""
+    from spectralc import entropy, progressive
+
+    blob = path.read_bytes()
+    _, fields = example.read(blob)
+    band = fields["band"]
+    table = progressive.unpack_table(fields["sections"]["BAND"], example.N_BANDS - 1)
+    assert band["lengths"] == table.lengths.tolist() and band["last_ranks"] == table.last_ranks.tolist()
+    assert band["probe_sums"] == table.probe_sums.tolist()
+    assert sum(band["lengths"]) == len(fields["sections"]["GEOM"])
+    assert len(band["lengths"]) >= 1
+    for n_p in (2, 6, 299, 600, 601):
+        contexts, n_contexts = entropy.band_contexts([n_p], [n_p])
+        ranks = progressive.band_ranks(contexts, n_contexts)
+        assert [example.band_rank(i, n_p) for i in range(n_p)] == ranks.tolist()
+
+
+def test_the_documented_error_prediction_holds_on_a_reference_file():
+    """sqrt(E_j / n) / d of the doc's BAND table is what decode(partial=True) reports."""
+    blob = (ROOT / "tests" / "reference_files" / "v2" / "suzanne_step1e-3.spc").read_bytes()
+    _, fields = example.read(blob)
+    p, band = fields["params"], fields["band"]
+    report = {}
+    spectralc.decode(blob, partial=True, report=report)
+    assert report["predicted_rms"] == pytest.approx(np.sqrt(band["remaining"][-1] / p["n_vertices"]) / p["diagonal"])
+    report = {}
+    spectralc.decode(blob[: blob.index(b"GEOM")], partial=True, report=report)
+    assert report["predicted_rms"] == pytest.approx(np.sqrt(band["energy"] / p["n_vertices"]) / p["diagonal"])

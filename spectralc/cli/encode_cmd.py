@@ -83,6 +83,9 @@ def _parse_keep(text):
 @click.option("--target-size", type=int, help="Rate control: least error in at most this many bytes.")
 @click.option("--preserve-order", is_flag=True, help="Keep the input's vertex order (4-13 bpv more); see below for "
               "the triangles.")
+@click.option("--progressive/--no-progressive", default=True, show_default=True,
+              help="Band-ordered layout (format version 2): every prefix of the file decodes "
+                   "(decode --partial); --no-progressive writes version 1.")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
               help="Files encoded at once (several inputs).")
 @curve_cmds.open_option
@@ -96,7 +99,8 @@ def _parse_keep(text):
 @common.verbose_option
 @common.guarded
 def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, laplacian, workers, max_error,
-            max_error_kind, target_bpv, target_size, preserve_order, jobs, open_curve, metrics, keep_unreferenced,
+            max_error_kind, target_bpv, target_size, preserve_order, progressive, jobs, open_curve, metrics,
+            keep_unreferenced,
             scheduler, input_format, force, as_json, quiet, verbose):
     if as_json and output == "-":
         raise ParameterError("--json and -o - would both write to stdout; write the .spc to a file")
@@ -104,7 +108,7 @@ def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, lap
     settings = codec.Settings(keep=_parse_keep(keep), step=step, bits=bits, max_error=max_error,
                               error_kind=max_error_kind, target_bpv=target_bpv, target_size=target_size,
                               speed=speed, patch_size=patch_size, laplacian=laplacian, workers=workers,
-                              preserve_order=preserve_order)
+                              preserve_order=preserve_order, progressive=progressive)
     options = dict(settings=settings, workers=workers, metrics=metrics, input_format=input_format, force=force,
                    quiet=quiet, progress=not quiet and common.stderr_is_terminal(), open_curve=open_curve,
                    keep_unreferenced=keep_unreferenced)
