@@ -6,6 +6,7 @@ sample meshes; errors measured with the project metric and against the
 encoder's own vertices.
 """
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -173,3 +174,33 @@ def test_band_ranks_order_means_then_low_to_high_frequency():
     assert ranks[0] == 0
     # Eigenvalue order is frequency order: ranks never decrease after the mean.
     assert np.all(np.diff(ranks[1:]) >= 0)
+
+
+def test_the_decode_command_on_a_cut_file(fandisk, tmp_path):
+    """decode refuses a truncated file unless --partial, which says what it had; --max-bytes is the same cut."""
+    from click.testing import CliRunner
+
+    from spectralc.cli import main
+
+    result, _ = fandisk
+    cut = tmp_path / "cut.spc"
+    cut.write_bytes(result.blob[: len(result.blob) * 7 // 10])
+    whole = tmp_path / "whole.spc"
+    whole.write_bytes(result.blob)
+
+    def run(*args):
+        return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+    refused = run("decode", cut, "-o", tmp_path / "no.ply")
+    assert refused.exit_code == 2 and "truncated" in refused.output and "Traceback" not in refused.output
+    assert not (tmp_path / "no.ply").exists()
+    done = run("decode", cut, "-o", tmp_path / "cut.ply", "--partial")
+    assert done.exit_code == 0, done.output
+    assert "geometry:" in done.output and "predicted RMS error" in done.output
+    same = run("decode", whole, "-o", tmp_path / "lod.ply", "--max-bytes", len(result.blob) * 7 // 10, "--json")
+    assert same.exit_code == 0, same.output
+    record = json.loads(same.stdout)
+    assert record["progressive"]["complete"] is False
+    assert (tmp_path / "lod.ply").read_bytes() == (tmp_path / "cut.ply").read_bytes()
+    V_cut, _ = spectralc.decode(cut.read_bytes(), partial=True)
+    assert record["vertices"] == len(V_cut) and record["faces"] == len(result.faces)
