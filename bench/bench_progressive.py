@@ -12,7 +12,7 @@ Usage::
 
     python bench/bench_progressive.py                          # writes bench/results/progressive.{json,md}
     python bench/bench_progressive.py --meshes spot.obj --fractions 0.4 0.7 1
-    python bench/bench_progressive.py --picture docs/progressive.png --picture-mesh stanford-bunny.obj
+    python bench/bench_progressive.py --meshes stanford-bunny.obj --picture docs/progressive.png
 """
 
 from __future__ import annotations
@@ -58,12 +58,19 @@ def measure_prefix(blob, n_bytes, V_ref, F_ref):
             "geometry_bytes_in_file": report["geometry_bytes_in_file"], "complete": report["complete"]}, V
 
 
-def run_mesh(name, fractions):
+def run_mesh(name, fractions, picture_path=None):
+    """Sizes and prefix errors of one mesh's default file (and its picture, when asked)."""
     mesh = spectralc.read(MESH_DIR / name)
     t = time.perf_counter()
     blob, v1, step, keep, analysis = default_files(mesh.vertices, mesh.faces)
-    rows = [measure_prefix(blob, int(round(f * len(blob))), analysis.vertices, analysis.faces)[0]
-            for f in fractions]
+    rows, decoded = [], {}
+    for f in sorted(set(fractions) | (set(PICTURE_FRACTIONS) if picture_path else set())):
+        row, V = measure_prefix(blob, int(round(f * len(blob))), analysis.vertices, analysis.faces)
+        decoded[f] = (row, V)
+        if f in fractions:
+            rows.append(row)
+    if picture_path:
+        picture([decoded[f] for f in PICTURE_FRACTIONS], analysis, picture_path)
     return {"mesh": name, "vertices": len(mesh.vertices), "step": step, "keep": keep, "bytes": len(blob),
             "bytes_v1": len(v1), "overhead": len(blob) / len(v1) - 1, "prefixes": rows,
             "seconds": time.perf_counter() - t}
@@ -89,25 +96,22 @@ def markdown(results, command):
     return "\n".join(lines) + "\n"
 
 
-def picture(name, path, fractions=PICTURE_FRACTIONS):
-    """The mesh decoded from three prefixes of its default file, side by side (matplotlib, PNG)."""
+def picture(decodes, analysis, path):
+    """A mesh decoded from several prefixes, side by side (matplotlib, PNG); ``decodes`` are ``(row, V)``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    mesh = spectralc.read(MESH_DIR / name)
-    blob, _, _, _, analysis = default_files(mesh.vertices, mesh.faces)
     fig = plt.figure(figsize=(9, 3.4), dpi=90)
     light = np.array([0.3, 0.4, 0.85]) / np.linalg.norm([0.3, 0.4, 0.85])
-    for i, f in enumerate(fractions):
-        row, V = measure_prefix(blob, int(round(f * len(blob))), analysis.vertices, analysis.faces)
+    for i, (row, V) in enumerate(decodes):
         tri = V[analysis.faces][:, :, [0, 2, 1]] * [1, -1, 1]  # y up, looking down -z
         normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
         shade = 0.25 + 0.75 * np.abs(normal @ light)
-        ax = fig.add_subplot(1, len(fractions), i + 1, projection="3d")
+        ax = fig.add_subplot(1, len(decodes), i + 1, projection="3d")
         ax.add_collection3d(Poly3DCollection(tri, facecolors=plt.cm.Greys(0.15 + 0.7 * shade), linewidths=0))
         lo, hi = analysis.vertices.min(0), analysis.vertices.max(0)
         centre, half = (lo + hi)[[0, 2, 1]] / 2 * [1, -1, 1], (hi - lo).max() / 2
@@ -115,7 +119,8 @@ def picture(name, path, fractions=PICTURE_FRACTIONS):
             setter(c - half, c + half)
         ax.view_init(elev=10, azim=-80)
         ax.set_axis_off()
-        ax.set_title(f"{100 * f:.0f} % ({row['bytes']} B)\nsurface RMS {row['surface_rms']:.1e}", fontsize=9)
+        ax.set_title(f"{100 * row['fraction']:.0f} % of the file ({row['bytes']} B)\n"
+                     f"surface RMS {row['surface_rms']:.1e}", fontsize=9)
     fig.subplots_adjust(left=0, right=1, bottom=0, top=0.88, wspace=0)
     fig.savefig(path)
 
@@ -125,22 +130,20 @@ def main(argv=None):
     parser.add_argument("--meshes", nargs="+", default=list(MESHES))
     parser.add_argument("--fractions", nargs="+", type=float, default=list(FRACTIONS))
     parser.add_argument("--name", default="progressive")
-    parser.add_argument("--picture", help="Write the three-prefix picture of --picture-mesh to this PNG instead.")
+    parser.add_argument("--picture", help="Also draw --picture-mesh decoded from three prefixes into this PNG.")
     parser.add_argument("--picture-mesh", default="stanford-bunny.obj")
     args = parser.parse_args(argv)
-    if args.picture:
-        picture(args.picture_mesh, args.picture)
-        return
-    results = []
-    for name in args.meshes:
-        results.append(run_mesh(name, args.fractions))
-        print(f"{name}: {results[-1]['bytes']} B, overhead {100 * results[-1]['overhead']:+.2f} %, "
-              f"{results[-1]['seconds']:.0f} s", file=sys.stderr)
     command = "python bench/" + Path(__file__).name + ("" if argv is None and len(sys.argv) == 1 else
                                                        " " + " ".join(sys.argv[1:] if argv is None else argv))
     out = HERE / "results"
-    (out / f"{args.name}.json").write_text(json.dumps(results, indent=1))
-    (out / f"{args.name}.md").write_text(markdown(results, command))
+    results = []
+    for name in args.meshes:
+        results.append(run_mesh(name, args.fractions, args.picture if name == args.picture_mesh else None))
+        print(f"{name}: {results[-1]['bytes']} B, overhead {100 * results[-1]['overhead']:+.2f} %, "
+              f"{results[-1]['seconds']:.0f} s", file=sys.stderr)
+        # Written after every mesh: a long run that is stopped keeps what it measured.
+        (out / f"{args.name}.json").write_text(json.dumps(results, indent=1))
+        (out / f"{args.name}.md").write_text(markdown(results, command))
 
 
 if __name__ == "__main__":

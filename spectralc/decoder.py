@@ -72,7 +72,7 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     >>> blob = codec.encode(s.vertices, s.faces, codec.Settings(step=1e-3)).blob
     >>> info = {}
     >>> V, F = decode(blob[: len(blob) // 2], partial=True, report=info)
-    >>> F.shape, info["complete"], 0 < info["chunks"] < info["chunks_in_file"]
+    >>> F.shape, info["complete"], info["geometry_bytes"] < info["geometry_bytes_in_file"]
     ((1280, 3), False, True)
     """
     if bands is not None and (isinstance(bands, bool) or int(bands) != bands or bands < 1):

@@ -187,12 +187,13 @@ def test_thin_margin_clusters_get_recorded_probe_seeds(spot, monkeypatch):
 
 def test_wrong_basis_is_detected_by_the_checksum(spot):
     V, F = spot
-    blob = spectralc.encode(V, F, keep=0.5, step=1e-4)
+    blob = spectralc.encode(V, F, keep=0.5, step=1e-4, progressive=False)
     sections = container.unpack(blob)
-    # A checksum that does not match the rebuilt geometry must fail loudly.
+    # A checksum that does not match the rebuilt geometry must fail loudly
+    # (version 1's CHCK; version 2's BAND sums: tests/test_progressive.py).
     tampered = dict(sections, CHCK=np.frombuffer(sections["CHCK"], "<f8").__add__(1e-3).tobytes())
     with pytest.raises(ContainerError, match="checksum"):
-        codec.decode(container.pack(tampered))
+        codec.decode(container.pack(tampered, version=1))
 
 
 def test_encode_rejects_bad_parameters(spot):

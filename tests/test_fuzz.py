@@ -40,10 +40,20 @@ FUZZ = settings(deadline=None, derandomize=True, database=None, print_blob=True,
 
 
 @functools.lru_cache(maxsize=None)
-def valid_blob():
-    """An icosphere in four patches: every section is small but not trivial."""
+def valid_blob(version=1):
+    """An icosphere in four patches: every section is small but not trivial.
+
+    Version 1 (one geometry payload and CHCK) is what most cases mutate;
+    version 2's own sections (BAND, the chunked GEOM) and prefixes have
+    their cases at the end.
+    """
     sphere = trimesh.creation.icosphere(subdivisions=1)
-    return spectralc.encode(sphere.vertices, sphere.faces, keep=0.5, step=1e-4, patch_size=12, workers=1)
+    return spectralc.encode(sphere.vertices, sphere.faces, keep=0.5, step=1e-4, patch_size=12, workers=1,
+                            progressive=version == 2)
+
+
+def pack_v1(sections):
+    return container.pack(sections, version=1)
 
 
 def valid_sections():
@@ -86,17 +96,17 @@ def bounded(seconds=CASE_SECONDS, headroom=MEMORY_HEADROOM):
         signal.signal(signal.SIGALRM, previous)
 
 
-def assert_decodes_or_rejects(blob):
+def assert_decodes_or_rejects(blob, partial=False):
     """The fuzz property; returns ``"decoded"`` or ``"rejected"``."""
     start = time.perf_counter()
     try:
         with bounded():
-            V, F = spectralc.decode(blob, workers=1)
+            V, F = spectralc.decode(blob, workers=1, partial=partial)
     except SpectralcError:
         outcome = "rejected"
     else:
         outcome = "decoded"
-        params = bitstream.read_params(blob)
+        params = bitstream.unpack_params(container.unpack_prefix(blob)[0]["PARM"]).as_dict()
         assert V.shape == (params["n_vertices"], 3)
         assert F.shape == (params["n_faces"], 3)
         assert np.all(np.isfinite(V))
@@ -160,7 +170,7 @@ class _Pairs(list):
 
 
 def pack_pairs(pairs):
-    return container.pack(_Pairs(pairs))
+    return pack_v1(_Pairs(pairs))
 
 
 def varint(value):
@@ -187,7 +197,7 @@ def varint_spans(payload, start, count):
 def with_section(tag, payload, sections=None):
     sections = dict(valid_sections() if sections is None else sections)
     sections[tag] = payload
-    return container.pack(sections)
+    return pack_v1(sections)
 
 
 # --- the fuzz tests ---------------------------------------------------------
@@ -281,7 +291,7 @@ def test_connectivity_header_counts(field, value, also_in_parm):
         parm = bytearray(sections["PARM"])
         struct.pack_into("<I", parm, 4 * field, value)
         sections["PARM"] = bytes(parm)
-    fuzz_case(container.pack(sections))
+    fuzz_case(pack_v1(sections))
 
 
 seed_rows = st.lists(st.tuples(st.integers(0, 6), st.integers(0, 60), st.integers(0, 255)), max_size=8)
@@ -297,7 +307,7 @@ def test_patch_tables(deltas, seeds, which):
         sections["KEEP"] = b"".join(varint(2 * d if d >= 0 else -2 * d - 1) for d in deltas)  # zigzag
     if which in ("SEED", "both"):
         sections["SEED"] = struct.pack("<I", len(seeds)) + b"".join(struct.pack("<IIB", *r) for r in seeds)
-    fuzz_case(container.pack(sections))
+    fuzz_case(pack_v1(sections))
 
 
 @settings(FUZZ, max_examples=200)
@@ -342,7 +352,7 @@ HUGE_DECLARATIONS = {
 
 @pytest.mark.parametrize("name", sorted(HUGE_DECLARATIONS))
 def test_huge_declaration_fails_fast(name):
-    blob = container.pack(dict(valid_sections(), **HUGE_DECLARATIONS[name]))
+    blob = pack_v1(dict(valid_sections(), **HUGE_DECLARATIONS[name]))
     start = time.perf_counter()
     with bounded(), pytest.raises(ContainerError):
         spectralc.decode(blob, workers=1)
@@ -350,7 +360,7 @@ def test_huge_declaration_fails_fast(name):
 
 
 def test_consistent_huge_vertex_count_is_rejected_without_allocating():
-    blob = container.pack(dict(valid_sections(), PARM=_parm_with(n_vertices=HUGE), CONN=_conn_with(0, HUGE)))
+    blob = pack_v1(dict(valid_sections(), PARM=_parm_with(n_vertices=HUGE), CONN=_conn_with(0, HUGE)))
     start = time.perf_counter()
     with bounded(), pytest.raises(ContainerError):
         spectralc.decode(blob, workers=1)
@@ -365,3 +375,36 @@ def test_checksum_of_odd_length_is_a_container_error():
 def test_nan_checksum_is_rejected():
     with pytest.raises(ContainerError):
         spectralc.decode(with_section("CHCK", struct.pack("<2d", np.nan, np.nan)), workers=1)
+
+
+# --- version 2: the band table, the chunks, and every prefix -------------------
+
+V2_TAGS = ("BAND", "GEOM")
+
+
+def v2_sections():
+    return container.unpack(valid_blob(2))
+
+
+@settings(FUZZ, max_examples=600)
+@given(tag=st.sampled_from(V2_TAGS), edits=byte_edits, partial=st.booleans())
+def test_version_2_sections_mutated_with_crcs_fixed(tag, edits, partial):
+    sections = dict(v2_sections())
+    sections[tag] = apply_edits(sections[tag], edits)
+    assert_decodes_or_rejects(container.pack(sections, version=2), partial=partial)
+
+
+@settings(FUZZ, max_examples=300)
+@given(edits=byte_edits)
+def test_version_2_prefixes_mutated(edits):
+    """A cut file with damage in what arrived: decoded (the damage missed what is used) or rejected."""
+    blob = apply_edits(valid_blob(2), edits)
+    assert_decodes_or_rejects(blob, partial=True)
+
+
+def test_every_prefix_of_a_version_2_file_decodes_once_its_band_table_is_in():
+    blob = valid_blob(2)
+    geometry_at = blob.index(b"GEOM")
+    for cut in range(len(blob) + 1):
+        outcome = assert_decodes_or_rejects(blob[:cut], partial=True)
+        assert outcome == ("decoded" if cut >= geometry_at else "rejected"), cut

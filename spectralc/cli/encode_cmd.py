@@ -100,8 +100,7 @@ def _parse_keep(text):
 @common.guarded
 def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, laplacian, workers, max_error,
             max_error_kind, target_bpv, target_size, preserve_order, progressive, jobs, open_curve, metrics,
-            keep_unreferenced,
-            scheduler, input_format, force, as_json, quiet, verbose):
+            keep_unreferenced, scheduler, input_format, force, as_json, quiet, verbose):
     if as_json and output == "-":
         raise ParameterError("--json and -o - would both write to stdout; write the .spc to a file")
     targets = batch.output_paths(inputs, output, output_dir, ".spc")
