@@ -13,6 +13,8 @@ Usage::
     python bench/bench_progressive.py                          # writes bench/results/progressive.{json,md}
     python bench/bench_progressive.py --meshes spot.obj --fractions 0.4 0.7 1
     python bench/bench_progressive.py --meshes stanford-bunny.obj --picture docs/progressive.png
+    python bench/bench_progressive.py --picture-mesh spot.obj --picture-from tests/reference_files/v2/spot_default.spc \
+        --picture docs/progressive.png
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -132,7 +135,19 @@ def main(argv=None):
     parser.add_argument("--name", default="progressive")
     parser.add_argument("--picture", help="Also draw --picture-mesh decoded from three prefixes into this PNG.")
     parser.add_argument("--picture-mesh", default="stanford-bunny.obj")
+    parser.add_argument("--picture-from", help="Draw the picture from the prefixes of this default .spc of "
+                        "--picture-mesh (no encode), and measure nothing else.")
     args = parser.parse_args(argv)
+    if args.picture_from:
+        mesh = spectralc.read(MESH_DIR / args.picture_mesh)
+        blob = Path(args.picture_from).read_bytes()
+        V0, F0 = spectralc.decode(blob)  # the decoder's vertex order, to measure against
+        reference = (mesh.vertices, mesh.faces)
+        decodes = [measure_prefix(blob, int(round(f * len(blob))), *reference) for f in PICTURE_FRACTIONS]
+        picture(decodes, SimpleNamespace(vertices=V0, faces=F0), args.picture)
+        for row, _ in decodes:
+            print(f"{100 * row['fraction']:.0f} %: {row['bytes']} B, surface RMS {row['surface_rms']:.2e}")
+        return
     command = "python bench/" + Path(__file__).name + ("" if argv is None and len(sys.argv) == 1 else
                                                        " " + " ".join(sys.argv[1:] if argv is None else argv))
     out = HERE / "results"
