@@ -33,13 +33,14 @@ import spectralc
 from spectralc import codec, rate_control
 from spectralc.analysis import analyse
 from spectralc.encoder import encode_analysis
+from spectralc.errors import ContainerError
 from spectralc.metrics import surface_error
 
 HERE = Path(__file__).resolve().parent
 MESH_DIR = HERE.parent.parent / "shared" / "meshes"
 MESHES = ("stanford-bunny.obj", "horse.ply", "fandisk.obj", "spot.obj", "cheburashka.obj")
 FRACTIONS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
-PICTURE_FRACTIONS = (0.3, 0.5, 1.0)
+PICTURE_FRACTIONS = (0.4, 0.7, 1.0)  # the issue's floors
 
 
 def default_files(V, F):
@@ -53,10 +54,18 @@ def default_files(V, F):
 def measure_prefix(blob, n_bytes, V_ref, F_ref):
     """Decode the first ``n_bytes`` of ``blob`` and measure it against the original (decoder order)."""
     report = {}
-    V, F = spectralc.decode(blob[:n_bytes], partial=True, report=report)
-    err = surface_error(V_ref, F_ref, V, F, with_max=False)
-    return {"bytes": n_bytes, "fraction": n_bytes / len(blob), "faces": len(F), "surface_rms": err["rms"],
-            "vertex_rms": err["vertex_rms"], "predicted_rms": report["predicted_rms"], "chunks": report["chunks"],
+    try:
+        V, F = spectralc.decode(blob[:n_bytes], partial=True, report=report)
+    except ContainerError as exc:  # a prefix that ends before the band table
+        return {"bytes": n_bytes, "fraction": n_bytes / len(blob), "faces": 0, "surface_rms": None,
+                "vertex_rms": None, "predicted_rms": None, "chunks": 0, "chunks_in_file": None,
+                "geometry_bytes": 0, "geometry_bytes_in_file": None, "complete": False, "error": str(exc)}, None
+    # No chunk yet: every vertex at the origin, which has no surface to measure.
+    surface = surface_error(V_ref, F_ref, V, F, with_max=False)["rms"] if report["chunks"] else None
+    diag = np.linalg.norm(np.ptp(V_ref, axis=0))
+    vertex = np.sqrt(np.mean(np.sum((V - V_ref) ** 2, axis=1))) / diag if V.shape == V_ref.shape else None
+    return {"bytes": n_bytes, "fraction": n_bytes / len(blob), "faces": len(F), "surface_rms": surface,
+            "vertex_rms": vertex, "predicted_rms": report["predicted_rms"], "chunks": report["chunks"],
             "chunks_in_file": report["chunks_in_file"], "geometry_bytes": report["geometry_bytes"],
             "geometry_bytes_in_file": report["geometry_bytes_in_file"], "complete": report["complete"]}, V
 
@@ -79,6 +88,20 @@ def run_mesh(name, fractions, picture_path=None):
             "seconds": time.perf_counter() - t}
 
 
+def table_of_file(name, path, fractions):
+    """:func:`run_mesh`'s record for an existing default file of mesh ``name``."""
+    mesh = spectralc.read(MESH_DIR / name)
+    t = time.perf_counter()
+    blob = path.read_bytes()
+    params = codec.read_params(blob)
+    result = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=params["step"], keep=params["keep"]))
+    v1 = encode_analysis(analyse(mesh.vertices, mesh.faces), params["keep"], params["step"], progressive_layout=False)
+    rows = [measure_prefix(blob, int(round(f * len(blob))), result.vertices, result.faces)[0] for f in fractions]
+    return {"mesh": name, "vertices": len(mesh.vertices), "step": params["step"], "keep": params["keep"],
+            "bytes": len(blob), "same_bytes_at_fixed_step": result.blob == blob, "bytes_v1": len(v1),
+            "overhead": len(blob) / len(v1) - 1, "prefixes": rows, "seconds": time.perf_counter() - t}
+
+
 def markdown(results, command):
     lines = ["# Progressive decoding", "", f"`{command}` on {platform.machine()}, {platform.python_version()}.",
              "Surface RMS: `spectralc.metrics.surface_error` (both directions, relative to the bbox diagonal); "
@@ -94,8 +117,12 @@ def markdown(results, command):
         lines += ["", f"## {r['mesh']}: error against prefix size", "",
                   "| prefix | bytes | chunks | surface RMS | vertex RMS | predicted vertex RMS |", "|---|---|---|---|---|---|"]
         for p in r["prefixes"]:
+            if "error" in p:
+                lines.append(f"| {100 * p['fraction']:.0f} % | {p['bytes']} | — | not decodable: {p['error']} | | |")
+                continue
+            surface = "— (no chunk yet)" if p["surface_rms"] is None else f"{p['surface_rms']:.2e}"
             lines.append(f"| {100 * p['fraction']:.0f} % | {p['bytes']} | {p['chunks']}/{p['chunks_in_file']} | "
-                         f"{p['surface_rms']:.2e} | {p['vertex_rms']:.2e} | {p['predicted_rms']:.2e} |")
+                         f"{surface} | {p['vertex_rms']:.2e} | {p['predicted_rms']:.2e} |")
     return "\n".join(lines) + "\n"
 
 
@@ -117,10 +144,10 @@ def picture(decodes, analysis, path):
         ax = fig.add_subplot(1, len(decodes), i + 1, projection="3d")
         ax.add_collection3d(Poly3DCollection(tri, facecolors=plt.cm.Greys(0.15 + 0.7 * shade), linewidths=0))
         lo, hi = analysis.vertices.min(0), analysis.vertices.max(0)
-        centre, half = (lo + hi)[[0, 2, 1]] / 2 * [1, -1, 1], (hi - lo).max() / 2
+        centre, half = (lo + hi)[[0, 2, 1]] / 2 * [1, -1, 1], 0.36 * (hi - lo).max()  # 3D axes leave a margin
         for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
             setter(c - half, c + half)
-        ax.view_init(elev=10, azim=-80)
+        ax.view_init(elev=15, azim=-35)
         ax.set_axis_off()
         ax.set_title(f"{100 * row['fraction']:.0f} % of the file ({row['bytes']} B)\n"
                      f"surface RMS {row['surface_rms']:.1e}", fontsize=9)
@@ -137,7 +164,15 @@ def main(argv=None):
     parser.add_argument("--picture-mesh", default="stanford-bunny.obj")
     parser.add_argument("--picture-from", help="Draw the picture from the prefixes of this default .spc of "
                         "--picture-mesh (no encode), and measure nothing else.")
+    parser.add_argument("--table-from", help="Measure the prefixes of this default .spc of the first of --meshes "
+                        "(no rate control: the version-1 file is written at the file's own step and keep).")
     args = parser.parse_args(argv)
+    if args.table_from:
+        result = table_of_file(args.meshes[0], Path(args.table_from), args.fractions)
+        command = "python bench/" + Path(__file__).name + " " + " ".join(sys.argv[1:] if argv is None else argv)
+        (HERE / "results" / f"{args.name}.json").write_text(json.dumps([result], indent=1))
+        (HERE / "results" / f"{args.name}.md").write_text(markdown([result], command))
+        return
     if args.picture_from:
         mesh = spectralc.read(MESH_DIR / args.picture_mesh)
         blob = Path(args.picture_from).read_bytes()
