@@ -124,7 +124,7 @@ def decode_file(path, target, fmt, workers=None, force=False, progress=False, pr
 def _report(r, verbose):
     click.echo(f"{r['input']}: {r['bytes']} bytes -> {r['output']} {r['vertices']} V {r['faces']} F, "
                f"{r['seconds']:.2f} s", err=True)
-    if r["progressive"]:
+    if r.get("progressive"):  # curve records have no such key
         click.echo(progressive_line(r["progressive"]), err=True)
     if verbose:
         click.echo("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in r["stages"].items()), err=True)
