@@ -5,6 +5,7 @@ spectralc: dense eigendecompositions of the 1D Laplacians, a numpy FFT
 lowpass, eq. 9's eigenvalues, and smoothing's limit, the centroid.
 """
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -160,6 +161,19 @@ def test_encode_decode_keeps_counts_order_and_closedness(tmp_path):
         # A step s moves a coordinate by at most (1 - rounding offset) s.
         assert np.abs(a.points - b.points).max() <= 0.75e-4 * d * np.sqrt(len(a))
         assert np.sqrt(np.mean(np.sum((a.points - b.points) ** 2, axis=1))) <= 1e-4 * d
+
+
+def test_info_describes_a_curve_file(tmp_path):
+    # Before, info read a curve container as a mesh: "parameter section is truncated".
+    curves = [wobbly(301, True), wobbly(40, False, seed=3)]
+    src = tmp_path / "two.obj"
+    curve_io.write_curves(src, curves)
+    ok("encode", src, "-o", tmp_path / "c.spc", "--step", "1e-4")
+    record = json.loads(ok("info", tmp_path / "c.spc", "--json").stdout)
+    assert record["kind"] == "curves" and record["points"] == 341 and record["closed"] == [True, False]
+    assert record["bytes"] == (tmp_path / "c.spc").stat().st_size
+    table = ok("info", tmp_path / "c.spc").stdout
+    assert "polylines           2 (1 closed, 1 open)" in table and "points              341" in table
 
 
 def test_curve_container_sections_and_corruption():

@@ -57,6 +57,24 @@ def _record(command, fields):
     return {"schema": SCHEMA_VERSION, "command": command, "status": "ok", **fields}
 
 
+def describe(path, data):
+    """The ``info`` record of a curve container (:func:`curve_codec.describe` plus the input's name)."""
+    return _record("info", {"input": path, **curve_codec.describe(data)})
+
+
+def format_info(r):
+    """Render a curve ``info`` record as aligned ``name  value`` lines, like the mesh table."""
+    closed = sum(r["closed"])
+    rows = [("format version", r["format_version"]), ("kind", "polylines"),
+            ("polylines", f"{r['curves']} ({closed} closed, {r['curves'] - closed} open)"),
+            ("points", r["points"]), ("step (of diagonal)", f"{r['step']:.6g}"),
+            ("bbox diagonal", f"{r['diagonal']:.6g}"), ("bytes", r["bytes"]),
+            ("bits per point", f"{r['bpp']:.3f}")]
+    rows += [(f"section {tag}", f"{size} bytes") for tag, size in r["sections"].items()]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
+
+
 def output_format(path, explicit=None):
     """``obj`` or ``xy`` for a curve output, from its name (or ``--output-format obj`` for ``-``)."""
     fmt = curve_io.format_from_name(path) or (explicit if explicit == "obj" else None)

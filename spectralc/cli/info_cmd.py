@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 from ..errors import SpectralcError
-from . import common, schema
+from . import common, curve_cmds, schema
 
 
 @click.command("info", short_help="Show a .spc file's header, parameters and section sizes.")
@@ -56,7 +56,10 @@ def describe_file(path: str) -> dict:
     """The ``info`` JSON record of one container file (:mod:`.schema`)."""
     from .. import codec
 
-    info = codec.describe(common.read_bytes(path))
+    data = common.read_bytes(path)
+    if curve_cmds.is_curve_blob(data):
+        return curve_cmds.describe(path, data)
+    info = codec.describe(data)
     conn = info.get("connectivity") or {}
     return schema.record("info", {
         "input": path, "format_version": info["format_version"], "vertices": info["n_vertices"],
@@ -71,6 +74,8 @@ def describe_file(path: str) -> dict:
 
 def format_table(r: dict) -> str:
     """Render an ``info`` record as aligned ``name  value`` lines."""
+    if r.get("kind") == "curves":
+        return curve_cmds.format_info(r)
     rows = [("format version", r["format_version"]), ("vertices", r["vertices"]), ("faces", r["faces"]),
             ("patches", r["patches"]), ("patch size", r["patch_size"]), ("laplacian", r["laplacian"]),
             ("keep", r["keep"]), ("step (of diagonal)", f"{r['step']:.6g}"),
