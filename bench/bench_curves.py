@@ -17,11 +17,11 @@ writes ``bench/results/NAME.md`` (``--name``, default ``curves``).
 import argparse
 import os
 import platform
-import statistics
 import subprocess
 import sys
 import tempfile
-import time
+
+from timing import median_time  # bench/timing.py, beside this script
 
 import numpy as np
 
@@ -34,15 +34,6 @@ def contour(n, noise=1e-5):
     r = 1 + 0.3 * np.cos(5 * t) + 0.05 * np.sin(37 * t) + 0.01 * np.cos(301 * t)
     P = np.c_[r * np.cos(t), r * np.sin(t), 0.1 * np.sin(3 * t)]
     return curve_io.Curve(P + np.random.default_rng(0).normal(scale=noise, size=P.shape), closed=True)
-
-
-def timed(func, repeats):
-    times, value = [], None
-    for _ in range(repeats):
-        t = time.perf_counter()
-        value = func()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), value
 
 
 def main():
@@ -61,18 +52,18 @@ def main():
              f"machine {platform.machine()} with {os.cpu_count()} cores, shared (load average "
              f"{os.getloadavg()[0]:.1f} at the start); medians of {args.repeats} runs.", ""]
 
-    enc_s, result = timed(lambda: curve_rate_control.encode_for_error(curve_codec.analyse([c]),
+    enc_s, result = median_time(lambda: curve_rate_control.encode_for_error(curve_codec.analyse([c]),
                                                                       codec.DEFAULT_MAX_ERROR), args.repeats)
-    dec_s, decoded = timed(lambda: curve_codec.decode(result.blob), args.repeats)
+    dec_s, decoded = median_time(lambda: curve_codec.decode(result.blob), args.repeats)
     err = curve_metrics.polyline_error([c], decoded)
     rms_pt = float(np.sqrt(np.mean(np.sum((decoded[0].points - c.points) ** 2, axis=1)))) / err["diag"]
 
     import DracoPy
 
     P = c.points.astype(np.float32)
-    draco_enc_s, draco_blob = timed(lambda: DracoPy.encode(P, quantization_bits=14, compression_level=7),
+    draco_enc_s, draco_blob = median_time(lambda: DracoPy.encode(P, quantization_bits=14, compression_level=7),
                                     args.repeats)
-    draco_dec_s, draco_pc = timed(lambda: DracoPy.decode(draco_blob), args.repeats)
+    draco_dec_s, draco_pc = median_time(lambda: DracoPy.decode(draco_blob), args.repeats)
     draco_pts = np.asarray(draco_pc.points, dtype=np.float64)
 
     with tempfile.TemporaryDirectory() as d:
@@ -80,9 +71,9 @@ def main():
         curve_io.write_curves(src, [c])
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([os.getcwd(), os.environ.get("PYTHONPATH", "")]))
         cli = [sys.executable, "-m", "spectralc"]
-        cli_enc_s, _ = timed(lambda: subprocess.run(cli + ["encode", src, "-o", spc, "--force", "-q"],
+        cli_enc_s, _ = median_time(lambda: subprocess.run(cli + ["encode", src, "-o", spc, "--force", "-q"],
                                                     check=True, env=env), args.repeats)
-        cli_dec_s, _ = timed(lambda: subprocess.run(cli + ["decode", spc, "-o", out, "--force", "-q"],
+        cli_dec_s, _ = median_time(lambda: subprocess.run(cli + ["decode", spc, "-o", out, "--force", "-q"],
                                                     check=True, env=env), args.repeats)
         obj_mb = os.path.getsize(src) / 1e6
 

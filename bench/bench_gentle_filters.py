@@ -17,6 +17,8 @@ Times are medians over ``--repeats`` runs.
 
 from __future__ import annotations
 
+from timing import median_time  # bench/timing.py, beside this script
+
 import argparse
 import os
 import platform
@@ -57,15 +59,6 @@ def diagonal(V):
     return float(np.linalg.norm(np.ptp(V, axis=0)))
 
 
-def timed(function, repeats):
-    times, result = [], None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), result
-
-
 def old_implicit_default(V, F):
     """What `smooth --method implicit` did before: t = 1e-3·diag² absolute, 10 solves."""
     t = 1e-3 * diagonal(V) ** 2
@@ -94,9 +87,9 @@ def shrink_row(name, V, F, repeats):
         return f"{100 * d:.1f} / {'—' if not closed else f'{100 * v:.1f}'}"
 
     for method in METHODS:
-        seconds, X = timed(lambda: smooth(V, F, method=method), repeats)
+        seconds, X = median_time(lambda: smooth(V, F, method=method), repeats)
         cells.append(f"{kept(X)} ({seconds:.2f} s)")
-    seconds, X = timed(lambda: old_implicit_default(V, F), 1)
+    seconds, X = median_time(lambda: old_implicit_default(V, F), 1)
     cells.append(f"{kept(X)}")
     runs = [meshlab_default(V, F) for _ in range(repeats)]
     cells.append(f"{kept(runs[-1][0])} ({statistics.median(r[1] for r in runs):.2f} s)")
@@ -114,7 +107,7 @@ def polynomial_rows(name, V, F, repeats, dense):
              ("cotangent", 0.5 * h2, heat_response(0.5 * h2))]
     bases = {}
     for laplacian, t, response in cases:
-        seconds, result = timed(lambda: filter_mesh(V, F, response, laplacian), repeats)
+        seconds, result = median_time(lambda: filter_mesh(V, F, response, laplacian), repeats)
         if dense:
             if laplacian not in bases:
                 start = time.perf_counter()
@@ -126,7 +119,7 @@ def polynomial_rows(name, V, F, repeats, dense):
             L, mass = operator_pair(laplacian, V, F)
             A = (sp.diags(1.0 / mass) @ L).tocsr()
             if t is not None:
-                peer_seconds, reference = timed(lambda: expm_multiply(-t * A, V), repeats)
+                peer_seconds, reference = median_time(lambda: expm_multiply(-t * A, V), repeats)
                 peer = f"expm_multiply {peer_seconds:.2f} s"
             else:
                 start = time.perf_counter()

@@ -24,8 +24,9 @@ Usage::
 
 from __future__ import annotations
 
+from timing import median_time  # bench/timing.py, beside this script
+
 import argparse
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -40,15 +41,6 @@ HERE = Path(__file__).resolve().parent
 MESH_DIR = HERE.parent.parent / "shared" / "meshes"
 ENGINE_MESHES = ("spot.obj", "fandisk.obj", "cheburashka.obj", "stanford-bunny.obj", "horse.ply")
 DEFAULT_RMS = 1.9e-4
-
-
-def _median_time(fn, repeats, clock=time.perf_counter):
-    times, result = [], None
-    for _ in range(repeats):
-        t = clock()
-        result = fn()
-        times.append(clock() - t)
-    return statistics.median(times), result
 
 
 def _unbounded_pymeshlab(V, F, W, G, samples):
@@ -74,9 +66,9 @@ def far_apart(repeats, peer_samples):
           f"{peer_samples} samples, one direction, s |")
     print("|---|---|---|---|---|")
     for label, (W, G) in pairs.items():
-        seconds, err = _median_time(lambda: metrics.surface_error(V, F, W, G), repeats)
-        peer = max(_median_time(lambda: _unbounded_pymeshlab(V, F, W, G, peer_samples), 1)[0],
-                   _median_time(lambda: _unbounded_pymeshlab(W, G, V, F, peer_samples), 1)[0])
+        seconds, err = median_time(lambda: metrics.surface_error(V, F, W, G), repeats)
+        peer = max(median_time(lambda: _unbounded_pymeshlab(V, F, W, G, peer_samples), 1)[0],
+                   median_time(lambda: _unbounded_pymeshlab(W, G, V, F, peer_samples), 1)[0])
         print(f"| {label} | {seconds:.2f} | {err['rms']:.4g} | {err['far_fraction']:.3f} | {peer:.2f} |",
               flush=True)
 
@@ -88,8 +80,8 @@ def engines(repeats):
         mesh = spectralc.read(MESH_DIR / name)
         V, F = mesh.vertices, mesh.faces
         W = V + np.random.default_rng(1).normal(size=V.shape) * 2e-4 * metrics.bbox_diagonal(V)
-        t_ref, ref = _median_time(lambda: metrics.surface_error(V, F, W, F), repeats)
-        t_fast, fast = _median_time(lambda: metrics.surface_error(V, F, W, F, engine="exact"), repeats)
+        t_ref, ref = median_time(lambda: metrics.surface_error(V, F, W, F), repeats)
+        t_fast, fast = median_time(lambda: metrics.surface_error(V, F, W, F, engine="exact"), repeats)
         diff = max(abs(fast[k] - ref[k]) / ref[k] for k in ("rms", "mean", "max"))
         print(f"| {Path(name).stem} | {len(V)} | {t_ref:.2f} | {t_fast:.2f} | {diff:.1e} |", flush=True)
 
@@ -104,16 +96,16 @@ def small_mesh(repeats):
     ms.meshing_decimation_quadric_edge_collapse(targetfacenum=2000, preservetopology=True)
     V, F = ms.current_mesh().vertex_matrix(), ms.current_mesh().face_matrix()
     a = analyse(V, F, workers=1)
-    seconds, r = _median_time(lambda: rate_control.encode_for_error(a, DEFAULT_RMS, keep=1.0), repeats)
+    seconds, r = median_time(lambda: rate_control.encode_for_error(a, DEFAULT_RMS, keep=1.0), repeats)
     # CPU time is steadier than wall time on a shared machine.
-    cpu, _ = _median_time(lambda: rate_control.encode_for_error(a, DEFAULT_RMS, keep=1.0), repeats,
+    cpu, _ = median_time(lambda: rate_control.encode_for_error(a, DEFAULT_RMS, keep=1.0), repeats,
                           time.process_time)
 
     def draco():
         blob = DracoPy.encode(V, F, quantization_bits=11, compression_level=7)
         return DracoPy.decode(blob)
 
-    t_draco, _ = _median_time(draco, repeats)
+    t_draco, _ = median_time(draco, repeats)
     print("| mesh | vertices | rate control s (in process) | CPU s | measurements | bytes | "
           "DracoPy encode + decode s |")
     print("|---|---|---|---|---|---|---|")

@@ -15,9 +15,10 @@ Usage::
 
 from __future__ import annotations
 
+from timing import median_time  # bench/timing.py, beside this script
+
 import argparse
 import json
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -31,15 +32,6 @@ MESHES = ("stanford-bunny.obj", "horse.ply", "fandisk.obj", "spot.obj", "chebura
 HAUSDORFF_BOUND = 3e-3
 
 
-def _timed(fn, repeats):
-    times, result = [], None
-    for _ in range(repeats):
-        t = time.perf_counter()
-        result = fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), result
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
@@ -51,10 +43,10 @@ def main(argv=None):
         mesh = spectralc.read(MESH_DIR / name)
         analysis = codec.analyse(mesh.vertices, mesh.faces)
         for kind, bound, keep in (("rms", codec.DEFAULT_MAX_ERROR, 1.0), ("hausdorff", HAUSDORFF_BOUND, 1.0)):
-            seconds, r = _timed(lambda: rate_control.encode_for_error(analysis, bound, kind=kind, keep=keep),
+            seconds, r = median_time(lambda: rate_control.encode_for_error(analysis, bound, kind=kind, keep=keep),
                                 args.repeats)
             V, F = codec.decode(r.blob)
-            peer_s, err = _timed(lambda: metrics.surface_error(analysis.vertices, analysis.faces, V, F), 1)
+            peer_s, err = median_time(lambda: metrics.surface_error(analysis.vertices, analysis.faces, V, F), 1)
             row = {"mesh": Path(name).stem, "vertices": len(mesh.vertices), "kind": kind, "bound": bound,
                    "bytes": len(r.blob), "measurements": len(r.trials), "search_s": seconds,
                    "reported_rms": r.error["rms"], "reported_max": r.error["max"],
