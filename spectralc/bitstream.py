@@ -33,7 +33,17 @@ from .quantization import Quantizer
 #: geometry and the outlier corrections (applied only to a complete file) last.
 SECTION_TAGS = {1: ("PARM", "CONN", "KEEP", "SEED", "GEOM", "CHCK", "OUTL"),
                 2: ("PARM", "CONN", "KEEP", "SEED", "BAND", "GEOM", "OUTL")}
-#: Sections a version-2 prefix must hold whole before any geometry decodes.
+#: Version 3 is version 2 plus optional sections: its required sections are
+#: version 2's, in the same order, and the optional ones follow them.
+SECTION_TAGS[3] = SECTION_TAGS[2]
+#: Optional sections (version 3 only): tag -> the stage that owns its payload.
+#: A stage adds its tag here; a file holds the tag only when the stage has
+#: something to store (attributes, alternative geometry layers), and a file
+#: with no optional section is written as version 2, byte for byte as before.
+#: They are written after the required sections in this dict's order; a
+#: reader refuses a tag it does not know rather than silently drop data.
+OPTIONAL_TAGS = {}
+#: Sections a version-2 (or 3) prefix must hold whole before any geometry decodes.
 PREFIX_TAGS = ("PARM", "CONN", "KEEP", "SEED", "BAND")
 
 #: PARM's Laplacian byte. Explicit: a reordered tuple must never change the format.
@@ -252,11 +262,20 @@ def check_probe_sums(expected, X, params):
 
 
 def assemble(payloads, version=container.FORMAT_VERSION):
-    """Container bytes of ``{tag: payload}``, written in the :data:`SECTION_TAGS` order of ``version``."""
+    """Container bytes of ``{tag: payload}``, written in the :data:`SECTION_TAGS` order of ``version``.
+
+    Optional sections (:data:`OPTIONAL_TAGS`) follow the required ones and
+    turn a version-2 file into version 3; without any, nothing changes.
+    """
+    optional = [tag for tag in OPTIONAL_TAGS if tag in payloads]
+    if optional:
+        if version not in (2, 3):
+            raise ValueError(f"optional sections ({', '.join(optional)}) need format version 3")
+        version = 3
     tags = SECTION_TAGS[version]
-    if set(payloads) != set(tags):
-        raise ValueError(f"the codec writes exactly the sections {', '.join(tags)}")
-    return container.pack({tag: payloads[tag] for tag in tags}, version)
+    if set(payloads) != set(tags) | set(optional):
+        raise ValueError(f"the codec writes exactly the sections {', '.join(tags)} and known optional ones")
+    return container.pack({tag: payloads[tag] for tag in (*tags, *optional)}, version)
 
 
 def read_sections(data, partial=False):
@@ -280,7 +299,7 @@ def read_sections(data, partial=False):
     if partial:
         sections, cut = container.unpack_prefix(data)
         if cut is not None:
-            required = PREFIX_TAGS if version == 2 else SECTION_TAGS[version]
+            required = PREFIX_TAGS if version >= 2 else SECTION_TAGS[version]
             missing = [tag for tag in required if tag not in sections]
             if missing:
                 if version == 1:
@@ -295,6 +314,11 @@ def read_sections(data, partial=False):
     for tag in SECTION_TAGS[version]:
         if tag not in sections and cut is None:
             raise ContainerError(f"missing section {tag}")
+    allowed = set(SECTION_TAGS[version]) | (set(OPTIONAL_TAGS) if version == 3 else set())
+    unknown = [tag for tag in sections if tag not in allowed]
+    if unknown:
+        raise ContainerError(f"unknown section {unknown[0]!r} in a version-{version} file "
+                             "(written by a newer spectralc?)")
     return version, sections, cut is None
 
 

@@ -26,7 +26,8 @@ MAGIC = b"\x89SPC\r\n\x1a\n"
 #: Version 2 (band-ordered, progressive geometry) is written by default.
 FORMAT_VERSION = 2
 #: Versions :func:`unpack` reads; version 1 (one geometry section) stays readable and writable.
-READABLE_VERSIONS = (1, 2)
+#: Version 3 is version 2 with optional sections (``bitstream.OPTIONAL_TAGS``), written only when one is present.
+READABLE_VERSIONS = (1, 2, 3)
 _HEADER = struct.Struct("<8sHHHH")
 _SECTION = struct.Struct("<4sII")
 SECTION_HEADER_SIZE = _SECTION.size

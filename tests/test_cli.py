@@ -126,7 +126,7 @@ def _mutations(blob):
     flipped[len(blob) // 3] ^= 0x40
     yield "bit-flip", bytes(flipped)
     future = bytearray(blob)
-    struct.pack_into("<H", future, 8, container.FORMAT_VERSION + 1)
+    struct.pack_into("<H", future, 8, max(container.READABLE_VERSIONS) + 1)
     struct.pack_into("<I", future, 16, zlib.crc32(bytes(future[:16])))
     yield "future-version", bytes(future)
     past_end = bytearray(blob)
