@@ -54,6 +54,55 @@ class Analysis:
         return Quantizer(step, self.diagonal)
 
 
+@dataclass
+class Ordered:
+    """A mesh in the decoder's vertex order with its connectivity payload: what every geometry mode starts from.
+
+    :class:`Analysis` has the same attributes (and the spectral analysis on top).
+    """
+
+    vertices: np.ndarray  # decoder order, not centred
+    faces: np.ndarray  # decoder order
+    connectivity: bytes
+    origin: np.ndarray
+    diagonal: float
+    patch_size: int
+    laplacian: str
+
+    @property
+    def n_vertices(self):
+        return len(self.vertices)
+
+
+def decoder_order(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff", preserve_order=False):
+    """Check a mesh, code its connectivity and renumber it in the order the decoder will return.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    patch_size : int
+    laplacian : {"kirchhoff", "tutte"}
+        Recorded in PARM (checked here).
+    preserve_order : bool
+        See :func:`analyse`.
+
+    Returns
+    -------
+    Ordered
+    """
+    V, F = validate(vertices, faces)
+    bitstream.check_laplacian(laplacian)
+    patch_size = bitstream.check_patch_size(patch_size)
+    bitstream.check_mesh_size(len(V), len(F))
+    conn, order = connectivity.encode(F, len(V), preserve_order=preserve_order)
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(len(order))
+    V, F = V[order], inverse[F]
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    return Ordered(V, F, conn, (lo + hi) / 2.0, step_unit(V), patch_size, laplacian)
+
+
 def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff", workers=None,
             keep_bases="auto", progress=None, preserve_order=False):
     """Run the encoder's expensive stages once: connectivity, partition, eigenbases, projection.
@@ -83,16 +132,10 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     -------
     Analysis
     """
-    V, F = validate(vertices, faces)
-    bitstream.check_laplacian(laplacian)
-    patch_size = bitstream.check_patch_size(patch_size)
-    bitstream.check_mesh_size(len(V), len(F))
     timings = {}
     t = time.perf_counter()
-    conn, order = connectivity.encode(F, len(V), preserve_order=preserve_order)
-    inverse = np.empty_like(order)
-    inverse[order] = np.arange(len(order))
-    V, F = V[order], inverse[F]
+    ordered = decoder_order(vertices, faces, patch_size, laplacian, preserve_order)
+    V, F, conn, patch_size = ordered.vertices, ordered.faces, ordered.connectivity, ordered.patch_size
     timings["connectivity"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -100,8 +143,7 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     timings["partition"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    lo, hi = V.min(axis=0), V.max(axis=0)
-    origin = (lo + hi) / 2.0
+    origin = ordered.origin
     X = V - origin
     R = bitstream.checksum_probes(len(V))
     if keep_bases == "auto":
@@ -111,7 +153,7 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     jobs = [(laplacian, e, X[idx], R[idx], dt) for idx, e, dt in zip(members, local_edges, storage)]
     patches = transform.run_patches(transform.analyse_patch, jobs, workers, progress)
     timings["transform"] = time.perf_counter() - t
-    return Analysis(V, F, conn, origin, step_unit(V), patch_size, laplacian, members, patches, timings)
+    return Analysis(V, F, conn, origin, ordered.diagonal, patch_size, laplacian, members, patches, timings)
 
 
 def kept_counts(analysis, keep):

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import bitstream, rate_control
-from .analysis import DEFAULT_PATCH_SIZE, analyse
+from . import bitstream, predictive, rate_control
+from .analysis import DEFAULT_PATCH_SIZE, analyse, decoder_order
 from .decoder import decode
 from .eigenbasis import parse_count
 from .encoder import encode_analysis
@@ -45,9 +45,13 @@ DEFAULT_MAX_ERROR = 1.9e-4
 #: The Laplacians a file can be written with (the format's code table).
 LAPLACIANS = tuple(bitstream.LAPLACIAN_CODES)
 ERROR_KINDS = rate_control.ERROR_KINDS
+#: Geometry modes: "auto" writes whichever of spectral and predictive
+#: (:mod:`spectralc.predictive`) is smaller under a ``max_error`` bound, and
+#: spectral otherwise; the other two force one.
+MODES = ("auto", "spectral", "predictive")
 
 __all__ = ["Settings", "EncodeResult", "encode", "encode_bytes", "decode", "describe", "read_params",
-           "DEFAULT_KEEP", "DEFAULT_MAX_ERROR", "DEFAULT_PATCH_SIZE", "LAPLACIANS", "ERROR_KINDS"]
+           "DEFAULT_KEEP", "DEFAULT_MAX_ERROR", "DEFAULT_PATCH_SIZE", "LAPLACIANS", "ERROR_KINDS", "MODES"]
 
 describe = bitstream.describe
 read_params = bitstream.read_params
@@ -98,6 +102,11 @@ class Settings:
     progressive : bool
         Write format version 2, band-ordered, whose every prefix decodes
         (:mod:`spectralc.progressive`); False writes the single-payload version 1.
+    mode : {"auto", "spectral", "predictive"}
+        Geometry coder (:data:`MODES`). "auto" tries the predictive mode
+        only for a ``max_error`` bound (the default too) on a progressive
+        file, and keeps it when its file is smaller; "predictive" takes
+        ``max_error``, ``step`` (the grid step) or ``bits`` (Draco's grid).
 
     Examples
     --------
@@ -120,6 +129,7 @@ class Settings:
     workers: int | None = None
     preserve_order: bool = False
     progressive: bool = True
+    mode: str = "auto"
 
     def __post_init__(self):
         modes = {"step": self.step, "bits": self.bits, "max_error": self.max_error,
@@ -145,6 +155,12 @@ class Settings:
         if self.workers is not None and (int(self.workers) != self.workers or self.workers < 1):
             raise ParameterError(f"workers must be a whole number of at least 1, got {self.workers}")
         bitstream.check_laplacian(self.laplacian)
+        if self.mode not in MODES:
+            raise ParameterError(f"unknown geometry mode {self.mode!r} (use {', '.join(MODES)})")
+        if self.mode == "predictive" and (self.target_bpv is not None or self.target_size is not None):
+            raise ParameterError("the predictive mode takes max-error, step or bits, not a size target")
+        if self.mode == "predictive" and not self.progressive:
+            raise ParameterError("the predictive mode needs the progressive container (format version 3)")
         if self.speed not in SPEED_PATCH_SIZES:
             raise ParameterError(f"unknown speed preset {self.speed!r} (use {', '.join(SPEED_PATCH_SIZES)})")
         patch_size = SPEED_PATCH_SIZES[self.speed] if self.patch_size is None else self.patch_size
@@ -182,6 +198,8 @@ class EncodeResult:
     rate_control : rate_control.RateControlResult or None
         The search's result (its measured ``error``, ``predicted`` error and
         ``trials``) when rate control ran.
+    mode : {"spectral", "predictive"}
+        The geometry coder the file holds (``keep`` is None in the predictive mode).
     """
 
     blob: bytes
@@ -191,6 +209,7 @@ class EncodeResult:
     faces: np.ndarray
     timings: dict = field(default_factory=dict)
     rate_control: object = None
+    mode: str = "spectral"
 
 
 def encode(vertices, faces, settings=None, progress=None, status=None):
@@ -212,6 +231,8 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
     EncodeResult
     """
     settings = Settings() if settings is None else settings
+    if settings.mode == "predictive":
+        return _encode_predictive(vertices, faces, settings, status)
     analysis = analyse(vertices, faces, settings.patch_size, settings.laplacian, settings.workers,
                        keep_bases="auto", progress=progress, preserve_order=settings.preserve_order)
     t = time.perf_counter()
@@ -237,7 +258,32 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
         if not settings.progressive:  # the search wrote version 2; same levels, one payload
             blob = encode_analysis(analysis, keep, step, progressive_layout=False)
     timings = {**analysis.timings, ("rate control" if rate else "quantize+entropy"): time.perf_counter() - t}
-    return EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched)
+    result = EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched)
+    if settings.mode == "auto" and rate is not None and rate[0] == "error" and settings.progressive:
+        t = time.perf_counter()
+        other = predictive.encode_for_error(analysis, rate[1], settings.error_kind, status, beat=len(blob))
+        result.timings["predictive"] = time.perf_counter() - t
+        if other is not None and len(other.blob) < len(blob):
+            result.blob, result.keep, result.step, result.rate_control = other.blob, None, other.step, other
+            result.mode = "predictive"
+    return result
+
+
+def _encode_predictive(vertices, faces, settings, status):
+    """:func:`encode` with ``mode="predictive"``: no spectral analysis at all."""
+    t = time.perf_counter()
+    mesh = decoder_order(vertices, faces, settings.patch_size, settings.laplacian, settings.preserve_order)
+    timings = {"connectivity": time.perf_counter() - t}
+    t = time.perf_counter()
+    searched = None
+    if settings.rate is None:
+        blob = predictive.encode(mesh, step=settings.step, bits=settings.bits)
+        step = settings.step if settings.bits is None else Quantizer.from_bits(settings.bits, mesh.vertices).step
+    else:
+        searched = predictive.encode_for_error(mesh, settings.rate[1], settings.error_kind, status)
+        blob, step = searched.blob, searched.step
+    timings["predictive"] = time.perf_counter() - t
+    return EncodeResult(blob, None, step, mesh.vertices, mesh.faces, timings, searched, "predictive")
 
 
 def encode_bytes(vertices, faces, **options):
@@ -250,7 +296,7 @@ def encode_bytes(vertices, faces, **options):
     **options
         The fields of :class:`Settings`: ``keep``, ``step``, ``bits``,
         ``max_error``, ``error_kind``, ``target_bpv``, ``target_size``,
-        ``speed``, ``patch_size``, ``laplacian``, ``workers``, ``preserve_order``, ``progressive``.
+        ``speed``, ``patch_size``, ``laplacian``, ``workers``, ``preserve_order``, ``progressive``, ``mode``.
         With none of ``step``/``bits``/``max_error``/``target_*``, rate control
         keeps the surface RMS error under :data:`DEFAULT_MAX_ERROR`.
 

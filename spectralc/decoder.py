@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from . import bitstream, connectivity, entropy, outliers, partition, progressive, transform
+from . import bitstream, connectivity, entropy, outliers, partition, predictive, progressive, transform
 from .errors import ContainerError, ParameterError
 
 
@@ -86,6 +86,8 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     faces, n_conn = connectivity.decode(sections["CONN"])
     if n_conn != n or len(faces) != m:
         raise ContainerError("connectivity does not match the header's vertex/face counts")
+    if "PRED" in sections or params.n_patches == 0:
+        return _decode_predictive(sections, params, faces, complete, bands, report, timings)
     # Every unreferenced vertex is a patch of its own, and every patch has a
     # byte in KEEP: this bounds the vertex count by the file's content before
     # the partitioner allocates for it.
@@ -145,6 +147,20 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
         outliers.apply(X, fix_idx, fix_levels, params.quantizer)
     report["complete"] = whole
     return X + params.origin, faces
+
+
+def _decode_predictive(sections, params, faces, complete, bands, report, timings):
+    """A predictive-mode file (:mod:`spectralc.predictive`): positions from PRED, no bands, no prefixes."""
+    if "PRED" not in sections or not complete:
+        raise ContainerError("file is truncated before the end of its predictive geometry (PRED), "
+                             "which has no prefix to decode")
+    if bands is not None:
+        raise ContainerError("this is a predictive-mode file, which has no band layout: decode it whole")
+    t = time.perf_counter()
+    V = predictive.decode(sections, params, faces)
+    timings["geometry"] = time.perf_counter() - t
+    report["complete"] = True
+    return V, faces
 
 
 def _decode_bands(sections, contexts, n_contexts, bands, complete):

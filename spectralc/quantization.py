@@ -155,9 +155,9 @@ class Quantizer:
         """The step in the mesh's units: ``step × diagonal``."""
         return self.step * self.diagonal
 
-    def quantize(self, values):
+    def quantize(self, values, rounding_offset=ROUNDING_OFFSET):
         """Integer levels of ``values`` (mesh units): :func:`quantize` with :attr:`absolute_step`."""
-        return quantize(values, self.absolute_step)
+        return quantize(values, self.absolute_step, rounding_offset)
 
     def dequantize(self, levels):
         """Values (mesh units) of integer ``levels``."""

@@ -1,0 +1,420 @@
+"""Predictive geometry stage: parallelogram prediction on a uniform grid (section ``PRED``).
+
+The mode that does not lose where spectral coding does not pay (small,
+low-poly and CAD-like meshes): every vertex position is rounded to a uniform
+grid (:class:`~spectralc.quantization.Quantizer` owns the step; the grid is
+centred on PARM's origin), and each vertex's grid levels are predicted from
+vertices that come before it in the decoded vertex order, which is the
+connectivity coder's Edgebreaker traversal order, so the decoder repeats
+every prediction from the decoded connectivity alone (Touma & Gotsman 1998,
+as Draco does):
+
+* **parallelogram**: for each triangle ``(a, b, v)`` whose last vertex is
+  ``v`` and whose edge ``(a, b)`` has a triangle ``(a, b, c)`` on its other
+  side with ``c < v``, the prediction ``a + b − c``; a vertex with several
+  such triangles gets the rounded mean of all of them;
+* else the rounded mean of its neighbours before it;
+* else (the first vertex of a component) the vertex just before it.
+
+The residuals, level minus prediction, are coded by :mod:`spectralc.entropy`
+with one context per axis and prediction kind (:data:`KINDS`): averaged
+parallelograms miss by less than a single one, which misses by less than a
+neighbour mean. All arithmetic is on integers, so the prediction is exact on
+every machine.
+
+The codec (:func:`spectralc.codec.encode`) writes this mode when it gives
+the smaller file under the same measured error bound as rate control
+(:func:`encode_for_error`). A file in this mode has a ``PRED`` section and
+empty spectral sections (``docs/container.md``).
+
+Examples
+--------
+>>> import trimesh
+>>> from spectralc import analysis, decoder
+>>> s = trimesh.creation.icosphere(2)
+>>> mesh = analysis.decoder_order(s.vertices, s.faces)
+>>> blob = encode(mesh, step=1e-3)
+>>> V, F = decoder.decode(blob)
+>>> bool(np.abs(V - mesh.vertices).max() <= 0.5e-3 * mesh.diagonal * (1 + 1e-9))
+True
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import bitstream, entropy, laplacian
+from .errors import ContainerError, ParameterError
+from .quantization import Quantizer
+
+#: Prediction kinds, one entropy context each (per axis).
+KINDS = ("previous vertex", "neighbour mean", "parallelogram", "averaged parallelograms", "chosen parallelogram")
+N_CONTEXTS = 3 * len(KINDS)
+#: First byte of the PRED payload.
+PAYLOAD_VERSION = 1
+#: Second byte: how vertices with several parallelograms are predicted.
+AVERAGED, CHOSEN = 0, 1
+#: Contexts of the choices: vertices with 2, 3, and 4 or more parallelograms.
+CHOICE_CONTEXTS = 3
+#: Byte length of the coded choices (u32 LE), with :data:`CHOSEN`.
+CHOICE_LENGTH = struct.Struct("<I")
+#: Rounding to nearest: a grid cell's error is symmetric, unlike the
+#: coefficients' dead zone (:data:`quantization.ROUNDING_OFFSET`).
+GRID_ROUNDING = 0.5
+#: Levels beyond this (2³⁰ cells a side) come only from a corrupted payload.
+MAX_LEVEL = 1 << 40
+#: The spectral sections a predictive file holds empty (they are required in version 2 and 3).
+EMPTY_SECTIONS = ("KEEP", "SEED", "BAND", "GEOM", "OUTL")
+#: First guess of the relative surface RMS error of a grid of step ``s``,
+#: as a fraction of ``s``: a uniform rounding error along the normal has
+#: RMS ``s / √12``; the search measures the real figure.
+RMS_PER_STEP = 1.0 / np.sqrt(12.0)
+#: Bisections of the grid step on the closed-form error estimate.
+STEP_BISECTIONS = 30
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What predicts each vertex, derived from the faces alone (:func:`prediction_plan`).
+
+    Attributes
+    ----------
+    term_ptr : (n + 1,) int64 array
+        Vertex ``v``'s parallelograms are rows ``term_ptr[v]:term_ptr[v + 1]`` of ``term_abc``.
+    term_abc : (t, 3) int64 array
+        ``(a, b, c)``: predicts ``a + b − c``; all before ``v``.
+    nb_ptr, nb_idx : int64 arrays
+        Vertex ``v``'s neighbours before it: ``nb_idx[nb_ptr[v]:nb_ptr[v + 1]]``.
+    kinds : (n,) int64 array
+        Index into :data:`KINDS`.
+    """
+
+    term_ptr: np.ndarray
+    term_abc: np.ndarray
+    nb_ptr: np.ndarray
+    nb_idx: np.ndarray
+    kinds: np.ndarray
+
+    def contexts(self, choice):
+        """Entropy context of each residual, ``(n, 3)`` ravelled: ``3 · kind + axis`` (``choice``: :func:`choose`)."""
+        kinds = np.where(choice > 0, KINDS.index("chosen parallelogram"), self.kinds)
+        return (3 * kinds[:, None] + np.arange(3)).ravel()
+
+    def choosers(self):
+        """The vertices with several parallelograms (the ones a choice is coded for), and their counts."""
+        counts = np.diff(self.term_ptr)
+        chooser = np.flatnonzero(counts > 1)
+        return chooser, counts[chooser]
+
+
+def _pointers(owner, n):
+    """CSR pointers of rows sorted by ``owner``."""
+    return np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=n))]).astype(np.int64)
+
+
+def prediction_plan(faces, n_vertices):
+    """The parallelograms and earlier neighbours that predict every vertex.
+
+    Depends only on the set of triangles (not their order or starting
+    corners), so the encoder's plan from its faces and the decoder's from the
+    decoded connectivity are the same.
+
+    Parameters
+    ----------
+    faces : (m, 3) int array
+    n_vertices : int
+
+    Returns
+    -------
+    Plan
+
+    Examples
+    --------
+    >>> p = prediction_plan(np.array([[0, 1, 2], [2, 1, 3]]), 4)
+    >>> p.term_abc.tolist(), p.kinds.tolist()
+    ([[1, 2, 0]], [0, 1, 1, 2])
+    """
+    n = int(n_vertices)
+    F = np.sort(np.asarray(faces, dtype=np.int64).reshape(-1, 3), axis=1)
+    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2])]
+    lo, mid, hi = F.T
+    # Every face side with the face's third vertex, sorted by an edge key.
+    side_a = np.concatenate([lo, lo, mid])
+    side_b = np.concatenate([mid, hi, hi])
+    third = np.concatenate([hi, mid, lo])
+    key = side_a * n + side_b
+    order = np.argsort(key, kind="stable")
+    key, third = key[order], third[order]
+    # Each face predicts its last vertex across its (lo, mid) side.
+    target_key = lo * n + mid
+    start = np.searchsorted(key, target_key, "left")
+    count = np.searchsorted(key, target_key, "right") - start
+    owner = np.repeat(np.arange(len(F)), count)
+    rows = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count) + np.repeat(start, count)
+    c = third[rows]
+    good = c < hi[owner]  # drops the face itself (its third vertex is hi)
+    owner, c = owner[good], c[good]
+    target = hi[owner]
+    term_abc = np.stack([lo[owner], mid[owner], c], axis=1)
+    # A canonical order within each vertex: the choices index into it.
+    order = np.lexsort((term_abc[:, 2], term_abc[:, 1], term_abc[:, 0], target))
+    target, term_abc = target[order], term_abc[order]
+    term_ptr = _pointers(target, n)
+
+    E = laplacian.edges(F) if len(F) else np.zeros((0, 2), dtype=np.int64)
+    E = E[np.argsort(E[:, 1], kind="stable")]
+    nb_ptr = _pointers(E[:, 1], n)
+    n_terms, n_nb = np.diff(term_ptr), np.diff(nb_ptr)
+    kinds = np.where(n_terms > 1, 3, np.where(n_terms == 1, 2, np.where(n_nb > 0, 1, 0)))
+    return Plan(term_ptr, term_abc, nb_ptr, E[:, 0].copy(), kinds.astype(np.int64))
+
+
+def grid_levels(vertices, quantizer, origin):
+    """Grid levels (int64) of ``vertices``: ``round((V − origin) / absolute step)``."""
+    return quantizer.quantize(np.asarray(vertices, dtype=np.float64) - origin, GRID_ROUNDING)
+
+
+def choose(levels, plan):
+    """Per vertex, the prediction that misses ``levels`` least (L1): 0 the average, ``i`` its ``i``-th parallelogram.
+
+    Vertices with fewer than two parallelograms get 0. Where a crease
+    separates them, one parallelogram lies in the vertex's own plane and the
+    average does not: on fandisk choosing saved more than the choices cost,
+    on smooth meshes it did not, so :func:`pack` keeps whichever is smaller.
+    """
+    from . import _predictive_kernels as kernels
+
+    n = len(levels)
+    q = np.ascontiguousarray(levels, dtype=np.int64)
+    averaged = np.zeros(n, dtype=np.int64)
+    miss = np.abs(kernels.residuals(q, plan.term_ptr, plan.term_abc, plan.nb_ptr, plan.nb_idx, averaged)).sum(1)
+    counts = np.diff(plan.term_ptr)
+    owner = np.repeat(np.arange(n), counts)
+    a, b, c = plan.term_abc.T
+    term_miss = np.abs(q[owner] - (q[a] + q[b] - q[c])).sum(1)
+    best = np.lexsort((term_miss, owner))[plan.term_ptr[:-1][counts > 0]]  # each vertex's best term
+    v = owner[best]
+    better = (counts[v] > 1) & (term_miss[best] < miss[v])
+    choice = np.zeros(n, dtype=np.int64)
+    choice[v[better]] = best[better] - plan.term_ptr[v[better]] + 1
+    return choice
+
+
+def pack(levels, plan):
+    """PRED payload of grid ``levels`` (decoder vertex order), the smaller of averaged and chosen predictions.
+
+    Layout: version byte, mode byte (:data:`AVERAGED` or :data:`CHOSEN`);
+    with :data:`CHOSEN`, the counted choices (:data:`CHOICE_LENGTH`, then
+    :func:`entropy.encode_integers` of the choices of :meth:`Plan.choosers`);
+    then the entropy-coded residuals.
+
+    Examples
+    --------
+    >>> F = np.array([[0, 1, 2], [2, 1, 3]])
+    >>> q = np.array([[0, 0, 0], [4, 0, 0], [0, 4, 0], [4, 4, 1]])
+    >>> plan = prediction_plan(F, 4)
+    >>> unpack(pack(q, plan), plan).tolist() == q.tolist()
+    True
+    """
+    from . import _predictive_kernels as kernels
+
+    q = np.ascontiguousarray(levels, dtype=np.int64)
+    chooser, counts = plan.choosers()
+    options = [(AVERAGED, np.zeros(len(q), dtype=np.int64), b"")]
+    if chooser.size:
+        choice = choose(q, plan)
+        coded = entropy.encode_integers(choice[chooser], _choice_contexts(counts), CHOICE_CONTEXTS)
+        options.append((CHOSEN, choice, CHOICE_LENGTH.pack(len(coded)) + coded))
+    payloads = []
+    for mode, choice, head in options:
+        r = kernels.residuals(q, plan.term_ptr, plan.term_abc, plan.nb_ptr, plan.nb_idx, choice)
+        body = entropy.encode_integers(r.ravel(), plan.contexts(choice), N_CONTEXTS)
+        payloads.append(bytes([PAYLOAD_VERSION, mode]) + head + body)
+    return min(payloads, key=len)
+
+
+def _choice_contexts(counts):
+    return np.minimum(counts, CHOICE_CONTEXTS + 1) - 2
+
+
+def unpack(payload, plan):
+    """Grid levels of a PRED payload, ``(n, 3)`` int64; :class:`ContainerError` if it is not one."""
+    from . import _predictive_kernels as kernels
+
+    if len(payload) < 2 or payload[0] != PAYLOAD_VERSION or payload[1] not in (AVERAGED, CHOSEN):
+        raise ContainerError("predictive geometry section PRED is corrupted (unknown version or mode)")
+    n = len(plan.kinds)
+    choice, body = np.zeros(n, dtype=np.int64), payload[2:]
+    if payload[1] == CHOSEN:
+        chooser, counts = plan.choosers()
+        head = CHOICE_LENGTH.size
+        if len(body) < head or CHOICE_LENGTH.unpack_from(body)[0] > len(body) - head:
+            raise ContainerError("predictive geometry section PRED is truncated")
+        length = CHOICE_LENGTH.unpack_from(body)[0]
+        choice[chooser] = entropy.decode_integers(body[head : head + length], _choice_contexts(counts),
+                                                  CHOICE_CONTEXTS)
+        if np.any(choice[chooser] < 0) or np.any(choice[chooser] > counts):
+            raise ContainerError("predictive geometry section PRED is corrupted (choices)")
+        body = body[head + length :]
+    r = entropy.decode_integers(body, plan.contexts(choice), N_CONTEXTS).reshape(-1, 3)
+    if r.size and np.abs(r).max() > MAX_LEVEL:
+        raise ContainerError("predictive geometry section PRED is corrupted (residuals out of range)")
+    q = kernels.reconstruct(np.ascontiguousarray(r), plan.term_ptr, plan.term_abc, plan.nb_ptr, plan.nb_idx, choice)
+    if q.size and np.abs(q).max() > MAX_LEVEL:
+        raise ContainerError("predictive geometry section PRED is corrupted (levels out of range)")
+    return q
+
+
+def encode(mesh, step=None, bits=None, plan=None):
+    """Container bytes of ``mesh`` in the predictive mode, on a grid of relative ``step`` (or ``bits``).
+
+    Parameters
+    ----------
+    mesh : analysis.Analysis or analysis.Ordered
+        The mesh in the decoder's vertex order, with its connectivity
+        payload, origin and diagonal.
+    step : float, optional
+        Grid step relative to the bbox diagonal.
+    bits : int, optional
+        Instead of ``step``: a ``bits``-bit grid over the longest bbox side
+        (Draco's ``-qp``, :meth:`Quantizer.from_bits`).
+    plan : Plan, optional
+        :func:`prediction_plan` of the mesh (computed when not given).
+
+    Returns
+    -------
+    bytes
+    """
+    if (step is None) == (bits is None):
+        raise ParameterError("give one of step and bits")
+    quantizer = Quantizer.from_bits(bits, mesh.vertices) if bits is not None else Quantizer(step, mesh.diagonal)
+    plan = prediction_plan(mesh.faces, mesh.n_vertices) if plan is None else plan
+    params = bitstream.Params(mesh.n_vertices, len(mesh.faces), 0, mesh.patch_size, mesh.laplacian, quantizer,
+                              mesh.origin, 1.0, "")
+    sections = {"PARM": bitstream.pack_params(params), "CONN": mesh.connectivity,
+                **{tag: b"" for tag in EMPTY_SECTIONS},
+                "PRED": pack(grid_levels(mesh.vertices, quantizer, mesh.origin), plan)}
+    return bitstream.assemble(sections)
+
+
+def decode(sections, params, faces):
+    """Positions of a predictive file from its sections, PARM and decoded faces.
+
+    Raises
+    ------
+    ContainerError
+        The spectral sections are not empty, or PRED is corrupted.
+    """
+    if params.n_patches != 0 or any(sections[tag] for tag in EMPTY_SECTIONS):
+        raise ContainerError("predictive file holds spectral geometry too (corrupted?)")
+    plan = prediction_plan(faces, params.n_vertices)
+    q = unpack(sections["PRED"], plan)
+    if len(q) != params.n_vertices:
+        raise ContainerError("predictive geometry section PRED has the wrong vertex count")
+    return params.quantizer.dequantize(q) + params.origin
+
+
+def positions(mesh, step):
+    """The positions a predictive file of relative grid ``step`` decodes to (no container)."""
+    quantizer = Quantizer(step, mesh.diagonal)
+    return quantizer.dequantize(grid_levels(mesh.vertices, quantizer, mesh.origin)) + mesh.origin
+
+
+def encode_for_error(mesh, max_error, kind="rms", progress=None, beat=None):
+    """Smallest predictive file whose measured surface error is at most ``max_error``.
+
+    The same bound as :func:`rate_control.encode_for_error`, kept the same
+    way: the coarsest grid step whose closed-form estimate
+    (:func:`metrics.displacement_error`) is under the bound with
+    :data:`rate_control.SAFETY` and :data:`rate_control.ESTIMATE_SLACK` to
+    spare is verified by one :func:`metrics.surface_error` measurement (with
+    the confidence margin of its sampling noise); a miss recalibrates the
+    estimate and searches again.
+
+    Parameters
+    ----------
+    mesh : analysis.Analysis or analysis.Ordered
+    max_error : float
+        Bound on the relative surface error.
+    kind : {"rms", "hausdorff"}
+    progress : callable, optional
+        Called with a short status text after each measurement.
+    beat : int, optional
+        Give up (return None) before measuring when the file of the first
+        estimated step is not smaller than this many bytes: the verified
+        step is at most that step, and a finer grid only costs more.
+
+    Returns
+    -------
+    rate_control.RateControlResult or None
+        With ``keep`` None (no coefficients) and ``step`` the grid step.
+    """
+    from . import rate_control
+    from .metrics import displacement_error, surface_error
+
+    if kind not in rate_control.ERROR_KINDS:
+        raise ParameterError(f"unknown error kind {kind!r} (use {', '.join(rate_control.ERROR_KINDS)})")
+    metric = "rms" if kind == "rms" else "max"
+    plan = prediction_plan(mesh.faces, mesh.n_vertices)
+    estimates = {}
+
+    def estimate(step):
+        if step not in estimates:
+            estimates[step] = displacement_error(mesh.vertices, positions(mesh, step), mesh.faces)
+        return estimates[step]
+
+    first = max_error / RMS_PER_STEP if kind == "rms" else max_error
+    ratio, margin = 1.0, 1.0 - rate_control.SAFETY
+    best, under, trials = None, None, []
+    for _ in range(rate_control.MAX_MEASUREMENTS):
+        aim = (1.0 - margin - rate_control.ESTIMATE_SLACK) * max_error / ratio
+        step = _coarsest_step(lambda s: estimate(s)[metric], aim, first, rate_control.STEP_RANGE[0])
+        if any(t["step"] == step for t in trials):
+            break
+        blob = encode(mesh, step=step, plan=plan)
+        if beat is not None and not trials and len(blob) >= beat:
+            return None
+        samples, rse = rate_control.verification_samples(mesh, estimate(step))
+        if kind == "rms":
+            margin = max(margin, rate_control.CONFIDENCE_Z * np.sqrt(2.0) * rse)
+        engine = "exact" if mesh.n_vertices <= rate_control.FAST_METRIC_VERTICES else "pymeshlab"
+        err = surface_error(mesh.vertices, mesh.faces, positions(mesh, step), mesh.faces, samplenum=samples,
+                            with_max=True, engine=engine)
+        measured, predicted = err[metric], ratio * estimate(step)[metric]
+        trials.append({"keep": None, "step": step, "bytes": len(blob), "estimate": estimate(step)[metric],
+                       "predicted": predicted, "measured": measured, "samples": samples, "relative_se": rse})
+        if progress:
+            progress(f"predictive step {step:.3g}: predicted {predicted:.3g}, measured {measured:.3g}")
+        if measured <= (1.0 - margin) * max_error:
+            best = rate_control.RateControlResult(blob, step, None, err, predicted)
+            break
+        if measured <= max_error and under is None:
+            under = rate_control.RateControlResult(blob, step, None, err, predicted)
+        if np.isfinite(measured) and measured > 0:
+            ratio *= measured / max(predicted, rate_control.MIN_PROXY)
+    best = best or under
+    if best is None:
+        raise ParameterError(f"could not reach a {kind} error of {max_error:g} in the predictive mode")
+    best.trials = trials
+    best.estimates = len(estimates)
+    return best
+
+
+def _coarsest_step(error_of, aim, first, finest):
+    """Coarsest relative step (bisection in log step around ``first``, not below ``finest``) with ``error_of`` at most ``aim``."""
+    lo, hi = first / 16, first * 4
+    while error_of(lo) > aim and lo > finest:
+        lo = max(lo / 16, finest)
+    if error_of(hi) <= aim:
+        return hi
+    for _ in range(STEP_BISECTIONS):
+        mid = np.sqrt(lo * hi)
+        if error_of(mid) <= aim:
+            lo = mid
+        else:
+            hi = mid
+    return float(lo)
+
