@@ -332,7 +332,8 @@ def describe(data):
     """Header, parameters and section sizes of a container, as a JSON-ready dict.
 
     ``geometry_bytes`` counts everything but the connectivity section
-    (container header, parameters, patch table, coefficients, checksum).
+    (container header, parameters, patch table, coefficients, checksum);
+    ``geometry_mode`` is "predictive" for a file with a PRED section, else "spectral".
     """
     sections = container.unpack(data)
     params = unpack_params(sections.get("PARM", b""))
@@ -349,6 +350,7 @@ def describe(data):
         "geometry_bpv": 8 * (len(data) - conn) / n,
         "connectivity_bpv": 8 * conn / n,
         "connectivity": connectivity.describe(sections["CONN"]) if "CONN" in sections else None,
+        "geometry_mode": "predictive" if "PRED" in sections else "spectral",
     }
     info.update(params.as_dict())
     return info

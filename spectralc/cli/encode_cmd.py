@@ -86,6 +86,9 @@ def _parse_keep(text):
 @click.option("--progressive/--no-progressive", default=True, show_default=True,
               help="Band-ordered layout (format version 2): every prefix of the file decodes "
                    "(decode --partial); --no-progressive writes version 1.")
+@click.option("--mode", "mode", type=click.Choice(codec.MODES), default="auto", show_default=True,
+              help="Geometry coder: auto keeps the smaller of spectral and predictive (parallelograms on a "
+                   "grid) under --max-error; predictive also takes --step/--bits as its grid.")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
               help="Files encoded at once (several inputs).")
 @curve_cmds.open_option
@@ -99,7 +102,7 @@ def _parse_keep(text):
 @common.verbose_option
 @common.guarded
 def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, laplacian, workers, max_error,
-            max_error_kind, target_bpv, target_size, preserve_order, progressive, jobs, open_curve, metrics,
+            max_error_kind, target_bpv, target_size, preserve_order, progressive, mode, jobs, open_curve, metrics,
             keep_unreferenced, scheduler, input_format, force, as_json, quiet, verbose):
     if as_json and output == "-":
         raise ParameterError("--json and -o - would both write to stdout; write the .spc to a file")
@@ -107,7 +110,7 @@ def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, lap
     settings = codec.Settings(keep=_parse_keep(keep), step=step, bits=bits, max_error=max_error,
                               error_kind=max_error_kind, target_bpv=target_bpv, target_size=target_size,
                               speed=speed, patch_size=patch_size, laplacian=laplacian, workers=workers,
-                              preserve_order=preserve_order, progressive=progressive)
+                              preserve_order=preserve_order, progressive=progressive, mode=mode)
     options = dict(settings=settings, workers=workers, metrics=metrics, input_format=input_format, force=force,
                    quiet=quiet, progress=not quiet and common.stderr_is_terminal(), open_curve=open_curve,
                    keep_unreferenced=keep_unreferenced)
@@ -159,7 +162,7 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
         "input": path, "output": target, "vertices": len(mesh.vertices), "faces": len(mesh.faces),
         "merged_vertices": mesh.merged, "unreferenced_vertices": mesh.unreferenced, "dropped": mesh.dropped, "bytes": info["bytes"],
         "bpv": info["bpv"], "geometry_bpv": info["geometry_bpv"], "connectivity_bpv": info["connectivity_bpv"],
-        "keep": result.keep, "step": result.step, "patch_size": settings.patch_size, "patches": info["n_patches"],
+        "geometry_mode": result.mode, "keep": result.keep, "step": result.step, "patch_size": settings.patch_size, "patches": info["n_patches"],
         "laplacian": settings.laplacian, "preserve_order": settings.preserve_order,
         "connectivity": info.get("connectivity"),
         "seconds": time.perf_counter() - t0, "stages": stages,
@@ -192,6 +195,7 @@ def _report_line(r):
         line += f"; surface error rms {e['rms_rel']:.3g} max {e['max_rel']:.3g} (of bbox diagonal)"
     if r["rate_control"]:
         rc = r["rate_control"]
-        line += (f"; rate control chose keep {r['keep']:g}, step {r['step']:.3g} after "
-                 f"{len(rc['trials'])} measurement(s)")
+        chose = (f"keep {r['keep']:g}, step" if r["geometry_mode"] == "spectral"
+                 else "the predictive mode, grid step")
+        line += f"; rate control chose {chose} {r['step']:.3g} after {len(rc['trials'])} measurement(s)"
     return line

@@ -1,0 +1,163 @@
+"""The predictive geometry mode (PRED): grid round trips, the error bound, the mode choice, corrupted files."""
+
+import struct
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+import spectralc
+from spectralc import analysis, bitstream, codec, container, metrics, predictive
+from spectralc.errors import ContainerError
+from spectralc.quantization import Quantizer
+
+from meshgen import grid, sphere, torus
+
+SAMPLES = Path(__file__).resolve().parent.parent / "sample_meshes"
+
+
+def low_poly_box():
+    box = trimesh.creation.box(extents=(2.0, 1.0, 0.5)).subdivide()
+    return np.asarray(box.vertices, float), np.asarray(box.faces, np.int64)
+
+
+def cylinder():
+    c = trimesh.creation.cylinder(radius=0.5, height=2.0, sections=24)
+    return np.asarray(c.vertices, float), np.asarray(c.faces, np.int64)
+
+
+@pytest.fixture(scope="module")
+def fandisk():
+    m = spectralc.read(str(SAMPLES / "fandisk.obj"))
+    return m.vertices, m.faces
+
+
+def _sections(blob):
+    return container.unpack(blob)
+
+
+@pytest.mark.parametrize("make", [low_poly_box, cylinder, lambda: torus(16, 8), lambda: grid(7, 5)],
+                         ids=["box", "cylinder", "torus", "open grid"])
+def test_a_grid_round_trip_is_within_half_a_step_on_every_coordinate(make):
+    V, F = make()
+    r = codec.encode(V, F, codec.Settings(step=1e-3, mode="predictive"))
+    W, G = codec.decode(r.blob)
+    q = Quantizer(1e-3, metrics.bbox_diagonal(V))
+    assert np.abs(W - r.vertices).max() <= 0.5 * q.absolute_step * (1 + 1e-9)
+    assert np.array_equal(np.sort(np.sort(G, axis=1), axis=0), np.sort(np.sort(r.faces, axis=1), axis=0))
+    assert "PRED" in _sections(r.blob) and container.version(r.blob) == 3
+
+
+def test_bits_mean_draco_s_grid_and_the_levels_are_exact(fandisk):
+    V, F = fandisk
+    r = codec.encode(V, F, codec.Settings(bits=11, mode="predictive"))
+    W, _ = codec.decode(r.blob)
+    q = Quantizer.from_bits(11, V)
+    assert r.step == pytest.approx(q.step)
+    levels = (W - bitstream.unpack_params(_sections(r.blob)["PARM"]).origin) / q.absolute_step
+    assert np.abs(levels - np.round(levels)).max() < 1e-6
+
+
+@pytest.mark.parametrize("bound", [3e-4, 1e-4])
+def test_the_predictive_mode_keeps_the_rms_bound_on_fandisk(fandisk, bound):
+    V, F = fandisk
+    r = codec.encode(V, F, codec.Settings(max_error=bound, mode="predictive"))
+    W, G = codec.decode(r.blob)
+    err = metrics.surface_error(V, F, W, G)
+    assert err["rms"] <= bound
+    assert err["rms"] >= 0.5 * bound  # the search found a step near the bound, not just a fine one
+    assert r.mode == "predictive" and r.keep is None
+
+
+def test_the_predictive_mode_keeps_a_max_bound():
+    V, F = cylinder()
+    r = codec.encode(V, F, codec.Settings(max_error=1e-3, error_kind="hausdorff", mode="predictive"))
+    W, G = codec.decode(r.blob)
+    assert metrics.surface_error(V, F, W, G)["max"] <= 1e-3
+
+
+def test_auto_picks_the_smaller_file_and_records_it(fandisk):
+    V, F = fandisk
+    spectral = codec.encode(V, F, codec.Settings(max_error=1e-4, mode="spectral"))
+    chosen = codec.encode(V, F, codec.Settings(max_error=1e-4))
+    # On fandisk at 1e-4 parallelograms beat the spectrum (bench/RESULTS.md).
+    assert chosen.mode == "predictive" and len(chosen.blob) < len(spectral.blob)
+    assert "PRED" in _sections(chosen.blob) and codec.describe(chosen.blob)["geometry_mode"] == "predictive"
+    W, G = codec.decode(chosen.blob)
+    assert metrics.surface_error(V, F, W, G)["rms"] <= 1e-4
+
+
+def test_a_smooth_mesh_at_a_coarse_bound_stays_spectral_and_byte_identical():
+    V, F = sphere(3)
+    spectral = codec.encode(V, F, codec.Settings(max_error=1e-3, mode="spectral"))
+    chosen = codec.encode(V, F, codec.Settings(max_error=1e-3))
+    assert chosen.mode == "spectral" and chosen.blob == spectral.blob
+    assert container.version(chosen.blob) == 2 and codec.describe(chosen.blob)["geometry_mode"] == "spectral"
+
+
+def test_the_plan_depends_on_the_triangles_not_their_order_or_first_corner(fandisk):
+    V, F = fandisk
+    mesh = analysis.decoder_order(V, F)
+    rng = np.random.default_rng(0)
+    shuffled = np.roll(mesh.faces[rng.permutation(len(mesh.faces))], 1, axis=1)
+    a, b = predictive.prediction_plan(mesh.faces, mesh.n_vertices), predictive.prediction_plan(shuffled, mesh.n_vertices)
+    for field in ("term_ptr", "term_abc", "nb_ptr", "nb_idx", "kinds"):
+        assert np.array_equal(getattr(a, field), getattr(b, field))
+    # Most vertices of a closed mesh in Edgebreaker order have a parallelogram.
+    assert np.mean(a.kinds >= 2) > 0.95
+
+
+def _with_section(blob, tag, payload):
+    sections = container.unpack(blob)
+    sections[tag] = payload
+    return container.pack(sections, container.version(blob))
+
+
+def test_a_corrupted_pred_is_refused(fandisk):
+    V, F = fandisk
+    blob = codec.encode(V, F, codec.Settings(bits=10, mode="predictive")).blob
+    pred = bytearray(_sections(blob)["PRED"])
+    for at in (len(pred) // 2, 0, 1):
+        bad = bytearray(pred)
+        bad[at] ^= 0x5A
+        with pytest.raises(ContainerError):  # section CRC recomputed: only the payload's own checks stand
+            spectralc.decode(_with_section(blob, "PRED", bytes(bad)))
+    with pytest.raises(ContainerError):
+        spectralc.decode(_with_section(blob, "PRED", bytes(pred[: len(pred) // 2])))
+    with pytest.raises(ContainerError, match="spectral geometry too"):
+        spectralc.decode(_with_section(blob, "GEOM", b"\x01"))
+    # Flipping one byte of the file without fixing the CRC: the container refuses it.
+    raw = bytearray(blob)
+    raw[-3] ^= 1
+    with pytest.raises(ContainerError, match="CRC"):
+        spectralc.decode(bytes(raw))
+
+
+def test_a_predictive_file_has_no_prefix_and_no_bands():
+    V, F = cylinder()
+    blob = codec.encode(V, F, codec.Settings(step=1e-3, mode="predictive")).blob
+    with pytest.raises(ContainerError, match="predictive"):
+        spectralc.decode(blob[:-4], partial=True)
+    with pytest.raises(ContainerError, match="band"):
+        spectralc.decode(blob, bands=1)
+
+
+def test_the_predictive_mode_refuses_what_it_cannot_do():
+    from spectralc.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="size target"):
+        codec.Settings(target_bpv=3, mode="predictive")
+    with pytest.raises(ParameterError, match="version 3"):
+        codec.Settings(step=1e-3, mode="predictive", progressive=False)
+    with pytest.raises(ParameterError, match="mode"):
+        codec.Settings(mode="draco")
+
+
+def test_exact_distance_of_a_triangle_with_two_coincident_corners():
+    # A grid can collapse a triangle's edge; the exact engine divided 0 by 0 there.
+    V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]])
+    F = np.array([[0, 1, 2], [1, 3, 2], [0, 0, 2]])
+    exact = metrics.surface_error(V, F, V + [0, 0, 0.01], F, engine="exact")
+    assert exact["rms_abs"] == pytest.approx(0.01)
