@@ -200,6 +200,9 @@ class EncodeResult:
         ``trials``) when rate control ran.
     mode : {"spectral", "predictive"}
         The geometry coder the file holds (``keep`` is None in the predictive mode).
+    mode_sizes : dict
+        Bytes of the file each mode tried wrote (``mode="auto"`` under an
+        error bound tries both; a predictive try that gave up early is absent).
     """
 
     blob: bytes
@@ -210,6 +213,7 @@ class EncodeResult:
     timings: dict = field(default_factory=dict)
     rate_control: object = None
     mode: str = "spectral"
+    mode_sizes: dict = field(default_factory=dict)
 
 
 def encode(vertices, faces, settings=None, progress=None, status=None):
@@ -258,11 +262,14 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
         if not settings.progressive:  # the search wrote version 2; same levels, one payload
             blob = encode_analysis(analysis, keep, step, progressive_layout=False)
     timings = {**analysis.timings, ("rate control" if rate else "quantize+entropy"): time.perf_counter() - t}
-    result = EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched)
+    result = EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched,
+                          mode_sizes={"spectral": len(blob)})
     if settings.mode == "auto" and rate is not None and rate[0] == "error" and settings.progressive:
         t = time.perf_counter()
         other = predictive.encode_for_error(analysis, rate[1], settings.error_kind, status, beat=len(blob))
         result.timings["predictive"] = time.perf_counter() - t
+        if other is not None:
+            result.mode_sizes["predictive"] = len(other.blob)
         if other is not None and len(other.blob) < len(blob):
             result.blob, result.keep, result.step, result.rate_control = other.blob, None, other.step, other
             result.mode = "predictive"
@@ -283,7 +290,8 @@ def _encode_predictive(vertices, faces, settings, status):
         searched = predictive.encode_for_error(mesh, settings.rate[1], settings.error_kind, status)
         blob, step = searched.blob, searched.step
     timings["predictive"] = time.perf_counter() - t
-    return EncodeResult(blob, None, step, mesh.vertices, mesh.faces, timings, searched, "predictive")
+    return EncodeResult(blob, None, step, mesh.vertices, mesh.faces, timings, searched, "predictive",
+                        {"predictive": len(blob)})
 
 
 def encode_bytes(vertices, faces, **options):

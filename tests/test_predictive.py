@@ -60,14 +60,13 @@ def test_bits_mean_draco_s_grid_and_the_levels_are_exact(fandisk):
     assert np.abs(levels - np.round(levels)).max() < 1e-6
 
 
-@pytest.mark.parametrize("bound", [3e-4, 1e-4])
-def test_the_predictive_mode_keeps_the_rms_bound_on_fandisk(fandisk, bound):
+def test_the_predictive_mode_keeps_the_rms_bound_on_fandisk(fandisk):
     V, F = fandisk
-    r = codec.encode(V, F, codec.Settings(max_error=bound, mode="predictive"))
+    r = codec.encode(V, F, codec.Settings(max_error=3e-4, mode="predictive"))
     W, G = codec.decode(r.blob)
     err = metrics.surface_error(V, F, W, G)
-    assert err["rms"] <= bound
-    assert err["rms"] >= 0.5 * bound  # the search found a step near the bound, not just a fine one
+    assert err["rms"] <= 3e-4
+    assert err["rms"] >= 0.5 * 3e-4  # the search found a step near the bound, not just a fine one
     assert r.mode == "predictive" and r.keep is None
 
 
@@ -80,17 +79,18 @@ def test_the_predictive_mode_keeps_a_max_bound():
 
 def test_auto_picks_the_smaller_file_and_records_it(fandisk):
     V, F = fandisk
-    spectral = codec.encode(V, F, codec.Settings(max_error=1e-4, mode="spectral"))
     chosen = codec.encode(V, F, codec.Settings(max_error=1e-4))
     # On fandisk at 1e-4 parallelograms beat the spectrum (bench/RESULTS.md).
-    assert chosen.mode == "predictive" and len(chosen.blob) < len(spectral.blob)
+    assert chosen.mode == "predictive" and set(chosen.mode_sizes) == {"spectral", "predictive"}
+    assert len(chosen.blob) == chosen.mode_sizes["predictive"] < chosen.mode_sizes["spectral"]
     assert "PRED" in _sections(chosen.blob) and codec.describe(chosen.blob)["geometry_mode"] == "predictive"
     W, G = codec.decode(chosen.blob)
-    assert metrics.surface_error(V, F, W, G)["rms"] <= 1e-4
+    err = metrics.surface_error(V, F, W, G)
+    assert 0.5e-4 <= err["rms"] <= 1e-4
 
 
 def test_a_smooth_mesh_at_a_coarse_bound_stays_spectral_and_byte_identical():
-    V, F = sphere(3)
+    V, F = sphere(2)
     spectral = codec.encode(V, F, codec.Settings(max_error=1e-3, mode="spectral"))
     chosen = codec.encode(V, F, codec.Settings(max_error=1e-3))
     assert chosen.mode == "spectral" and chosen.blob == spectral.blob
