@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import connectivity, container, varint
+from . import connectivity, container, partition, varint
 from .eigenbasis import probe_vectors, resolve_count
 from .errors import ContainerError, ParameterError
 from .quantization import Quantizer
@@ -172,6 +172,15 @@ def unpack_params(payload):
     keep = keep_code if keep_code > 0 else int(-keep_code)
     return Params(n, m, n_patches, patch_size, LAPLACIAN_NAMES[lap], Quantizer(step, diag),
                   np.array([ox, oy, oz]), keep, metis)
+
+
+def check_patch_count(params, n_patches):
+    """:class:`ContainerError` unless the decoder's partition has PARM's patch count (else METIS differs)."""
+    if n_patches != params.n_patches:
+        raise ContainerError(
+            f"patch count mismatch ({n_patches} vs {params.n_patches}): "
+            f"the file was written with pymetis {params.metis}, this is {partition.metis_version()}"
+        )
 
 
 def _valid_keep_code(code):

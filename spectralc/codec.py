@@ -24,11 +24,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import bitstream, predictive, rate_control
+from . import bitstream, rate_control
 from .analysis import DEFAULT_PATCH_SIZE, analyse, decoder_order
 from .decoder import decode
 from .eigenbasis import parse_count
-from .encoder import encode_analysis
+from .encoder import encode_analysis, encode_predictive
 from .errors import ParameterError
 from .quantization import Quantizer, check_bits, check_step
 
@@ -46,7 +46,7 @@ DEFAULT_MAX_ERROR = 1.9e-4
 LAPLACIANS = tuple(bitstream.LAPLACIAN_CODES)
 ERROR_KINDS = rate_control.ERROR_KINDS
 #: Geometry modes: "auto" writes whichever of spectral and predictive
-#: (:mod:`spectralc.predictive`) is smaller under a ``max_error`` bound, and
+#: (:mod:`spectralc.predictive`, :func:`rate_control.encode_predictive_for_error`) is smaller under a ``max_error`` bound, and
 #: spectral otherwise; the other two force one.
 MODES = ("auto", "spectral", "predictive")
 
@@ -266,7 +266,8 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
                           mode_sizes={"spectral": len(blob)})
     if settings.mode == "auto" and rate is not None and rate[0] == "error" and settings.progressive:
         t = time.perf_counter()
-        other = predictive.encode_for_error(analysis, rate[1], settings.error_kind, status, beat=len(blob))
+        other = rate_control.encode_predictive_for_error(analysis, rate[1], settings.error_kind, status,
+                                                         beat=len(blob))
         result.timings["predictive"] = time.perf_counter() - t
         if other is not None:
             result.mode_sizes["predictive"] = len(other.blob)
@@ -284,10 +285,9 @@ def _encode_predictive(vertices, faces, settings, status):
     t = time.perf_counter()
     searched = None
     if settings.rate is None:
-        blob = predictive.encode(mesh, step=settings.step, bits=settings.bits)
-        step = settings.step if settings.bits is None else Quantizer.from_bits(settings.bits, mesh.vertices).step
+        blob, step = encode_predictive(mesh, step=settings.step, bits=settings.bits)
     else:
-        searched = predictive.encode_for_error(mesh, settings.rate[1], settings.error_kind, status)
+        searched = rate_control.encode_predictive_for_error(mesh, settings.rate[1], settings.error_kind, status)
         blob, step = searched.blob, searched.step
     timings["predictive"] = time.perf_counter() - t
     return EncodeResult(blob, None, step, mesh.vertices, mesh.faces, timings, searched, "predictive",

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from . import bitstream, connectivity, entropy, outliers, partition, predictive, progressive, transform
+from . import bitstream, connectivity, entropy, outliers, predictive, progressive, transform
 from .errors import ContainerError, ParameterError
 
 
@@ -99,11 +99,7 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     t = time.perf_counter()
     members, local_edges = transform.patch_layout(faces, n, params.patch_size)
     timings["partition"] = time.perf_counter() - t
-    if len(members) != params.n_patches:
-        raise ContainerError(
-            f"patch count mismatch ({len(members)} vs {params.n_patches}): "
-            f"the file was written with pymetis {params.metis}, this is {partition.metis_version()}"
-        )
+    bitstream.check_patch_count(params, len(members))
     sizes = np.array([len(idx) for idx in members], dtype=np.int64)
     counts = bitstream.unpack_keep(sections["KEEP"], sizes, params.keep)
     seeds = bitstream.unpack_seeds(sections["SEED"], len(members))

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import bitstream, entropy, outliers, partition, progressive
+from . import bitstream, entropy, outliers, partition, predictive, progressive
 from .analysis import coefficient_terms, outlier_corrections, probe_sums, quantize_analysis
 from .eigenbasis import parse_count
 
@@ -71,3 +71,20 @@ def encode_analysis(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR
     sections["BAND"] = progressive.pack_table(table)
     sections["GEOM"] = b"".join(payloads)
     return bitstream.assemble(sections, version=2)
+
+
+def encode_predictive(mesh, step=None, bits=None):
+    """The predictive mode's container (:mod:`spectralc.predictive`) on a fixed grid, and its relative step.
+
+    Parameters
+    ----------
+    mesh : analysis.Analysis or analysis.Ordered
+    step, bits : optional
+        The grid: relative step, or Draco's ``bits``.
+
+    Returns
+    -------
+    blob : bytes
+    step : float
+    """
+    return predictive.encode(mesh, step=step, bits=bits), predictive.grid_quantizer(mesh, step, bits).step

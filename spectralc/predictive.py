@@ -24,7 +24,7 @@ every machine.
 
 The codec (:func:`spectralc.codec.encode`) writes this mode when it gives
 the smaller file under the same measured error bound as rate control
-(:func:`encode_for_error`). A file in this mode has a ``PRED`` section and
+(:func:`rate_control.encode_predictive_for_error`). A file in this mode has a ``PRED`` section and
 empty spectral sections (``docs/container.md``).
 
 Examples
@@ -70,10 +70,8 @@ MAX_LEVEL = 1 << 40
 EMPTY_SECTIONS = ("KEEP", "SEED", "BAND", "GEOM", "OUTL")
 #: First guess of the relative surface RMS error of a grid of step ``s``,
 #: as a fraction of ``s``: a uniform rounding error along the normal has
-#: RMS ``s / √12``; the search measures the real figure.
+#: RMS ``s / √12``; rate control measures the real figure.
 RMS_PER_STEP = 1.0 / np.sqrt(12.0)
-#: Bisections of the grid step on the closed-form error estimate.
-STEP_BISECTIONS = 30
 
 
 @dataclass(frozen=True)
@@ -268,6 +266,13 @@ def unpack(payload, plan):
     return q
 
 
+def grid_quantizer(mesh, step=None, bits=None):
+    """The :class:`Quantizer` of the grid of relative ``step``, or of Draco's ``bits``, on ``mesh``."""
+    if (step is None) == (bits is None):
+        raise ParameterError("give one of step and bits")
+    return Quantizer.from_bits(bits, mesh.vertices) if bits is not None else Quantizer(step, mesh.diagonal)
+
+
 def encode(mesh, step=None, bits=None, plan=None):
     """Container bytes of ``mesh`` in the predictive mode, on a grid of relative ``step`` (or ``bits``).
 
@@ -288,9 +293,7 @@ def encode(mesh, step=None, bits=None, plan=None):
     -------
     bytes
     """
-    if (step is None) == (bits is None):
-        raise ParameterError("give one of step and bits")
-    quantizer = Quantizer.from_bits(bits, mesh.vertices) if bits is not None else Quantizer(step, mesh.diagonal)
+    quantizer = grid_quantizer(mesh, step, bits)
     plan = prediction_plan(mesh.faces, mesh.n_vertices) if plan is None else plan
     params = bitstream.Params(mesh.n_vertices, len(mesh.faces), 0, mesh.patch_size, mesh.laplacian, quantizer,
                               mesh.origin, 1.0, "")
@@ -321,100 +324,3 @@ def positions(mesh, step):
     """The positions a predictive file of relative grid ``step`` decodes to (no container)."""
     quantizer = Quantizer(step, mesh.diagonal)
     return quantizer.dequantize(grid_levels(mesh.vertices, quantizer, mesh.origin)) + mesh.origin
-
-
-def encode_for_error(mesh, max_error, kind="rms", progress=None, beat=None):
-    """Smallest predictive file whose measured surface error is at most ``max_error``.
-
-    The same bound as :func:`rate_control.encode_for_error`, kept the same
-    way: the coarsest grid step whose closed-form estimate
-    (:func:`metrics.displacement_error`) is under the bound with
-    :data:`rate_control.SAFETY` and :data:`rate_control.ESTIMATE_SLACK` to
-    spare is verified by one :func:`metrics.surface_error` measurement (with
-    the confidence margin of its sampling noise); a miss recalibrates the
-    estimate and searches again.
-
-    Parameters
-    ----------
-    mesh : analysis.Analysis or analysis.Ordered
-    max_error : float
-        Bound on the relative surface error.
-    kind : {"rms", "hausdorff"}
-    progress : callable, optional
-        Called with a short status text after each measurement.
-    beat : int, optional
-        Give up (return None) before measuring when the file of the first
-        estimated step is not smaller than this many bytes: the verified
-        step is at most that step, and a finer grid only costs more.
-
-    Returns
-    -------
-    rate_control.RateControlResult or None
-        With ``keep`` None (no coefficients) and ``step`` the grid step.
-    """
-    from . import rate_control
-    from .metrics import displacement_error, surface_error
-
-    if kind not in rate_control.ERROR_KINDS:
-        raise ParameterError(f"unknown error kind {kind!r} (use {', '.join(rate_control.ERROR_KINDS)})")
-    metric = "rms" if kind == "rms" else "max"
-    plan = prediction_plan(mesh.faces, mesh.n_vertices)
-    estimates = {}
-
-    def estimate(step):
-        if step not in estimates:
-            estimates[step] = displacement_error(mesh.vertices, positions(mesh, step), mesh.faces)
-        return estimates[step]
-
-    first = max_error / RMS_PER_STEP if kind == "rms" else max_error
-    ratio, margin = 1.0, 1.0 - rate_control.SAFETY
-    best, under, trials = None, None, []
-    for _ in range(rate_control.MAX_MEASUREMENTS):
-        aim = (1.0 - margin - rate_control.ESTIMATE_SLACK) * max_error / ratio
-        step = _coarsest_step(lambda s: estimate(s)[metric], aim, first, rate_control.STEP_RANGE[0])
-        if any(t["step"] == step for t in trials):
-            break
-        blob = encode(mesh, step=step, plan=plan)
-        if beat is not None and not trials and len(blob) >= beat:
-            return None
-        samples, rse = rate_control.verification_samples(mesh, estimate(step))
-        if kind == "rms":
-            margin = max(margin, rate_control.CONFIDENCE_Z * np.sqrt(2.0) * rse)
-        engine = "exact" if mesh.n_vertices <= rate_control.FAST_METRIC_VERTICES else "pymeshlab"
-        err = surface_error(mesh.vertices, mesh.faces, positions(mesh, step), mesh.faces, samplenum=samples,
-                            with_max=True, engine=engine)
-        measured, predicted = err[metric], ratio * estimate(step)[metric]
-        trials.append({"keep": None, "step": step, "bytes": len(blob), "estimate": estimate(step)[metric],
-                       "predicted": predicted, "measured": measured, "samples": samples, "relative_se": rse})
-        if progress:
-            progress(f"predictive step {step:.3g}: predicted {predicted:.3g}, measured {measured:.3g}")
-        if measured <= (1.0 - margin) * max_error:
-            best = rate_control.RateControlResult(blob, step, None, err, predicted)
-            break
-        if measured <= max_error and under is None:
-            under = rate_control.RateControlResult(blob, step, None, err, predicted)
-        if np.isfinite(measured) and measured > 0:
-            ratio *= measured / max(predicted, rate_control.MIN_PROXY)
-    best = best or under
-    if best is None:
-        raise ParameterError(f"could not reach a {kind} error of {max_error:g} in the predictive mode")
-    best.trials = trials
-    best.estimates = len(estimates)
-    return best
-
-
-def _coarsest_step(error_of, aim, first, finest):
-    """Coarsest relative step (bisection in log step around ``first``, not below ``finest``) with ``error_of`` at most ``aim``."""
-    lo, hi = first / 16, first * 4
-    while error_of(lo) > aim and lo > finest:
-        lo = max(lo / 16, finest)
-    if error_of(hi) <= aim:
-        return hi
-    for _ in range(STEP_BISECTIONS):
-        mid = np.sqrt(lo * hi)
-        if error_of(mid) <= aim:
-            lo = mid
-        else:
-            hi = mid
-    return float(lo)
-

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import predictive
 from .analysis import kept_counts, reconstruct
 from .encoder import encode_analysis
 from .errors import ParameterError
@@ -441,3 +442,103 @@ def _fit_size(analysis, max_bytes, keep, progress, kind):
     trial = {"keep": keep, "step": hi, "bytes": len(blob_hi), "measured": _metric_value(err, kind),
              "predicted": predicted, "samples": samples, "relative_se": rse}
     return RateControlResult(blob_hi, hi, keep, err, predicted, [trial])
+
+
+#: Bisections of the predictive mode's grid step on the closed-form error estimate.
+GRID_BISECTIONS = 30
+
+
+def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat=None):
+    """Smallest predictive file whose measured surface error is at most ``max_error``.
+
+    The predictive mode (:mod:`spectralc.predictive`) under the same bound as :func:`encode_for_error`, kept the same
+    way: the coarsest grid step whose closed-form estimate
+    (:func:`metrics.displacement_error`) is under the bound with
+    :data:`SAFETY` and :data:`ESTIMATE_SLACK` to
+    spare is verified by one :func:`metrics.surface_error` measurement (with
+    the confidence margin of its sampling noise); a miss recalibrates the
+    estimate and searches again.
+
+    Parameters
+    ----------
+    mesh : analysis.Analysis or analysis.Ordered
+    max_error : float
+        Bound on the relative surface error.
+    kind : {"rms", "hausdorff"}
+    progress : callable, optional
+        Called with a short status text after each measurement.
+    beat : int, optional
+        Give up (return None) before measuring when the file of the first
+        estimated step is not smaller than this many bytes: the verified
+        step is at most that step, and a finer grid only costs more.
+
+    Returns
+    -------
+    RateControlResult or None
+        With ``keep`` None (no coefficients) and ``step`` the grid step.
+    """
+    from .metrics import displacement_error, surface_error
+
+    if kind not in ERROR_KINDS:
+        raise ParameterError(f"unknown error kind {kind!r} (use {', '.join(ERROR_KINDS)})")
+    metric = "rms" if kind == "rms" else "max"
+    plan = predictive.prediction_plan(mesh.faces, mesh.n_vertices)
+    estimates = {}
+
+    def estimate(step):
+        if step not in estimates:
+            estimates[step] = displacement_error(mesh.vertices, predictive.positions(mesh, step), mesh.faces)
+        return estimates[step]
+
+    first = max_error / predictive.RMS_PER_STEP if kind == "rms" else max_error
+    ratio, margin = 1.0, 1.0 - SAFETY
+    best, under, trials = None, None, []
+    for _ in range(MAX_MEASUREMENTS):
+        aim = (1.0 - margin - ESTIMATE_SLACK) * max_error / ratio
+        step = _coarsest_step(lambda s: estimate(s)[metric], aim, first, STEP_RANGE[0])
+        if any(t["step"] == step for t in trials):
+            break
+        blob = predictive.encode(mesh, step=step, plan=plan)
+        if beat is not None and not trials and len(blob) >= beat:
+            return None
+        samples, rse = verification_samples(mesh, estimate(step))
+        if kind == "rms":
+            margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
+        engine = "exact" if mesh.n_vertices <= FAST_METRIC_VERTICES else "pymeshlab"
+        err = surface_error(mesh.vertices, mesh.faces, predictive.positions(mesh, step), mesh.faces, samplenum=samples,
+                            with_max=True, engine=engine)
+        measured, predicted = err[metric], ratio * estimate(step)[metric]
+        trials.append({"keep": None, "step": step, "bytes": len(blob), "estimate": estimate(step)[metric],
+                       "predicted": predicted, "measured": measured, "samples": samples, "relative_se": rse})
+        if progress:
+            progress(f"predictive step {step:.3g}: predicted {predicted:.3g}, measured {measured:.3g}")
+        if measured <= (1.0 - margin) * max_error:
+            best = RateControlResult(blob, step, None, err, predicted)
+            break
+        if measured <= max_error and under is None:
+            under = RateControlResult(blob, step, None, err, predicted)
+        if np.isfinite(measured) and measured > 0:
+            ratio *= measured / max(predicted, MIN_PROXY)
+    best = best or under
+    if best is None:
+        raise ParameterError(f"could not reach a {kind} error of {max_error:g} in the predictive mode")
+    best.trials = trials
+    best.estimates = len(estimates)
+    return best
+
+
+def _coarsest_step(error_of, aim, first, finest):
+    """Coarsest relative step (bisection in log step around ``first``, not below ``finest``) with ``error_of`` at most ``aim``."""
+    lo, hi = first / 16, first * 4
+    while error_of(lo) > aim and lo > finest:
+        lo = max(lo / 16, finest)
+    if error_of(hi) <= aim:
+        return hi
+    for _ in range(GRID_BISECTIONS):
+        mid = np.sqrt(lo * hi)
+        if error_of(mid) <= aim:
+            lo = mid
+        else:
+            hi = mid
+    return float(lo)
+
