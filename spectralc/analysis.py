@@ -74,6 +74,32 @@ class Ordered:
         return len(self.vertices)
 
 
+def split_unreferenced(vertices, faces):
+    """The vertices some face uses, with the faces renumbered, and the others.
+
+    Returns
+    -------
+    surface : (k, 3) float array
+        The referenced vertices, in input order.
+    faces : (m, 3) int64 array
+        ``faces`` indexing ``surface``.
+    unreferenced : (n − k,) int64 array
+        Input indices of the vertices no face uses, ascending.
+
+    Examples
+    --------
+    >>> S, F, u = split_unreferenced(np.eye(4, 3), [[0, 2, 3]])
+    >>> F.tolist(), u.tolist()
+    ([[0, 1, 2]], [1])
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    used = np.zeros(len(V), dtype=bool)
+    used[F.ravel()] = True
+    new = np.cumsum(used) - 1
+    return V[used], new[F], np.flatnonzero(~used)
+
+
 def decoder_order(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff", preserve_order=False):
     """Check a mesh, code its connectivity and renumber it in the order the decoder will return.
 

@@ -42,7 +42,7 @@ SECTION_TAGS[3] = SECTION_TAGS[2]
 #: with no optional section is written as version 2, byte for byte as before.
 #: They are written after the required sections in this dict's order; a
 #: reader refuses a tag it does not know rather than silently drop data.
-OPTIONAL_TAGS = {"PRED": "spectralc.predictive"}
+OPTIONAL_TAGS = {"PRED": "spectralc.predictive", "PNTS": "spectralc.predictive"}
 #: Sections a version-2 (or 3) prefix must hold whole before any geometry decodes.
 PREFIX_TAGS = ("PARM", "CONN", "KEEP", "SEED", "BAND")
 
@@ -287,6 +287,12 @@ def assemble(payloads, version=container.FORMAT_VERSION):
     return container.pack({tag: payloads[tag] for tag in (*tags, *optional)}, version)
 
 
+def add_sections(data, payloads):
+    """Container bytes of ``data`` with the optional sections ``{tag: payload}`` added (version 3)."""
+    version, sections, _ = read_sections(data)
+    return assemble({**sections, **payloads}, version)
+
+
 def read_sections(data, partial=False):
     """Version and sections of a verified container holding every section its version has.
 
@@ -343,20 +349,26 @@ def describe(data):
     ``geometry_bytes`` counts everything but the connectivity section
     (container header, parameters, patch table, coefficients, checksum);
     ``geometry_mode`` is "predictive" for a file with a PRED section, else "spectral".
+    Vertices no face uses (the PNTS section, ``unreferenced_bytes``) are not
+    surface: the bits per vertex are the rest of the file over PARM's
+    (surface) vertex count.
     """
     sections = container.unpack(data)
     params = unpack_params(sections.get("PARM", b""))
     sizes = {tag: len(p) + container.SECTION_HEADER_SIZE for tag, p in sections.items()}
     n = max(params.n_vertices, 1)
     conn = sizes.get("CONN", 0)
+    points = sizes.get("PNTS", 0)
+    surface = len(data) - points
     info = {
         "format_version": container.version(data),
         "bytes": len(data),
         "sections": sizes,
         "connectivity_bytes": conn,
-        "geometry_bytes": len(data) - conn,
-        "bpv": 8 * len(data) / n,
-        "geometry_bpv": 8 * (len(data) - conn) / n,
+        "geometry_bytes": surface - conn,
+        "unreferenced_bytes": points,
+        "bpv": 8 * surface / n,
+        "geometry_bpv": 8 * (surface - conn) / n,
         "connectivity_bpv": 8 * conn / n,
         "connectivity": connectivity.describe(sections["CONN"]) if "CONN" in sections else None,
         "geometry_mode": "predictive" if "PRED" in sections else "spectral",

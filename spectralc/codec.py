@@ -25,10 +25,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import bitstream, rate_control
-from .analysis import DEFAULT_PATCH_SIZE, analyse, decoder_order
+from .analysis import DEFAULT_PATCH_SIZE, analyse, decoder_order, split_unreferenced
 from .decoder import decode
 from .eigenbasis import parse_count
-from .encoder import encode_analysis, encode_predictive
+from .encoder import attach_points, encode_analysis, encode_predictive
 from .errors import ParameterError
 from .quantization import Quantizer, check_bits, check_step
 
@@ -235,6 +235,14 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
     EncodeResult
     """
     settings = Settings() if settings is None else settings
+    surface, surface_faces, unreferenced = split_unreferenced(vertices, faces)
+    if unreferenced.size and len(surface_faces) and settings.progressive:
+        result = encode(surface, surface_faces, settings, progress, status)
+        indices = unreferenced if settings.preserve_order else None
+        points = np.asarray(vertices, dtype=np.float64)[unreferenced]
+        result.blob, result.vertices, result.faces = attach_points(result.blob, result.vertices, result.faces,
+                                                                   points, indices)
+        return result
     if settings.mode == "predictive":
         return _encode_predictive(vertices, faces, settings, status)
     analysis = analyse(vertices, faces, settings.patch_size, settings.laplacian, settings.workers,

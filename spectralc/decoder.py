@@ -142,7 +142,7 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
         fix_idx, fix_levels = outliers.unpack(sections["OUTL"], n)
         outliers.apply(X, fix_idx, fix_levels, params.quantizer)
     report["complete"] = whole
-    return X + params.origin, faces
+    return _with_points(X + params.origin, faces, sections, params)
 
 
 def _decode_predictive(sections, params, faces, complete, bands, report, timings):
@@ -156,7 +156,15 @@ def _decode_predictive(sections, params, faces, complete, bands, report, timings
     V = predictive.decode(sections, params, faces)
     timings["geometry"] = time.perf_counter() - t
     report["complete"] = True
-    return V, faces
+    return _with_points(V, faces, sections, params)
+
+
+def _with_points(V, faces, sections, params):
+    """The surface with the vertices no face uses (PNTS, when the file has them) merged in."""
+    if "PNTS" not in sections:
+        return V, faces
+    points, indices = predictive.unpack_points(sections["PNTS"], params.quantizer, params.origin, len(V))
+    return predictive.merge_points(V, faces, points, indices)
 
 
 def _decode_bands(sections, contexts, n_contexts, bands, complete):

@@ -88,3 +88,29 @@ def encode_predictive(mesh, step=None, bits=None):
     step : float
     """
     return predictive.encode(mesh, step=step, bits=bits), predictive.grid_quantizer(mesh, step, bits).step
+
+
+def attach_points(blob, vertices, faces, points, indices=None):
+    """Add vertices no face uses to a surface's container, as a point cloud (PNTS, :mod:`spectralc.predictive`).
+
+    Parameters
+    ----------
+    blob : bytes
+        A version-2 or 3 container of the surface.
+    vertices, faces : arrays
+        The surface in its decoded order (what the decoder returns for ``blob``).
+    points : (p, 3) float array
+    indices : (p,) int array, optional
+        Where the points go in the decoded vertex array (ascending; with
+        ``preserve_order``, their input indices); by default after the surface.
+
+    Returns
+    -------
+    blob : bytes
+    vertices, faces : arrays
+        The whole mesh in the order the decoder returns it.
+    """
+    params = bitstream.unpack_params(bitstream.read_sections(blob)[1]["PARM"])
+    payload, order = predictive.pack_points(points, params.quantizer, params.origin, indices)
+    V, F = predictive.merge_points(vertices, faces, np.asarray(points)[order], indices)
+    return bitstream.add_sections(blob, {"PNTS": payload}), V, F

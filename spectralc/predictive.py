@@ -61,6 +61,8 @@ AVERAGED, CHOSEN = 0, 1
 CHOICE_CONTEXTS = 3
 #: Byte length of the coded choices (u32 LE), with :data:`CHOSEN`.
 CHOICE_LENGTH = struct.Struct("<I")
+#: Counts and byte lengths in PNTS (u32 LE).
+COUNT = struct.Struct("<I")
 #: Rounding to nearest: a grid cell's error is symmetric, unlike the
 #: coefficients' dead zone (:data:`quantization.ROUNDING_OFFSET`).
 GRID_ROUNDING = 0.5
@@ -324,3 +326,116 @@ def positions(mesh, step):
     """The positions a predictive file of relative grid ``step`` decodes to (no container)."""
     quantizer = Quantizer(step, mesh.diagonal)
     return quantizer.dequantize(grid_levels(mesh.vertices, quantizer, mesh.origin)) + mesh.origin
+
+
+# --- unreferenced vertices: a point cloud on the same grid (section PNTS) ------
+
+#: First byte of the PNTS payload.
+POINTS_VERSION = 1
+#: PNTS flag: the points' indices in the decoded vertex array follow (``preserve_order``).
+POINTS_INDEXED = 1
+#: Bits per axis of the Morton code that orders a point cloud (levels beyond it share cells).
+MORTON_BITS = 21
+
+
+def morton_order(levels):
+    """Order of grid ``levels`` along a Morton (Z-order) curve: near points end up next to each other."""
+    q = np.asarray(levels, dtype=np.int64)
+    if not len(q):
+        return np.zeros(0, dtype=np.int64)
+    u = np.minimum(q - q.min(axis=0), (1 << MORTON_BITS) - 1).astype(np.uint64)
+    code = np.zeros(len(q), dtype=np.uint64)
+    for bit in range(MORTON_BITS):
+        for axis in range(3):
+            code |= ((u[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
+    return np.lexsort((np.arange(len(q)), code))
+
+
+def pack_points(points, quantizer, origin, indices=None):
+    """PNTS payload: points on the file's grid, each predicted by the one before it.
+
+    Without ``indices`` the points are stored in Morton order (their order
+    is free, as the surface's is); with them (the decoded vertex indices of
+    the points, ascending) in the given order, and the indices are stored.
+
+    Layout: version byte, flags byte (:data:`POINTS_INDEXED`), the count
+    (u32), with the flag the index gaps (:func:`entropy.encode_integers`, one
+    context; counted by a u32 byte length), then the entropy-coded differences
+    of consecutive points' levels (the first from 0; context = axis).
+
+    Returns
+    -------
+    payload : bytes
+    order : (k,) int64 array
+        The order the decoder returns the points in (indices into ``points``).
+
+    Examples
+    --------
+    >>> q = Quantizer(0.01, 1.0)
+    >>> P = np.array([[0.5, 0.5, 0.5], [0.0, 0.0, 0.0], [0.51, 0.5, 0.5]])
+    >>> payload, order = pack_points(P, q, np.zeros(3))
+    >>> W, idx = unpack_points(payload, q, np.zeros(3), 0)
+    >>> bool(np.abs(W - P[order]).max() <= 0.005 + 1e-12), idx is None
+    (True, True)
+    """
+    levels = grid_levels(points, quantizer, origin)
+    order = np.arange(len(levels)) if indices is not None else morton_order(levels)
+    levels = levels[order]
+    deltas = np.diff(levels, axis=0, prepend=np.zeros((1, 3), dtype=np.int64))
+    parts = [bytes([POINTS_VERSION, POINTS_INDEXED if indices is not None else 0]), COUNT.pack(len(levels))]
+    if indices is not None:
+        gaps = np.diff(np.asarray(indices, dtype=np.int64), prepend=0)
+        coded = entropy.encode_integers(gaps, np.zeros(len(gaps), dtype=np.int64), 1)
+        parts += [COUNT.pack(len(coded)), coded]
+    parts.append(entropy.encode_integers(deltas.ravel(), np.tile(np.arange(3), len(levels)), 3))
+    return b"".join(parts), order
+
+
+def unpack_points(payload, quantizer, origin, n_surface):
+    """Inverse of :func:`pack_points`: positions, and their vertex indices (None unless stored).
+
+    Raises
+    ------
+    ContainerError
+        A payload :func:`pack_points` cannot have written (indices must be
+        ascending and below ``n_surface`` plus the point count).
+    """
+    head = 2 + COUNT.size
+    if len(payload) < head or payload[0] != POINTS_VERSION or payload[1] not in (0, POINTS_INDEXED):
+        raise ContainerError("unreferenced-vertex section PNTS is corrupted (unknown version or flags)")
+    (count,) = COUNT.unpack_from(payload, 2)
+    if count > bitstream.MAX_VERTICES or count > 8 * len(payload):
+        raise ContainerError("unreferenced-vertex section PNTS is corrupted (count)")
+    body, indices = payload[head:], None
+    if payload[1] == POINTS_INDEXED:
+        if len(body) < COUNT.size or COUNT.unpack_from(body)[0] > len(body) - COUNT.size:
+            raise ContainerError("unreferenced-vertex section PNTS is truncated")
+        length = COUNT.unpack_from(body)[0]
+        gaps = entropy.decode_integers(body[COUNT.size : COUNT.size + length], np.zeros(count, dtype=np.int64), 1)
+        indices = np.cumsum(gaps)
+        if count and (gaps[0] < 0 or np.any(gaps[1:] < 1) or indices[-1] >= n_surface + count):
+            raise ContainerError("unreferenced-vertex section PNTS is corrupted (indices)")
+        body = body[COUNT.size + length :]
+    deltas = entropy.decode_integers(body, np.tile(np.arange(3), count), 3).reshape(-1, 3)
+    if deltas.size and np.abs(deltas).max() > MAX_LEVEL:
+        raise ContainerError("unreferenced-vertex section PNTS is corrupted (levels out of range)")
+    return quantizer.dequantize(np.cumsum(deltas, axis=0)) + origin, indices
+
+
+def merge_points(surface, faces, points, indices):
+    """The decoded vertex array: ``surface`` then ``points``, or the points at their ``indices``.
+
+    Returns
+    -------
+    vertices : (k + p, 3) float array
+    faces : (m, 3) int64 array
+        ``faces`` renumbered into ``vertices``.
+    """
+    if indices is None:
+        return np.concatenate([surface, points]), faces
+    n = len(surface) + len(points)
+    is_point = np.zeros(n, dtype=bool)
+    is_point[indices] = True
+    V = np.empty((n, 3))
+    V[is_point], V[~is_point] = points, surface
+    return V, np.flatnonzero(~is_point)[faces] if len(faces) else faces

@@ -444,19 +444,23 @@ def _fit_size(analysis, max_bytes, keep, progress, kind):
     return RateControlResult(blob_hi, hi, keep, err, predicted, [trial])
 
 
-#: Bisections of the predictive mode's grid step on the closed-form error estimate.
-GRID_BISECTIONS = 30
+#: Closed-form estimates per step search of the predictive mode: a grid's
+#: error is nearly proportional to its step, so each estimate rescales the
+#: step by bound / estimate (one estimate costs about one horse-size O(m) pass).
+GRID_ESTIMATES = 4
+#: An estimate within this fraction under the aim ends the step search.
+GRID_TOLERANCE = 0.02
 
 
 def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat=None):
     """Smallest predictive file whose measured surface error is at most ``max_error``.
 
-    The predictive mode (:mod:`spectralc.predictive`) under the same bound as :func:`encode_for_error`, kept the same
-    way: the coarsest grid step whose closed-form estimate
-    (:func:`metrics.displacement_error`) is under the bound with
-    :data:`SAFETY` and :data:`ESTIMATE_SLACK` to
-    spare is verified by one :func:`metrics.surface_error` measurement (with
-    the confidence margin of its sampling noise); a miss recalibrates the
+    The predictive mode (:mod:`spectralc.predictive`) under the same bound
+    as :func:`encode_for_error`, kept the same way: the coarsest grid step
+    whose closed-form estimate (:func:`metrics.displacement_error`) is under
+    the bound with :data:`SAFETY` and :data:`ESTIMATE_SLACK` to spare is
+    verified by one :func:`metrics.surface_error` measurement (with the
+    confidence margin of its sampling noise); a miss recalibrates the
     estimate and searches again.
 
     Parameters
@@ -468,9 +472,10 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     progress : callable, optional
         Called with a short status text after each measurement.
     beat : int, optional
-        Give up (return None) before measuring when the file of the first
-        estimated step is not smaller than this many bytes: the verified
-        step is at most that step, and a finer grid only costs more.
+        Give up (return None) before any estimate when the file on the grid
+        the theory gives (RMS ``step / √12``, :data:`predictive.RMS_PER_STEP`,
+        less the margins) is not smaller than this many bytes: the verified
+        step is rarely coarser, and a finer grid only costs more.
 
     Returns
     -------
@@ -490,17 +495,17 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
             estimates[step] = displacement_error(mesh.vertices, predictive.positions(mesh, step), mesh.faces)
         return estimates[step]
 
-    first = max_error / predictive.RMS_PER_STEP if kind == "rms" else max_error
     ratio, margin = 1.0, 1.0 - SAFETY
+    step = (1.0 - margin - ESTIMATE_SLACK) * (max_error / predictive.RMS_PER_STEP if kind == "rms" else max_error)
+    if beat is not None and len(predictive.encode(mesh, step=step, plan=plan)) >= beat:
+        return None
     best, under, trials = None, None, []
     for _ in range(MAX_MEASUREMENTS):
         aim = (1.0 - margin - ESTIMATE_SLACK) * max_error / ratio
-        step = _coarsest_step(lambda s: estimate(s)[metric], aim, first, STEP_RANGE[0])
+        step = _proportional_step(lambda s: estimate(s)[metric], aim, step, STEP_RANGE[0])
         if any(t["step"] == step for t in trials):
             break
         blob = predictive.encode(mesh, step=step, plan=plan)
-        if beat is not None and not trials and len(blob) >= beat:
-            return None
         samples, rse = verification_samples(mesh, estimate(step))
         if kind == "rms":
             margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
@@ -527,18 +532,14 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     return best
 
 
-def _coarsest_step(error_of, aim, first, finest):
-    """Coarsest relative step (bisection in log step around ``first``, not below ``finest``) with ``error_of`` at most ``aim``."""
-    lo, hi = first / 16, first * 4
-    while error_of(lo) > aim and lo > finest:
-        lo = max(lo / 16, finest)
-    if error_of(hi) <= aim:
-        return hi
-    for _ in range(GRID_BISECTIONS):
-        mid = np.sqrt(lo * hi)
-        if error_of(mid) <= aim:
-            lo = mid
-        else:
-            hi = mid
-    return float(lo)
-
+def _proportional_step(error_of, aim, step, finest):
+    """Coarsest step found, from ``step`` on, with ``error_of`` at most ``aim``: each try rescales by aim / error."""
+    best = None
+    for _ in range(GRID_ESTIMATES):
+        error = error_of(step)
+        if error <= aim:
+            best = step if best is None else max(best, step)
+            if error >= (1.0 - GRID_TOLERANCE) * aim:
+                break
+        step = max(step * (aim / error if error > 0 else 2.0) * (1.0 - GRID_TOLERANCE / 2), finest)
+    return float(best if best is not None else step)

@@ -161,3 +161,56 @@ def test_exact_distance_of_a_triangle_with_two_coincident_corners():
     F = np.array([[0, 1, 2], [1, 3, 2], [0, 0, 2]])
     exact = metrics.surface_error(V, F, V + [0, 0, 0.01], F, engine="exact")
     assert exact["rms_abs"] == pytest.approx(0.01)
+
+
+# --- vertices no face uses: a point cloud (PNTS) ---------------------------------
+
+
+def _spot_with_points(count=120):
+    m = spectralc.read(str(SAMPLES / "spot.obj"))
+    rng = np.random.default_rng(3)
+    P = rng.uniform(m.vertices.min(0), m.vertices.max(0), (count, 3))
+    return np.concatenate([m.vertices, P]), m.faces, len(m.vertices)
+
+
+@pytest.mark.parametrize("preserve_order", [False, True])
+def test_unreferenced_vertices_round_trip_as_a_point_cloud(preserve_order):
+    V, F, n_surface = _spot_with_points()
+    r = codec.encode(V, F, codec.Settings(step=1e-3, preserve_order=preserve_order))
+    W, G = codec.decode(r.blob)
+    assert W.shape == V.shape and np.array_equal(W, codec.decode(r.blob)[0])
+    assert np.abs(W - r.vertices).max() < 0.01 * metrics.bbox_diagonal(V)
+    # The points sit on the file's grid: within half a step of where they were.
+    step = bitstream.unpack_params(_sections(r.blob)["PARM"]).quantizer.absolute_step
+    points = np.setdiff1d(np.arange(len(W)), G)
+    assert len(points) == len(V) - n_surface
+    assert np.abs(W[points] - r.vertices[points]).max() <= 0.5 * step * (1 + 1e-9)
+    if preserve_order:
+        assert np.array_equal(r.vertices, V)  # the input's order, points included
+        assert np.abs(W - V).max() < 0.01 * metrics.bbox_diagonal(V)
+    sections = _sections(r.blob)
+    assert "PNTS" in sections and container.version(r.blob) == 3
+    # One KEEP entry per surface patch, not one per point.
+    assert bitstream.unpack_params(sections["PARM"]).n_vertices == n_surface
+
+
+def test_unreferenced_vertices_cost_less_than_one_vertex_patches_and_stay_out_of_bpv():
+    V, F, n_surface = _spot_with_points(200)
+    points = codec.encode(V, F, codec.Settings(step=1e-3))
+    patches = codec.encode(V, F, codec.Settings(step=1e-3, progressive=False))  # version 1: the old one-vertex patches
+    info = codec.describe(points.blob)
+    assert len(points.blob) < len(patches.blob)
+    assert info["unreferenced_bytes"] == len(_sections(points.blob)["PNTS"]) + container.SECTION_HEADER_SIZE
+    assert info["bpv"] == pytest.approx(8 * (len(points.blob) - info["unreferenced_bytes"]) / n_surface)
+    surface_only = codec.encode(V[:n_surface], F, codec.Settings(step=1e-3))
+    # The surface is coded as if the points were not there.
+    assert len(points.blob) - info["unreferenced_bytes"] == len(surface_only.blob)
+
+
+def test_a_corrupted_pnts_is_refused():
+    V, F, _ = _spot_with_points(30)
+    blob = codec.encode(V, F, codec.Settings(step=1e-3, preserve_order=True)).blob
+    pnts = _sections(blob)["PNTS"]
+    for bad in (pnts[:3], bytes([9]) + pnts[1:], pnts[:-2]):
+        with pytest.raises(ContainerError):
+            spectralc.decode(_with_section(blob, "PNTS", bad))

@@ -93,7 +93,7 @@ def _parse_keep(text):
               help="Files encoded at once (several inputs).")
 @curve_cmds.open_option
 @click.option("--metrics", is_flag=True, help="Also measure the error against the input (surface distance).")
-@click.option("--keep-unreferenced", is_flag=True, help="Keep vertices that no face uses (dropped by default).")
+@click.option("--keep-unreferenced", is_flag=True, help="Keep vertices that no face uses (dropped by default), coded as a point cloud and left out of the bpv.")
 @common.format_option
 @common.scheduler_option
 @common.force_option
@@ -162,7 +162,7 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
         "input": path, "output": target, "vertices": len(mesh.vertices), "faces": len(mesh.faces),
         "merged_vertices": mesh.merged, "unreferenced_vertices": mesh.unreferenced, "dropped": mesh.dropped, "bytes": info["bytes"],
         "bpv": info["bpv"], "geometry_bpv": info["geometry_bpv"], "connectivity_bpv": info["connectivity_bpv"],
-        "geometry_mode": result.mode, "keep": result.keep, "step": result.step, "patch_size": settings.patch_size, "patches": info["n_patches"],
+        "geometry_mode": result.mode, "unreferenced_bytes": info["unreferenced_bytes"], "keep": result.keep, "step": result.step, "patch_size": settings.patch_size, "patches": info["n_patches"],
         "laplacian": settings.laplacian, "preserve_order": settings.preserve_order,
         "connectivity": info.get("connectivity"),
         "seconds": time.perf_counter() - t0, "stages": stages,

@@ -39,7 +39,7 @@ DIRECTION_KEYS = ("rms_abs", "mean_abs", "max_abs")
 FIELDS = {
     "encode": ("input", "output", "vertices", "faces", "patches", "merged_vertices", "unreferenced_vertices",
                "dropped", "bytes",
-               "bpv", "geometry_bpv", "connectivity_bpv", "geometry_mode", "keep", "step", "patch_size", "laplacian",
+               "bpv", "geometry_bpv", "connectivity_bpv", "geometry_mode", "unreferenced_bytes", "keep", "step", "patch_size", "laplacian",
                "preserve_order", "connectivity", "error", "rate_control", "seconds", "stages"),
     "decode": ("input", "output", "vertices", "faces", "patches", "bytes", "seconds", "stages", "progressive"),
     "info": ("input", "format_version", "vertices", "faces", "patches", "patch_size", "laplacian", "keep",
