@@ -444,12 +444,9 @@ def _fit_size(analysis, max_bytes, keep, progress, kind):
     return RateControlResult(blob_hi, hi, keep, err, predicted, [trial])
 
 
-#: Closed-form estimates per step search of the predictive mode: a grid's
-#: error is nearly proportional to its step, so each estimate rescales the
-#: step by bound / estimate (one estimate costs about one horse-size O(m) pass).
-GRID_ESTIMATES = 4
-#: An estimate within this fraction under the aim ends the step search.
-GRID_TOLERANCE = 0.02
+#: Bisections of the predictive mode's grid step on the closed-form error
+#: estimate, within a factor 2 of the step the theory gives (a factor 2 ** (1/128)).
+GRID_BISECTIONS = 8
 
 
 def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat=None):
@@ -460,8 +457,9 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     whose closed-form estimate (:func:`metrics.displacement_error`) is under
     the bound with :data:`SAFETY` and :data:`ESTIMATE_SLACK` to spare is
     verified by one :func:`metrics.surface_error` measurement (with the
-    confidence margin of its sampling noise); a miss recalibrates the
-    estimate and searches again.
+    confidence margin of its sampling noise); a miss, or a measurement under
+    :data:`ACCEPT_BELOW` of the bound, recalibrates the estimate and searches
+    again, and the smallest file under the bound wins.
 
     Parameters
     ----------
@@ -502,7 +500,7 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     best, under, trials = None, None, []
     for _ in range(MAX_MEASUREMENTS):
         aim = (1.0 - margin - ESTIMATE_SLACK) * max_error / ratio
-        step = _proportional_step(lambda s: estimate(s)[metric], aim, step, STEP_RANGE[0])
+        step = _grid_step(lambda s: estimate(s)[metric], aim, step, STEP_RANGE[0])
         if any(t["step"] == step for t in trials):
             break
         blob = predictive.encode(mesh, step=step, plan=plan)
@@ -517,11 +515,12 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
                        "predicted": predicted, "measured": measured, "samples": samples, "relative_se": rse})
         if progress:
             progress(f"predictive step {step:.3g}: predicted {predicted:.3g}, measured {measured:.3g}")
-        if measured <= (1.0 - margin) * max_error:
+        if measured <= (1.0 - margin) * max_error and (best is None or len(blob) < len(best.blob)):
             best = RateControlResult(blob, step, None, err, predicted)
-            break
-        if measured <= max_error and under is None:
+        elif measured <= max_error and (under is None or len(blob) < len(under.blob)):
             under = RateControlResult(blob, step, None, err, predicted)
+        if ACCEPT_BELOW * max_error <= measured <= (1.0 - margin) * max_error:
+            break
         if np.isfinite(measured) and measured > 0:
             ratio *= measured / max(predicted, MIN_PROXY)
     best = best or under
@@ -532,14 +531,22 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     return best
 
 
-def _proportional_step(error_of, aim, step, finest):
-    """Coarsest step found, from ``step`` on, with ``error_of`` at most ``aim``: each try rescales by aim / error."""
-    best = None
-    for _ in range(GRID_ESTIMATES):
-        error = error_of(step)
-        if error <= aim:
-            best = step if best is None else max(best, step)
-            if error >= (1.0 - GRID_TOLERANCE) * aim:
-                break
-        step = max(step * (aim / error if error > 0 else 2.0) * (1.0 - GRID_TOLERANCE / 2), finest)
-    return float(best if best is not None else step)
+def _grid_step(error_of, aim, step, finest):
+    """Coarsest step with ``error_of`` at most ``aim``, bisected in log step within a factor 2 of ``step``.
+
+    The error of a grid is about proportional to its step but not monotone
+    (faces along the axes sit on the grid at some steps), so the bracket is
+    bisected rather than rescaled.
+    """
+    lo, hi = max(step / 2, finest), step * 2
+    while error_of(lo) > aim and lo > finest:
+        lo = max(lo / 4, finest)
+    if error_of(hi) <= aim:
+        return float(hi)
+    for _ in range(GRID_BISECTIONS):
+        mid = np.sqrt(lo * hi)
+        if error_of(mid) <= aim:
+            lo = mid
+        else:
+            hi = mid
+    return float(lo)
