@@ -27,8 +27,9 @@ Coefficient arrays have one row per basis vector, in the order above
 from __future__ import annotations
 
 import numpy as np
-import scipy.fft
-import scipy.sparse as sp
+
+# scipy is imported inside the functions that use it, so that importing the curve codec
+# (which ``decode`` and ``info`` load to tell curves from meshes) does not cost scipy's ~0.2 s.
 
 from .errors import ParameterError
 
@@ -57,6 +58,8 @@ def laplacian(n, closed):
     >>> laplacian(3, closed=False).toarray().tolist()[0]
     [0.5, -0.5, 0.0]
     """
+    import scipy.sparse as sp
+
     _check_size(n, closed)
     i = np.arange(n)
     if closed:
@@ -120,6 +123,8 @@ def analyse(X, closed):
     >>> np.allclose(synthesise(analyse(X, True), True), X)
     True
     """
+    import scipy.fft
+
     X = np.asarray(X, dtype=np.float64)
     n = len(X)
     _check_size(n, closed)
@@ -150,6 +155,8 @@ def synthesise(C, closed):
     -------
     (n, d) float array
     """
+    import scipy.fft
+
     C = np.asarray(C, dtype=np.float64)
     n = len(C)
     _check_size(n, closed)

@@ -83,6 +83,7 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     version, sections, complete = bitstream.read_sections(data, partial=partial)
     params = bitstream.unpack_params(sections["PARM"])
     n, m = params.n_vertices, params.n_faces
+    workers = transform.workers_for(n, workers)
     faces, n_conn = connectivity.decode(sections["CONN"])
     if n_conn != n or len(faces) != m:
         raise ContainerError("connectivity does not match the header's vertex/face counts")

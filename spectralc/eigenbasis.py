@@ -14,9 +14,9 @@ import ctypes
 import functools
 
 import numpy as np
-import scipy.linalg as sla
-import scipy.linalg.lapack as lapack
-import scipy.sparse as sp
+
+# scipy is imported inside the functions that use it, so that importing the codec
+# (``spectralc encode --help``, ``info``) does not cost scipy's ~0.2 s.
 
 from .errors import InternalError, ParameterError
 
@@ -54,6 +54,9 @@ def dense_eigenpairs(L, M=None, k=None):
     >>> np.round(lam, 12).tolist()
     [0.0, 3.0, 3.0]
     """
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+
     A = L.toarray() if sp.issparse(L) else np.asarray(L, dtype=np.float64)
     B = None
     if M is not None:
@@ -143,6 +146,8 @@ class Tridiagonalisation:
     """
 
     def __init__(self, A):
+        import scipy.linalg.lapack as lapack
+
         A = np.asarray(A, dtype=np.float64)
         n = A.shape[0]
         lwork = int(lapack.dsytrd_lwork(n, lower=1)[0]) if n > 1 else 1
@@ -152,6 +157,8 @@ class Tridiagonalisation:
         self.n = n
 
     def _multiply(self, C, trans):
+        import scipy.linalg.lapack as lapack
+
         C = np.array(C, dtype=np.float64, order="F", copy=True)
         if self.n < 2 or C.shape[1] == 0:
             return C

@@ -28,7 +28,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
+
+# scipy is imported inside the functions that use it, so that importing the codec
+# (``spectralc encode --help``, ``info``) does not cost scipy's ~0.2 s.
 
 from .errors import ParameterError
 
@@ -87,6 +89,8 @@ def adjacency_matrix(faces, n_vertices):
     -------
     (n, n) scipy.sparse.csr_matrix
     """
+    import scipy.sparse as sp
+
     E = edges(faces)
     i = np.concatenate([E[:, 0], E[:, 1]])
     j = np.concatenate([E[:, 1], E[:, 0]])
@@ -115,6 +119,8 @@ def kirchhoff_laplacian(faces, n_vertices):
     >>> K.toarray().tolist()
     [[2.0, -1.0, -1.0], [-1.0, 2.0, -1.0], [-1.0, -1.0, 2.0]]
     """
+    import scipy.sparse as sp
+
     W = adjacency_matrix(faces, n_vertices)
     return (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
 
@@ -147,6 +153,8 @@ def tutte_laplacian(faces, n_vertices):
     >>> T.toarray()[0].tolist()
     [1.0, -0.5, -0.5]
     """
+    import scipy.sparse as sp
+
     W = adjacency_matrix(faces, n_vertices)
     d = np.asarray(W.sum(axis=1)).ravel()
     inv = np.divide(1.0, d, out=np.zeros_like(d), where=d > 0)
@@ -198,6 +206,8 @@ def cotangent_laplacian(vertices, faces):
     >>> np.allclose(L.toarray() @ np.ones(3), 0)
     True
     """
+    import scipy.sparse as sp
+
     n = len(vertices)
     F = np.asarray(faces, dtype=np.int64)
     cots = cotangent_weights(vertices, F)
@@ -220,6 +230,8 @@ def mass_matrix(vertices, faces):
     -------
     (n, n) scipy.sparse.dia_matrix
     """
+    import scipy.sparse as sp
+
     V = np.asarray(vertices, dtype=np.float64)
     F = np.asarray(faces, dtype=np.int64)
     area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
@@ -291,6 +303,8 @@ def graph_operator_pair(name, edge_list, n_vertices):
     >>> K.toarray()[1].tolist(), m.tolist()
     ([-1.0, 2.0, -1.0], [1.0, 2.0, 1.0])
     """
+    import scipy.sparse as sp
+
     op = operator(name)
     if op.needs_geometry:
         raise ParameterError(f"the {name} Laplacian needs vertex positions")

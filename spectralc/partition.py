@@ -12,7 +12,9 @@ from __future__ import annotations
 import importlib.metadata
 
 import numpy as np
-import scipy.sparse as sp
+
+# scipy is imported inside the functions that use it, so that importing the codec
+# (``spectralc encode --help``, ``info``) does not cost scipy's ~0.2 s.
 
 from .laplacian import edges
 
@@ -61,6 +63,7 @@ def connected_patches(labels, E, n_vertices):
         Patch id per vertex, numbered in order of each patch's lowest vertex,
         so the numbering depends on the graph only.
     """
+    import scipy.sparse as sp
     import scipy.sparse.csgraph as csgraph  # it loads the sparse eigensolvers: not at import time
 
     intra = E[labels[E[:, 0]] == labels[E[:, 1]]]

@@ -370,6 +370,25 @@ def default_workers():
         return max(1, os.cpu_count() or 1)
 
 
+#: Meshes of at most this many vertices solve their patches in this process when
+#: no worker count is given: starting a process pool (about 0.1 s) costs more
+#: than their few patches save (bench/results/startup.md).
+IN_PROCESS_VERTICES = 2000
+
+
+def workers_for(n_vertices, workers=None):
+    """The ``workers`` for :func:`run_patches` on a mesh of ``n_vertices``: 1 for a small mesh, else as given.
+
+    Examples
+    --------
+    >>> workers_for(1000), workers_for(1000, 2), workers_for(50000)
+    (1, 2, None)
+    """
+    if workers is None and n_vertices <= IN_PROCESS_VERTICES:
+        return 1
+    return workers
+
+
 def run_patches(func, jobs, workers=None, progress=None):
     """Apply ``func(*job)`` to every job, in a process pool when there is enough work.
 

@@ -336,7 +336,7 @@ def test_a_failed_invariant_is_an_internal_error_not_a_user_error():
 
 # --- start-up and the kernel cache ------------------------------------------------
 
-HEAVY = ("numba", "pymeshlab", "matplotlib", "trimesh", "scipy.sparse.linalg")
+HEAVY = ("numba", "pymeshlab", "matplotlib", "trimesh", "scipy")
 
 _PROBE = """
 import runpy, sys
