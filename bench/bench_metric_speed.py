@@ -88,13 +88,9 @@ def engines(repeats):
 
 def small_mesh(repeats):
     import DracoPy
-    import pymeshlab
+    from small_meshes import decimated_spot  # bench/small_meshes.py, beside this script
 
-    ms = pymeshlab.MeshSet(verbose=False)
-    ms.load_new_mesh(str(MESH_DIR / "spot.obj"))
-    ms.meshing_merge_close_vertices()
-    ms.meshing_decimation_quadric_edge_collapse(targetfacenum=2000, preservetopology=True)
-    V, F = ms.current_mesh().vertex_matrix(), ms.current_mesh().face_matrix()
+    V, F = decimated_spot()
     a = analyse(V, F, workers=1)
     seconds, r = median_time(lambda: rate_control.encode_for_error(a, DEFAULT_RMS, keep=1.0), repeats)
     # CPU time is steadier than wall time on a shared machine.

@@ -1,9 +1,13 @@
 """Start-up cost of the command line, in whole processes, next to bare Python and DracoPy.
 
-Measures the median wall time of several fresh processes for each command,
-the import time of the CLI (``python -X importtime``) and the time a fresh
-process takes to load the numba connectivity kernels from their on-disk
-cache. Writes ``bench/results/startup.md``.
+Measures the median wall time of several fresh processes for each command
+(the commands take turns, so that a change in the machine's load hits all of
+them alike), among them the issue's floor: ``encode`` plus ``decode`` of a
+~1,000-vertex mesh (:func:`small_meshes.decimated_spot`) at default settings,
+next to a DracoPy process doing the same. Also the import time of the CLI
+(``python -X importtime``) and the time a fresh process takes to load the
+numba connectivity kernels from their on-disk cache. Writes
+``bench/results/startup.md``.
 
     python bench/bench_startup.py --repeats 7
 """
@@ -19,19 +23,24 @@ import tempfile
 import time
 from pathlib import Path
 
+from small_meshes import decimated_spot  # bench/small_meshes.py, beside this script
+
 ROOT = Path(__file__).resolve().parent.parent
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
 PY = sys.executable
 
 
-def wall(args, repeats, input_bytes=None):
-    """Median and all wall times (s) of ``repeats`` runs of ``args``."""
-    times = []
+def walls(cases, repeats):
+    """All wall times (s) of ``repeats`` rounds in which every command of ``cases`` runs once, in turn."""
+    times = {label: [] for label, _ in cases}
     for _ in range(repeats):
-        t = time.perf_counter()
-        subprocess.run(args, env=ENV, input=input_bytes, capture_output=True, cwd=ROOT)
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), times
+        for label, args in cases:
+            t = time.perf_counter()
+            proc = subprocess.run(args, env=ENV, capture_output=True, cwd=ROOT)
+            times[label].append(time.perf_counter() - t)
+            if proc.returncode not in (0, 2):  # 2: the argument-error case
+                raise SystemExit(f"{label} failed:\n{proc.stderr.decode()}")
+    return times
 
 
 def import_time_of(args):
@@ -62,6 +71,22 @@ V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=np.float32)
 DracoPy.decode(DracoPy.encode(V, np.array([[0, 1, 2]], dtype=np.uint32)))
 """
 
+# The peer's processes on the ~1,000-vertex mesh: read + encode + write, and read + decode.
+DRACO_ENCODE = """
+import sys, DracoPy
+from spectralc import mesh_io
+m = mesh_io.read(sys.argv[1])
+open(sys.argv[2], "wb").write(DracoPy.encode(m.vertices, m.faces))
+"""
+DRACO_DECODE = """
+import sys, DracoPy
+DracoPy.decode(open(sys.argv[1], "rb").read())
+"""
+
+#: (encode, decode) labels whose medians are summed in the report.
+PAIRS = [("spectralc encode small.obj (1,002 vertices, default settings)", "spectralc decode small.spc"),
+         ("DracoPy encode small.obj (peer: read + encode + write)", "DracoPy decode small.drc (peer)")]
+
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -69,11 +94,19 @@ def main():
     args = parser.parse_args()
     n = args.repeats
     with tempfile.TemporaryDirectory() as tmp:
-        tri = Path(tmp) / "tri.obj"
+        tmp = Path(tmp)
+        tri = tmp / "tri.obj"
         tri.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
-        spc = Path(tmp) / "spot.spc"
+        small = tmp / "small.obj"
+        sys.path.insert(0, str(ROOT))
+        from spectralc import mesh_io
+
+        mesh_io.write(small, *decimated_spot())
+        spc = tmp / "spot.spc"
         subprocess.run([PY, "-m", "spectralc", "encode", str(ROOT / "sample_meshes" / "spot.obj"), "-o", str(spc),
                         "--step", "1e-3", "-q"], env=ENV, check=True, cwd=ROOT)
+        small_spc, drc = tmp / "small.spc", tmp / "small.drc"
+        subprocess.run([PY, "-c", DRACO_ENCODE, str(small), str(drc)], env=ENV, check=True, cwd=ROOT)
         cases = [
             ("python -c pass (bare interpreter)", [PY, "-c", "pass"]),
             ("python -c 'import DracoPy' + a 1-triangle round trip (peer)", [PY, "-c", DRACO]),
@@ -82,28 +115,40 @@ def main():
             ("spectralc encode (argument error)", [PY, "-m", "spectralc", "encode"]),
             ("spectralc info spot.spc", [PY, "-m", "spectralc", "info", str(spc)]),
             ("spectralc encode tri.obj --step 1e-3", [PY, "-m", "spectralc", "encode", str(tri), "-o",
-                                                       str(Path(tmp) / "t.spc"), "--step", "1e-3", "-q", "-f"]),
+                                                       str(tmp / "t.spc"), "--step", "1e-3", "-q", "-f"]),
             ("spectralc decode spot.spc", [PY, "-m", "spectralc", "decode", str(spc), "-o",
-                                           str(Path(tmp) / "d.ply"), "-q", "-f"]),
+                                           str(tmp / "d.ply"), "-q", "-f"]),
+            (PAIRS[0][0], [PY, "-m", "spectralc", "encode", str(small), "-o", str(small_spc), "-q", "-f"]),
+            (PAIRS[0][1], [PY, "-m", "spectralc", "decode", str(small_spc), "-o", str(tmp / "small.ply"),
+                           "-q", "-f"]),
+            (PAIRS[1][0], [PY, "-c", DRACO_ENCODE, str(small), str(drc)]),
+            (PAIRS[1][1], [PY, "-c", DRACO_DECODE, str(drc)]),
         ]
-        rows = [(label, *wall(cmd, n)) for label, cmd in cases]
+        load = os.getloadavg()[0]
+        times = walls(cases, n)
+        load = f"{load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"
         kernel = []
         for _ in range(n):
             out = subprocess.run([PY, "-c", KERNEL_LOAD], env=ENV, capture_output=True, text=True, check=True,
                                  cwd=ROOT).stdout.split()
             kernel.append((out[0] == "True", float(out[1]), float(out[2])))
-        imports = {label: import_time_of(cmd[1:]) for label, cmd in cases[2:6]}
+        imports = {label: import_time_of(cmd[1:]) for label, cmd in cases[2:6] + cases[8:10]}
 
     lines = ["# Start-up", "",
              f"`python bench/bench_startup.py --repeats {n}`; {os.cpu_count()} cores, Python "
-             f"{sys.version.split()[0]}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. "
-             "Whole processes started with the interpreter itself (not a pyenv shim); "
-             f"median of {n} runs, the machine shared with other jobs.", "",
+             f"{sys.version.split()[0]}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average "
+             f"{load}. Whole processes started with the interpreter itself (not a pyenv shim); median of {n} "
+             "rounds in which every command runs once, in turn.", "",
              "| command | median wall s | min | max | imports (s, -X importtime) |", "|---|---|---|---|---|"]
-    for label, median, times in rows:
+    for label, _ in cases:
         imp = imports.get(label)
-        lines.append(f"| {label} | {median:.3f} | {min(times):.3f} | {max(times):.3f} | "
+        t = times[label]
+        lines.append(f"| {label} | {statistics.median(t):.3f} | {min(t):.3f} | {max(t):.3f} | "
                      f"{'' if imp is None else f'{imp:.3f}'} |")
+    lines += [""]
+    for encode, decode in PAIRS:
+        total = [a + b for a, b in zip(times[encode], times[decode])]
+        lines.append(f"- {encode.split(' small')[0]} + decode, two processes: median {statistics.median(total):.3f} s")
     ready = all(k[0] for k in kernel)
     lines += ["", "Numba connectivity kernels in a fresh process, from the on-disk cache "
               f"(cache current in every run: {ready}):", "",
