@@ -348,12 +348,29 @@ def patches_on(executor):
         _PATCH_EXECUTOR.reset(token)
 
 
+def one_blas_thread():
+    """Limit every BLAS the solvers use to one thread; also a context manager that restores them.
+
+    scipy's wheels carry their own OpenBLAS, loaded with ``scipy.linalg``,
+    which the codec imports only when it first solves: a limit set before it
+    is loaded would miss it, and the patches would round differently. So it
+    is imported first.
+
+    Examples
+    --------
+    >>> with one_blas_thread():
+    ...     pass
+    """
+    import scipy.linalg  # noqa: F401  (loads scipy's BLAS, see above)
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1)
+
+
 def _limit_blas_threads():
     global _blas_limited_pid
     if _blas_limited_pid != os.getpid():
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
+        one_blas_thread()
         _blas_limited_pid = os.getpid()
 
 
@@ -408,8 +425,6 @@ def run_patches(func, jobs, workers=None, progress=None):
     progress : callable, optional
         Called as ``progress(done, total)`` after each finished job.
     """
-    from threadpoolctl import threadpool_limits
-
     jobs = list(jobs)
     workers = default_workers() if workers is None else max(1, int(workers))
     results = []
@@ -422,7 +437,7 @@ def run_patches(func, jobs, workers=None, progress=None):
                 progress(len(results))
         return results
     if workers == 1 or len(jobs) < 2:
-        with threadpool_limits(1):
+        with one_blas_thread():
             for job in jobs:
                 results.append(func(*job))
                 if progress:

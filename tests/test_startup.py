@@ -5,57 +5,59 @@ numba or pymeshlab) is tested in ``test_cli_output.py``; the fast metric
 against ``compare`` in ``test_rate_control.py``.
 """
 
+import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
-import trimesh
-from threadpoolctl import threadpool_info
-
 import spectralc
-from spectralc import codec, transform
+from spectralc import transform
 
-# Counts the processes the codec starts (a process pool forks its workers).
-_FORKS = """
-import os, sys
-import trimesh
+ROOT = Path(spectralc.__file__).resolve().parent.parent
+
+# A fresh process that has loaded nothing but spectralc (trimesh would load
+# scipy's BLAS early): it counts the processes the codec starts (a pool forks
+# its workers) and the BLAS threads every loaded BLAS has during rate control.
+_PROBE = """
+import json, os, sys
+from threadpoolctl import threadpool_info
+import spectralc
 from spectralc import codec
-forks = []
+forks, threads = [], set()
 os.register_at_fork(before=lambda: forks.append(1))
-s = trimesh.creation.icosphere(3)
-workers = None if sys.argv[1] == "default" else int(sys.argv[1])
-settings = codec.Settings(step=1e-3, patch_size=200, workers=workers)
-blob = codec.encode(s.vertices, s.faces, settings).blob
+mesh = spectralc.read(sys.argv[1])
+workers = None if sys.argv[2] == "default" else int(sys.argv[2])
+
+def status(text):  # after rate control's measurement, outside the patch solves
+    threads.update((i["filepath"], i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas")
+
+settings = codec.Settings(patch_size=100, workers=workers)
+blob = codec.encode(mesh.vertices, mesh.faces, settings, status=status).blob
 V, F = codec.decode(blob, workers=workers)
-sys.stdout.write(f"{len(forks)} {blob.hex()}")
+print(json.dumps({"forks": len(forks), "threads": sorted(n for _, n in threads), "blob": blob.hex()}))
 """
 
 
-def _encode_counting_forks(workers):
-    env = dict(os.environ, PYTHONPATH=str(Path(spectralc.__file__).resolve().parent.parent))
-    proc = subprocess.run([sys.executable, "-c", _FORKS, workers], capture_output=True, text=True, env=env,
-                          timeout=300)
+def _probe(workers):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.run([sys.executable, "-c", _PROBE, str(ROOT / "sample_meshes" / "suzanne.obj"), workers],
+                          capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    forks, blob = proc.stdout.split()
-    return int(forks), blob
+    record = json.loads(proc.stdout)
+    return record["forks"], record["threads"], record["blob"]
 
 
 def test_a_small_mesh_is_coded_in_this_process_with_the_bytes_of_a_pool():
-    assert 642 <= transform.IN_PROCESS_VERTICES
-    forks, blob = _encode_counting_forks("default")
-    pool_forks, pool_blob = _encode_counting_forks("2")
+    assert 507 <= transform.IN_PROCESS_VERTICES
+    forks, _, blob = _probe("default")
+    pool_forks, _, pool_blob = _probe("2")
     assert forks == 0
-    assert pool_forks >= 2  # the 4 patches did go to worker processes there
+    assert pool_forks >= 2  # the patches did go to worker processes there
     assert blob == pool_blob
 
 
-def test_encode_runs_with_one_blas_thread():
-    s = trimesh.creation.icosphere(3)
-    threads = []
-
-    def status(text):  # called by rate control after its measurement, outside the patch solves
-        threads.extend(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
-
-    codec.encode(s.vertices, s.faces, status=status)
-    assert threads and set(threads) == {1}
+def test_encode_runs_with_one_thread_in_every_blas_even_one_loaded_later():
+    # numpy's and scipy's wheels each carry an OpenBLAS; scipy's loads with the first solve.
+    _, threads, _ = _probe("default")
+    assert threads == [1, 1], threads
