@@ -177,7 +177,7 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     else:
         storage = [np.float64 if keep_bases else None] * len(members)
     jobs = [(laplacian, e, X[idx], R[idx], dt) for idx, e, dt in zip(members, local_edges, storage)]
-    patches = transform.run_patches(transform.analyse_patch, jobs, workers, progress)
+    patches = transform.run_patches(transform.analyse_patch, jobs, transform.workers_for(len(V), workers), progress)
     timings["transform"] = time.perf_counter() - t
     return Analysis(V, F, conn, origin, ordered.diagonal, patch_size, laplacian, members, patches, timings)
 

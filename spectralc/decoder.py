@@ -19,6 +19,7 @@ from . import bitstream, connectivity, entropy, outliers, predictive, progressiv
 from .errors import ContainerError, ParameterError
 
 
+@transform.with_one_blas_thread
 def decode(data, workers=None, timings=None, progress=None, partial=False, bands=None, report=None):
     """Decompress ``.spc`` container bytes into ``(vertices, faces)``.
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import functools
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -365,6 +366,24 @@ def one_blas_thread():
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(1)
+
+
+def with_one_blas_thread(func):
+    """Decorator: ``func`` runs under :func:`one_blas_thread`.
+
+    The encoder and decoder stages use it. Every patch is solved with one
+    thread anyway; what is left are many small products (the entropy coder's
+    model fits), for which waking a second BLAS thread on a shared machine
+    took 3-12 ms each, 0.3-1.5 s of a 1,000-vertex encode
+    (bench/RESULTS.md). Results are the same bytes.
+    """
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        with one_blas_thread():
+            return func(*args, **kwargs)
+
+    return wrapper
 
 
 def _limit_blas_threads():
