@@ -96,7 +96,8 @@ class Settings:
         Target vertices per patch (default: from ``speed``).
     laplacian : {"kirchhoff", "tutte"}
     workers : int, optional
-        Processes for the eigendecompositions (default: all CPUs).
+        Processes for the eigendecompositions (default: all CPUs, or this
+        process alone for a small mesh, :func:`transform.workers_for`).
     preserve_order : bool
         Decode with the input's vertex order (costs the permutation's bits).
     progressive : bool

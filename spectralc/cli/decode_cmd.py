@@ -52,7 +52,7 @@ predicts (per vertex, relative to the bbox diagonal).
               help="Output coordinates: auto (rounding adds under 1% of the file's quantization step), "
               "a number of significant digits (OBJ/OFF), float32 or float64.")
 @click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="Processes for the eigendecompositions [all CPUs].")
+              help="Processes for the eigendecompositions [all CPUs; this process alone for a small mesh].")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
               help="Files decoded at once (several inputs).")
 @common.scheduler_option

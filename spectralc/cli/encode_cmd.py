@@ -11,6 +11,7 @@ import click
 from .. import codec
 from ..errors import ParameterError
 from ..metrics import surface_error
+from ..transform import IN_PROCESS_VERTICES
 from . import batch, common, curve_cmds, schema
 
 HELP = f"""Compress triangle meshes (OBJ, PLY, OFF, STL) into .spc files.
@@ -74,7 +75,8 @@ def _parse_keep(text):
               "(bigger: smaller files, slower; dense eigenproblems cost the cube of it).")
 @click.option("--laplacian", type=click.Choice(codec.LAPLACIANS), default="kirchhoff", show_default=True)
 @click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="Processes for the eigendecompositions [all CPUs].")
+              help="Processes for the eigendecompositions [all CPUs; this process alone for meshes of at most "
+                   f"{IN_PROCESS_VERTICES} vertices].")
 @click.option("--max-error", type=float, help="Rate control: smallest file whose surface error is at most this "
               "(fraction of the bbox diagonal).")
 @click.option("--max-error-kind", type=click.Choice(codec.ERROR_KINDS), default="rms", show_default=True,
