@@ -406,9 +406,10 @@ def default_workers():
         return max(1, os.cpu_count() or 1)
 
 
-#: Meshes of at most this many vertices solve their patches in this process when
-#: no worker count is given: starting a process pool (about 0.1 s) costs more
-#: than their few patches save (bench/results/startup.md).
+#: Meshes of at most this many vertices (about three default patches) solve
+#: their patches in this process when no worker count is given: in a profile of
+#: a 1,002-vertex encode, starting the pool took about 0.1 s, as long as solving
+#: both of its patches (bench/RESULTS.md, issue 13).
 IN_PROCESS_VERTICES = 2000
 
 
