@@ -371,7 +371,8 @@ def one_blas_thread():
 def with_one_blas_thread(func):
     """Decorator: ``func`` runs under :func:`one_blas_thread`.
 
-    The encoder and decoder stages use it. Every patch is solved with one
+    :func:`spectralc.decoder.decode` uses it, and ``spectralc encode`` runs
+    the codec under :func:`one_blas_thread`. Every patch is solved with one
     thread anyway; what is left are many small products (the entropy coder's
     model fits), for which waking a second BLAS thread on a shared machine
     took 3-12 ms each, 0.3-1.5 s of a 1,000-vertex encode

@@ -1,6 +1,6 @@
 """Per-process cost (issue 13): what a small mesh's encode and decode start, and with how many BLAS threads.
 
-``encoder.encode_analysis`` and ``decoder.decode`` run with one BLAS thread
+``decoder.decode`` and ``spectralc encode`` run with one BLAS thread
 (:func:`spectralc.transform.with_one_blas_thread`); the decoder's progress
 callback is where a test can see it.
 

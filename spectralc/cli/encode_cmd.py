@@ -8,10 +8,9 @@ import time
 
 import click
 
-from .. import codec
+from .. import codec, transform
 from ..errors import ParameterError
 from ..metrics import surface_error
-from ..transform import IN_PROCESS_VERTICES
 from . import batch, common, curve_cmds, schema
 
 HELP = f"""Compress triangle meshes (OBJ, PLY, OFF, STL) into .spc files.
@@ -76,7 +75,7 @@ def _parse_keep(text):
 @click.option("--laplacian", type=click.Choice(codec.LAPLACIANS), default="kirchhoff", show_default=True)
 @click.option("--workers", type=click.IntRange(min=1), default=None,
               help="Processes for the eigendecompositions [all CPUs; this process alone for meshes of at most "
-                   f"{IN_PROCESS_VERTICES} vertices].")
+                   f"{transform.IN_PROCESS_VERTICES} vertices].")
 @click.option("--max-error", type=float, help="Rate control: smallest file whose surface error is at most this "
               "(fraction of the bbox diagonal).")
 @click.option("--max-error-kind", type=click.Choice(codec.ERROR_KINDS), default="rms", show_default=True,
@@ -149,7 +148,8 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
     t_read = time.perf_counter() - t0
     with common.progress_bar(progress, f"{os.path.basename(path)}: eigenbases") as bar:
         status = (lambda text: bar.set_postfix_str(text)) if bar else None
-        result = codec.encode(mesh.vertices, mesh.faces, settings, progress=bar, status=status)
+        with transform.one_blas_thread():  # the decoder limits itself; see transform.with_one_blas_thread
+            result = codec.encode(mesh.vertices, mesh.faces, settings, progress=bar, status=status)
     stages = {"read": t_read, **result.timings}
     common.write_atomic(target, result.blob, force=force)
     info = codec.describe(result.blob)
