@@ -202,7 +202,8 @@ def displacement_error(V_ref, V_test, faces):
         area2 = np.linalg.norm(n, axis=1)
         unit = n / np.where(area2 > 0, area2, 1.0)[:, None]
         a = np.einsum("fij,fj->fi", delta, unit)
-        power = [np.sum(a ** k, axis=1) for k in (1, 2, 3, 4)]
+        a2 = a * a  # products, not a ** k: float powers were half of this function's time
+        power = [a.sum(axis=1), a2.sum(axis=1), (a2 * a).sum(axis=1), (a2 * a2).sum(axis=1)]
         h1 = power[0]
         h2 = (power[0] * h1 + power[1]) / 2
         h3 = (power[0] * h2 + power[1] * h1 + power[2]) / 3

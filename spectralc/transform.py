@@ -399,6 +399,26 @@ def _one_blas_thread(func, job):
     return func(*job)
 
 
+def single_blas_thread(func):
+    """Run ``func`` with BLAS limited to one thread in this process (a decorator).
+
+    The codec's products in the calling process are small (one patch's
+    basis times a few columns), where a second BLAS thread costs more than it
+    saves, and the patch pool already keeps every core busy; on a shared
+    machine two threads made 80 such products 7-12x slower (0.36-0.62 s
+    against 0.05-0.08 s on horse's bases).
+    """
+
+    @functools.wraps(func)
+    def limited(*args, **kwargs):
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(1):
+            return func(*args, **kwargs)
+
+    return limited
+
+
 def default_workers():
     """Worker processes to use: the CPUs this process may run on."""
     try:
