@@ -124,8 +124,43 @@ def tridiagonal_eigenpairs(d, e):
     _dstedc()(b"I", ref(n), lam.ctypes.data_as(dp), off.ctypes.data_as(dp), Z.ctypes.data_as(dp), ref(n),
               work.ctypes.data_as(dp), ref(lwork), iwork.ctypes.data_as(ip), ref(liwork), ctypes.byref(info))
     if info.value:
-        raise SpectralcError(f"internal: dstedc failed (info {info.value})")
+        raise InternalError(f"dstedc failed (info {info.value})")
     return lam, Z
+
+
+def lowest_tridiagonal_eigenpairs(d, e, k):
+    """The lowest ``k`` eigenpairs of a symmetric tridiagonal matrix, by MRRR (LAPACK ``dstemr``).
+
+    O(n·k) instead of divide and conquer's O(n²) and more for all pairs:
+    on 600-vertex patches 0.3x :func:`tridiagonal_eigenpairs`' time for 5 %
+    of the pairs, 0.6x for 10 %, break-even near 18 %. Its vectors differ
+    from divide and conquer's by round-off (~1e-13), so a decoder uses it
+    only where the file says so (``transform.SOLVER_TAG``).
+
+    Returns
+    -------
+    lam : (k,) float array, ascending
+    Z : (n, k) float array, orthonormal eigenvectors
+
+    Examples
+    --------
+    >>> lam, Z = lowest_tridiagonal_eigenpairs(np.array([2.0, 2.0, 2.0]), np.array([-1.0, -1.0]), 2)
+    >>> np.round(lam, 12).tolist(), Z.shape
+    ([0.585786437627, 2.0], (3, 2))
+    """
+    n, k = len(d), int(k)
+    if not 1 <= k <= n:
+        raise InternalError(f"asked for {k} of {n} eigenpairs")
+    d = np.array(d, dtype=np.float64)
+    off = np.zeros(n, dtype=np.float64)  # dstemr wants length n
+    off[: n - 1] = e
+    lwork, liwork, info = lapack.dstemr_lwork(d, off, 2, 0.0, 0.0, 1, k, compute_v=1)
+    if info:
+        raise InternalError(f"dstemr workspace query failed (info {info})")
+    m, lam, Z, info = lapack.dstemr(d, off, 2, 0.0, 0.0, 1, k, compute_v=1, lwork=lwork, liwork=liwork)
+    if info or m != k:
+        raise InternalError(f"dstemr failed (info {info}, {m} of {k} pairs)")
+    return lam[:k], Z[:, :k]
 
 
 class Tridiagonalisation:
@@ -153,7 +188,7 @@ class Tridiagonalisation:
         lwork = int(lapack.dsytrd_lwork(n, lower=1)[0]) if n > 1 else 1
         self.reflectors, self.d, self.e, self.tau, info = lapack.dsytrd(A, lower=1, lwork=max(lwork, 1))
         if info:
-            raise SpectralcError(f"internal: dsytrd failed (info {info})")
+            raise InternalError(f"dsytrd failed (info {info})")
         self.n = n
 
     def _multiply(self, C, trans):
@@ -166,7 +201,7 @@ class Tridiagonalisation:
         lwork = max(1, C.shape[1]) * 64
         C[1:], _, info = lapack.dormqr(b"L", trans, H, self.tau, C[1:], lwork=lwork, overwrite_c=1)
         if info:
-            raise SpectralcError(f"internal: dormqr failed (info {info})")
+            raise InternalError(f"dormqr failed (info {info})")
         return C
 
     def apply(self, C):

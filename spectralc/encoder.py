@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import bitstream, entropy, outliers, partition, predictive, progressive
+from . import bitstream, entropy, outliers, partition, predictive, progressive, transform
 from .analysis import coefficient_terms, outlier_corrections, probe_sums, quantize_analysis
 from .eigenbasis import parse_count
 
@@ -70,6 +70,9 @@ def encode_analysis(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR
     table = progressive.ChunkTable(last_ranks, np.array([len(b) for b in payloads]), total, remaining, sums)
     sections["BAND"] = progressive.pack_table(table)
     sections["GEOM"] = b"".join(payloads)
+    solver = transform.solver_section(analysis.laplacian, counts, sizes)
+    if solver is not None:
+        sections[transform.SOLVER_TAG] = solver
     return bitstream.assemble(sections, version=2)
 
 

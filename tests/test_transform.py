@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
+import meshgen
 import spectralc
-from spectralc import analysis, eigenbasis, encoder, quantization, transform
+from spectralc import analysis, bitstream, connectivity, container, eigenbasis, encoder, quantization, transform
+from spectralc.errors import ContainerError
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_meshes"
 
@@ -88,3 +90,59 @@ def test_float16_basis_in_error_form_beats_it_in_direct_form(spot_analysis):
     error_form = np.abs(rounded.synthesise(X, c) - want).max()
     direct = np.abs(rounded.basis.astype(np.float64) @ c - want).max()
     assert error_form < direct / 20
+
+
+def test_mrrr_gives_divide_and_conquers_lowest_pairs(spot_analysis):
+    a = spot_analysis
+    edges = transform.patch_edges(a.faces, patch_ids(a), a.members)
+    K, _, _ = transform.patch_operator("kirchhoff", edges[0], len(a.members[0]))
+    t = eigenbasis.Tridiagonalisation(K)
+    lam, Z = eigenbasis.tridiagonal_eigenpairs(t.d, t.e)
+    k = len(K) // 10
+    lam_k, Z_k = eigenbasis.lowest_tridiagonal_eigenpairs(t.d, t.e, k)
+    assert np.abs(lam_k - lam[:k]).max() <= 1e-12 * lam[-1]
+    assert np.abs(Z_k.T @ Z_k - np.eye(k)).max() < 1e-12
+    # Same eigenvectors up to sign (this patch's lowest eigenvalues are simple).
+    assert np.abs(np.abs(np.sum(Z_k * Z[:, :k], axis=0)) - 1).max() < 1e-10
+
+
+@pytest.fixture(scope="module")
+def low_rate_file():
+    """A 12,000-vertex grid at a coarse step: 90 % of its patches keep < 15 % (a SOLV section)."""
+    V, F = meshgen.grid(120, 100, noise=0.05)
+    return spectralc.encode(V, F, step=1e-2)
+
+
+def test_low_rate_files_let_the_decoder_solve_only_the_kept_pairs(low_rate_file):
+    version, sections, _ = bitstream.read_sections(low_rate_file)
+    assert version == 3 and sections[transform.SOLVER_TAG] == bytes([transform.LOWEST_PAIRS_MAX_256THS])
+    params = bitstream.unpack_params(sections["PARM"])
+    members, _ = transform.patch_layout(connectivity.decode(sections["CONN"])[0], params.n_vertices,
+                                        params.patch_size)
+    sizes = np.array([len(m) for m in members])
+    counts = bitstream.unpack_keep(sections["KEEP"], sizes, params.keep)
+    assert transform.lowest_pairs_patches(counts, sizes).mean() > 0.5
+    # The same file without the section: version 2, decoded by divide and conquer.
+    plain = bitstream.assemble({t: p for t, p in sections.items() if t != transform.SOLVER_TAG}, version=2)
+    assert container.version(plain) == 2 and len(plain) == len(low_rate_file) - 13
+    V, F = spectralc.decode(low_rate_file)
+    V0, F0 = spectralc.decode(plain)
+    assert np.array_equal(F, F0)
+    assert np.abs(V - V0).max() <= transform.LOWEST_PAIRS_TOLERANCE * np.linalg.norm(np.ptp(V0, axis=0))
+
+
+def test_a_prefix_of_a_low_rate_file_still_decodes(low_rate_file):
+    V, F = spectralc.decode(low_rate_file[: len(low_rate_file) * 2 // 3], partial=True)
+    assert len(F) == 2 * 119 * 99 and np.isfinite(V).all()
+
+
+def test_files_above_the_threshold_stay_version_2():
+    V, F = meshgen.grid(120, 100, noise=0.05)
+    assert container.version(spectralc.encode(V, F, step=2e-4)) == 2
+
+
+def test_a_malformed_solver_section_is_refused(low_rate_file):
+    _, sections, _ = bitstream.read_sections(low_rate_file)
+    sections[transform.SOLVER_TAG] = b"\x26\x00"
+    with pytest.raises(ContainerError, match="SOLV"):
+        spectralc.decode(bitstream.assemble(sections, version=2))
