@@ -66,6 +66,13 @@ def main():
         ("decoder patch solve (synthesise_patch, all kept)",
          lambda: transform.synthesise_patch("kirchhoff", local_edges[p], n, np.ones((n, 3)), {})),
     ]
+    bounds = eigenbasis.eigenvalue_clusters(lam, 2.0 * K.diagonal().max())
+    for fraction in (0.05, 0.10, 0.15):
+        k = eigenbasis.cluster_aligned_count(bounds, int(np.ceil(fraction * n)))
+        for lowest in (False, True):
+            rows.append((f"decoder patch solve, {k} of {n} kept, " + ("lowest pairs (SOLV)" if lowest else "default"),
+                         lambda k=k, lowest=lowest: transform.synthesise_patch(
+                             "kirchhoff", local_edges[p], n, np.ones((k, 3)), {}, lowest_pairs=lowest)))
     print(f"Command: `python bench/bench_solvers.py --repeats {r}` (n = {n}, one BLAS thread, "
           f"load average {os.getloadavg()[0]:.1f})\n")
     print("| route | ms |\n|---|---|")

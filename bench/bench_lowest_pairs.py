@@ -1,0 +1,83 @@
+"""Decode time of low-rate files with and without their SOLV section (the kept pairs only, by MRRR).
+
+For each mesh and step, one file is encoded; its twin without the ``SOLV``
+section (a version-2 file, decoded by divide and conquer for every pair) is
+made from the same sections. The two decode alternately in this process,
+``--runs`` times each, so they share the machine's load; the table has the
+medians, their ratio, the largest position difference between the two
+decodes (relative to the bbox diagonal) and what the section costs in bytes.
+
+Usage::
+
+    python bench/bench_lowest_pairs.py --meshes horse stanford-bunny --steps 4e-3 1e-2 --runs 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+import spectralc
+from spectralc import bitstream, transform
+
+MESH_DIR = Path(__file__).resolve().parents[2] / "shared" / "meshes"
+
+
+def twin_without_section(blob):
+    """The same file without its SOLV section, or None when it has none."""
+    _, sections, _ = bitstream.read_sections(blob)
+    if transform.SOLVER_TAG not in sections:
+        return None
+    plain = {tag: payload for tag, payload in sections.items() if tag != transform.SOLVER_TAG}
+    return bitstream.assemble(plain, version=2)
+
+
+def measure(name, step, runs):
+    mesh = spectralc.read(next(MESH_DIR.glob(name + ".*")))
+    blob = spectralc.encode(mesh.vertices, mesh.faces, step=step)
+    plain = twin_without_section(blob)
+    row = {"mesh": name, "step": step, "bytes": len(blob), "section": plain is not None}
+    if plain is None:
+        return row
+    times = {"solv": [], "plain": []}
+    for _ in range(runs):
+        for key, data in (("solv", blob), ("plain", plain)):
+            t = time.perf_counter()
+            V = spectralc.decode(data)[0]
+            times[key].append(time.perf_counter() - t)
+            row[key + "_V"] = V
+    diag = np.linalg.norm(np.ptp(row["plain_V"], axis=0))
+    row.update({k + "_s": statistics.median(v) for k, v in times.items()},
+               diff=float(np.abs(row.pop("solv_V") - row.pop("plain_V")).max() / diag),
+               section_bytes=len(blob) - len(plain))
+    return row
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--meshes", nargs="*", default=["horse", "stanford-bunny"])
+    ap.add_argument("--steps", nargs="*", type=float, default=[4e-3, 1e-2])
+    ap.add_argument("--runs", type=int, default=3)
+    args = ap.parse_args()
+    print(f"Command: `python bench/bench_lowest_pairs.py --meshes {' '.join(args.meshes)} --steps "
+          f"{' '.join(map(str, args.steps))} --runs {args.runs}` (medians; load average at the start "
+          f"{os.getloadavg()[0]:.1f})\n")
+    print("| mesh | step | bytes | SOLV | decode s, with / without | ratio | max position difference | section bytes |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name in args.meshes:
+        for step in args.steps:
+            r = measure(name, step, args.runs)
+            if not r["section"]:
+                print(f"| {name} | {step:g} | {r['bytes']} | no (too few low-rate patches) | – | – | – | – |", flush=True)
+                continue
+            print(f"| {name} | {step:g} | {r['bytes']} | yes | {r['solv_s']:.2f} / {r['plain_s']:.2f} "
+                  f"| {r['solv_s'] / r['plain_s']:.2f}× | {r['diff']:.1e} | {r['section_bytes']} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
