@@ -8,6 +8,12 @@ few vectors (``eigenbasis.Tridiagonalisation``); the encoder's is
 Usage::
 
     python bench/bench_solvers.py [--repeats 7]
+    python bench/bench_solvers.py --file big.spc --patches 40   # a file's own patches and kept counts
+
+With ``--file``, every sampled patch of that file is rebuilt by both decoder
+routes (divide and conquer for all pairs; MRRR for the kept ones, as a
+``SOLV`` section allows), alternately, and the table sums their CPU seconds
+(``time.process_time``, which a loaded machine inflates far less than wall time).
 """
 
 from __future__ import annotations
@@ -36,10 +42,44 @@ def median_ms(f, repeats):
     return 1e3 * float(np.median(times))
 
 
+def file_routes(path, n_patches, repeats):
+    """CPU seconds of both decoder routes over ``n_patches`` evenly spaced patches of a file, with its kept counts."""
+    from spectralc import bitstream, connectivity
+
+    _, sections, _ = bitstream.read_sections(Path(path).read_bytes())
+    params = bitstream.unpack_params(sections["PARM"])
+    faces, n = connectivity.decode(sections["CONN"])
+    members, local_edges = transform.patch_layout(faces, n, params.patch_size)
+    sizes = np.array([len(m) for m in members], dtype=np.int64)
+    counts = bitstream.unpack_keep(sections["KEEP"], sizes, params.keep)
+    chosen = np.linspace(0, len(members) - 1, n_patches).astype(int)
+    cpu = {False: 0.0, True: 0.0}
+    with threadpool_limits(1):
+        for _ in range(repeats):
+            for p in chosen:
+                for lowest in (False, True):
+                    t = time.process_time()
+                    transform.synthesise_patch(params.laplacian, local_edges[p], int(sizes[p]),
+                                               np.ones((int(counts[p]), 3)), {}, lowest_pairs=lowest)
+                    cpu[lowest] += time.process_time() - t
+    print(f"Command: `python bench/bench_solvers.py --file {path} --patches {n_patches} --repeats {repeats}` "
+          f"(one BLAS thread, load average {os.getloadavg()[0]:.1f}; {len(members)} patches, "
+          f"kept {counts.sum() / sizes.sum():.1%} of the coefficients, the sampled ones {counts[chosen].sum() / sizes[chosen].sum():.1%})\n")
+    print("| route | CPU ms per patch | ratio |\n|---|---|---|")
+    per = {k: 1e3 * v / (repeats * len(chosen)) for k, v in cpu.items()}
+    print(f"| divide and conquer, all pairs (default) | {per[False]:.1f} | 1 |")
+    print(f"| MRRR, kept pairs (SOLV) | {per[True]:.1f} | {per[True] / per[False]:.2f}× |")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--file", help="time both decoder routes on this file's own patches")
+    ap.add_argument("--patches", type=int, default=40)
     args = ap.parse_args()
+    if args.file:
+        file_routes(args.file, args.patches, args.repeats)
+        return
     mesh = spectralc.read(MESH)
     members, local_edges = transform.patch_layout(mesh.faces, len(mesh.vertices), 600)
     p = int(np.argsort([len(m) for m in members])[len(members) // 2])

@@ -28,6 +28,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import statistics
 import subprocess
 import sys
@@ -44,6 +45,8 @@ CACHE = Path(tempfile.gettempdir()) / "spectralc_bench"
 # (file, Loop subdivisions) making up the ~1M-vertex mesh.
 BIG_PARTS = (("horse.ply", 2), ("stanford-bunny.obj", 1), ("cheburashka.obj", 2))
 SAMPLE_EVERY = 0.05
+#: CPU seconds of each command :func:`run_measured` ran, in order.
+CPU_SECONDS = []
 
 
 def big_mesh_path():
@@ -78,7 +81,13 @@ def mesh_path(name):
 
 
 def run_measured(cmd, env):
-    """Wall time and peak summed RSS (bytes) of a command and its descendants."""
+    """Wall time, peak summed RSS (bytes) and output of a command and its descendants.
+
+    The CPU seconds of the command's process tree (itself and the pool
+    workers it reaped) are appended to ``CPU_SECONDS``: on a shared machine
+    they move much less with the load than the wall time.
+    """
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     ps, peak = psutil.Process(proc.pid), 0
@@ -91,6 +100,8 @@ def run_measured(cmd, env):
         time.sleep(SAMPLE_EVERY)
     wall = time.perf_counter() - t
     out, err = proc.communicate()
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU_SECONDS.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
     if proc.returncode:
         raise RuntimeError(f"{' '.join(map(str, cmd))} failed: {err.decode()}")
     return wall, peak, out
@@ -113,10 +124,14 @@ import json, statistics, sys, time
 import DracoPy, spectralc
 mesh = spectralc.read(sys.argv[1])
 enc, dec = [], []
+cpu_enc, cpu_dec = [], []
 for _ in range(int(sys.argv[2])):
-    t = time.perf_counter(); blob = DracoPy.encode(mesh.vertices, mesh.faces); enc.append(time.perf_counter() - t)
-    t = time.perf_counter(); DracoPy.decode(blob); dec.append(time.perf_counter() - t)
-print(json.dumps({"encode_s": statistics.median(enc), "decode_s": statistics.median(dec), "bytes": len(blob)}))
+    t, c = time.perf_counter(), time.process_time(); blob = DracoPy.encode(mesh.vertices, mesh.faces)
+    enc.append(time.perf_counter() - t); cpu_enc.append(time.process_time() - c)
+    t, c = time.perf_counter(), time.process_time(); DracoPy.decode(blob)
+    dec.append(time.perf_counter() - t); cpu_dec.append(time.process_time() - c)
+print(json.dumps({"encode_s": statistics.median(enc), "decode_s": statistics.median(dec), "bytes": len(blob),
+                  "encode_cpu": statistics.median(cpu_enc), "decode_cpu": statistics.median(cpu_dec)}))
 """
 
 
@@ -127,7 +142,7 @@ def measure(name, runs, patch_size, codes, encode_args=(), cli_only=False):
     """
     src = mesh_path(name)
     keys = ("cli_encode", "cli_decode", "api_encode", "api_decode", "draco_encode", "draco_decode",
-            "encode_rss", "decode_rss")
+            "encode_rss", "decode_rss", "cli_encode_cpu", "cli_decode_cpu", "draco_encode_cpu", "draco_decode_cpu")
     rows = {code: {k: [] for k in keys} for code in codes}
     api, sizes, draco = {}, {}, None
     for _ in range(runs):
@@ -140,11 +155,13 @@ def measure(name, runs, patch_size, codes, encode_args=(), cli_only=False):
             wall, rss, _ = run_measured([sys.executable, "-m", "spectralc", "encode", str(src), "-o", str(spc),
                                          "--force", "-q", "--patch-size", str(patch_size), *encode_args], env)
             r["cli_encode"].append(wall)
+            r["cli_encode_cpu"].append(CPU_SECONDS[-1])
             r["encode_rss"].append(rss)
             sizes[code] = spc.stat().st_size
             wall, rss, _ = run_measured([sys.executable, "-m", "spectralc", "decode", str(spc), "-o", str(out),
                                          "--force", "-q"], env)
             r["cli_decode"].append(wall)
+            r["cli_decode_cpu"].append(CPU_SECONDS[-1])
             r["decode_rss"].append(rss)
             if cli_only:
                 api[code] = {"encode_s": float("nan"), "decode_s": float("nan"), "decode_stages": {}}
@@ -157,6 +174,8 @@ def measure(name, runs, patch_size, codes, encode_args=(), cli_only=False):
             draco = json.loads(res)
             r["draco_encode"].append(draco["encode_s"])
             r["draco_decode"].append(draco["decode_s"])
+            r["draco_encode_cpu"].append(draco["encode_cpu"])
+            r["draco_decode_cpu"].append(draco["decode_cpu"])
     results = {}
     for code in codes:
         med = {k: statistics.median(v) for k, v in rows[code].items()}
@@ -190,15 +209,19 @@ def default_sizes(names, patch_sizes):
 
 def table(results):
     lines = ["| mesh | code | P | bytes | CLI encode s (×Draco) | CLI decode s (×Draco) | API encode s (×Draco) "
-             "| API decode s (×Draco) | Draco enc / dec s | peak RSS enc / dec GB | load avg |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| API decode s (×Draco) | Draco enc / dec s | peak RSS enc / dec GB | load avg "
+             "| CLI CPU s enc / dec (×Draco CPU) | Draco CPU s enc / dec |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for (name, code, patch_size), r in results.items():
         de, dd = r["draco_encode"], r["draco_decode"]
         lines.append(
             f"| {name} | {code} | {patch_size} | {r['bytes']} | {r['cli_encode']:.2f} ({r['cli_encode'] / de:.0f}×) "
             f"| {r['cli_decode']:.2f} ({r['cli_decode'] / dd:.0f}×) | {r['api_encode']:.2f} ({r['api_encode'] / de:.0f}×) "
             f"| {r['api_decode']:.2f} ({r['api_decode'] / dd:.0f}×) | {de:.4f} / {dd:.4f} "
-            f"| {r['encode_rss'] / 1e9:.2f} / {r['decode_rss'] / 1e9:.2f} | {r['load'][0]:.1f} |")
+            f"| {r['encode_rss'] / 1e9:.2f} / {r['decode_rss'] / 1e9:.2f} | {r['load'][0]:.1f} "
+            f"| {r['cli_encode_cpu']:.2f} ({r['cli_encode_cpu'] / r['draco_encode_cpu']:.0f}×) / "
+            f"{r['cli_decode_cpu']:.2f} ({r['cli_decode_cpu'] / r['draco_decode_cpu']:.0f}×) "
+            f"| {r['draco_encode_cpu']:.4f} / {r['draco_decode_cpu']:.4f} |")
     return "\n".join(lines)
 
 

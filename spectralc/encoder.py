@@ -17,6 +17,7 @@ from .analysis import coefficient_terms, outlier_corrections, probe_sums, quanti
 from .eigenbasis import parse_count
 
 
+@transform.single_blas_thread
 def encode_analysis(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR, progressive_layout=True):
     """Quantize, entropy-code and pack an :class:`~spectralc.analysis.Analysis` into container bytes.
 

@@ -459,7 +459,8 @@ def _one_blas_thread(func, job):
 def single_blas_thread(func):
     """Run ``func`` with BLAS limited to one thread in this process (a decorator).
 
-    The codec's products in the calling process are small (one patch's
+    For the encoder's stages after the analysis (rate control, quantization,
+    entropy coding): their products in the calling process are small (one patch's
     basis times a few columns), where a second BLAS thread costs more than it
     saves, and the patch pool already keeps every core busy; on a shared
     machine two threads made 80 such products 7-12x slower (0.36-0.62 s
