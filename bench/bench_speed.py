@@ -89,7 +89,9 @@ def run_measured(cmd, env):
     """
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # A neutral working directory: ``python -m``/``-c`` put it first on sys.path, ahead of
+    # PYTHONPATH, so run from a checkout it would import that checkout whatever --code says.
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tempfile.gettempdir())
     ps, peak = psutil.Process(proc.pid), 0
     while proc.poll() is None:
         try:

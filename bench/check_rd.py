@@ -19,6 +19,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 MESH_DIR = Path(__file__).resolve().parents[2] / "shared" / "meshes"
@@ -53,8 +54,9 @@ def main():
         results = []
         for code in args.code:
             env = dict(os.environ, PYTHONPATH=str(Path(code).resolve()) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+            # Not from a checkout's folder: ``-c`` puts the working directory ahead of PYTHONPATH.
             res = subprocess.run([sys.executable, "-c", CHILD, str(src), *args.steps], env=env,
-                                 capture_output=True, text=True, check=True)
+                                 capture_output=True, text=True, check=True, cwd=tempfile.gettempdir())
             results.append(json.loads(res.stdout))
         for setting in ["default", *args.steps]:
             rows = [r[setting] for r in results]
