@@ -13,7 +13,7 @@ Usage::
     python bench/bench_lowest_pairs.py --file big.spc --runs 1   # a file written before SOLV existed
 
 With ``--file``, a version-2 file gets the section the encoder would add today
-(``transform.solver_section`` of its kept counts) and both decode.
+(``eigenbasis.solver_section`` of its kept counts) and both decode.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 import spectralc
-from spectralc import bitstream, connectivity, transform
+from spectralc import bitstream, connectivity, eigenbasis, transform
 
 MESH_DIR = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 
@@ -36,9 +36,9 @@ MESH_DIR = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 def twin_without_section(blob):
     """The same file without its SOLV section, or None when it has none."""
     _, sections, _ = bitstream.read_sections(blob)
-    if transform.SOLVER_TAG not in sections:
+    if eigenbasis.SOLVER_TAG not in sections:
         return None
-    plain = {tag: payload for tag, payload in sections.items() if tag != transform.SOLVER_TAG}
+    plain = {tag: payload for tag, payload in sections.items() if tag != eigenbasis.SOLVER_TAG}
     return bitstream.assemble(plain, version=2)
 
 
@@ -50,10 +50,10 @@ def twin_with_section(plain):
     members, _ = transform.patch_layout(faces, n, params.patch_size)
     sizes = np.array([len(m) for m in members], dtype=np.int64)
     counts = bitstream.unpack_keep(sections["KEEP"], sizes, params.keep)
-    payload = transform.solver_section(params.laplacian, counts, sizes)
+    payload = eigenbasis.solver_section(params.laplacian, counts, sizes)
     if payload is None:
         return None
-    return bitstream.assemble({**sections, transform.SOLVER_TAG: payload}, version=2)
+    return bitstream.assemble({**sections, eigenbasis.SOLVER_TAG: payload}, version=2)
 
 
 def measure(name, step, runs, path=None):

@@ -123,8 +123,8 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     levels = rows if shown is None else np.hstack([rows, shown])
     splits = np.cumsum(counts)[:-1]
     coeffs = [params.quantizer.dequantize(q) for q in np.split(levels, splits)]
-    lowest = transform.lowest_pairs_patches(counts, sizes, transform.unpack_solver_section(sections.get("SOLV")))
-    X = transform.synthesise(params.laplacian, members, local_edges, coeffs, seeds, workers, progress, lowest)
+    X = transform.synthesise(params.laplacian, members, local_edges, coeffs, seeds, workers, progress,
+                             sections.get("SOLV"))
     timings["transform"] = time.perf_counter() - t
 
     if version == 1:

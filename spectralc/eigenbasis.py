@@ -18,7 +18,7 @@ import numpy as np
 # scipy is imported inside the functions that use it, so that importing the codec
 # (``spectralc encode --help``, ``info``) does not cost scipy's ~0.2 s.
 
-from .errors import InternalError, ParameterError
+from .errors import ContainerError, InternalError, ParameterError
 
 # Eigenvalues closer than this (relative to the largest in the patch) are one
 # cluster: their eigenvectors mix under round-off, so only their span is stable.
@@ -26,6 +26,20 @@ CLUSTER_RTOL = 1e-7
 # A probe projection smaller than this (relative) could change sign under
 # round-off (~1e-13 here); the encoder then stores which probe set to use.
 SAFE_MARGIN = 1e-6
+
+#: Optional section (format version 3) by which a file lets its decoder solve
+#: low-rate patches for their kept pairs only (:func:`lowest_pairs_patches`).
+SOLVER_TAG = "SOLV"
+#: Such patches keep at most this many 256ths of their coefficients: MRRR for
+#: the lowest pairs beat divide and conquer for all of them up to ~18 % kept
+#: on horse's 600-vertex patches (0.29x the time at 5 %, 0.61x at 10 %).
+LOWEST_PAIRS_MAX_256THS = 38
+#: How far that route's decoded positions may be from the default route's,
+#: relative to the bbox diagonal (round-off; the tests hold it to this).
+LOWEST_PAIRS_TOLERANCE = 1e-11
+#: The encoder writes the section only when the patches it covers hold at
+#: least this many vertices: below that it saves milliseconds and costs 13 bytes.
+LOWEST_PAIRS_MIN_VERTICES = 10_000
 
 
 def dense_eigenpairs(L, M=None, k=None):
@@ -135,7 +149,7 @@ def lowest_tridiagonal_eigenpairs(d, e, k):
     on 600-vertex patches 0.3x :func:`tridiagonal_eigenpairs`' time for 5 %
     of the pairs, 0.6x for 10 %, break-even near 18 %. Its vectors differ
     from divide and conquer's by round-off (~1e-13), so a decoder uses it
-    only where the file says so (``transform.SOLVER_TAG``).
+    only where the file says so (:data:`SOLVER_TAG`).
 
     Returns
     -------
@@ -161,6 +175,59 @@ def lowest_tridiagonal_eigenpairs(d, e, k):
     if info or m != k:
         raise InternalError(f"dstemr failed (info {info}, {m} of {k} pairs)")
     return lam[:k], Z[:, :k]
+
+
+def lowest_pairs_patches(counts, sizes, limit=LOWEST_PAIRS_MAX_256THS):
+    """Which patches a decoder may solve for their kept pairs only: ``256·k <= limit·n`` (bool array).
+
+    Examples
+    --------
+    >>> lowest_pairs_patches([10, 200], [600, 600]).tolist()
+    [True, False]
+    """
+    return 256 * np.asarray(counts, dtype=np.int64) <= int(limit) * np.asarray(sizes, dtype=np.int64)
+
+
+def solver_section(kind, counts, sizes):
+    """The ``SOLV`` payload for these kept counts, or None when the file is better without it.
+
+    One byte: :data:`LOWEST_PAIRS_MAX_256THS`. Kirchhoff patches only (the
+    Tutte operator's generalised problem has no tridiagonal route here).
+    """
+    chosen = lowest_pairs_patches(counts, sizes)
+    if kind != "kirchhoff" or int(np.asarray(sizes)[chosen].sum()) < LOWEST_PAIRS_MIN_VERTICES:
+        return None
+    return bytes([LOWEST_PAIRS_MAX_256THS])
+
+
+def unpack_solver_section(payload):
+    """The 256ths limit a ``SOLV`` payload sets (0, no patch, when the file has none)."""
+    if payload is None:
+        return 0
+    if len(payload) != 1 or payload[0] >= 256:
+        raise ContainerError("SOLV section must be one byte")
+    return payload[0]
+
+
+def single_blas_thread(func):
+    """Run ``func`` with BLAS limited to one thread in this process (a decorator).
+
+    For the encoder's stages after the analysis (rate control, quantization,
+    entropy coding; the patch solves have their own limit in ``transform``): their products in the calling process are small (one patch's
+    basis times a few columns), where a second BLAS thread costs more than it
+    saves, and the patch pool already keeps every core busy; on a shared
+    machine two threads made 80 such products 7-12x slower (0.36-0.62 s
+    against 0.05-0.08 s on horse's bases).
+    """
+
+    @functools.wraps(func)
+    def limited(*args, **kwargs):
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(1):
+            return func(*args, **kwargs)
+
+    return limited
 
 
 class Tridiagonalisation:

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import bitstream, entropy, outliers, partition, predictive, progressive, transform
+from . import bitstream, entropy, outliers, partition, predictive, progressive
 from .analysis import coefficient_terms, outlier_corrections, probe_sums, quantize_analysis
-from .eigenbasis import parse_count
+from .eigenbasis import SOLVER_TAG, parse_count, single_blas_thread, solver_section
 
 
-@transform.single_blas_thread
+@single_blas_thread
 def encode_analysis(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR, progressive_layout=True):
     """Quantize, entropy-code and pack an :class:`~spectralc.analysis.Analysis` into container bytes.
 
@@ -71,9 +71,9 @@ def encode_analysis(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR
     table = progressive.ChunkTable(last_ranks, np.array([len(b) for b in payloads]), total, remaining, sums)
     sections["BAND"] = progressive.pack_table(table)
     sections["GEOM"] = b"".join(payloads)
-    solver = transform.solver_section(analysis.laplacian, counts, sizes)
+    solver = solver_section(analysis.laplacian, counts, sizes)
     if solver is not None:
-        sections[transform.SOLVER_TAG] = solver
+        sections[SOLVER_TAG] = solver
     return bitstream.assemble(sections, version=2)
 
 

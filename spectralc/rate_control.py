@@ -30,8 +30,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import predictive, transform
+from . import predictive
 from .analysis import kept_counts, reconstruct
+from .eigenbasis import single_blas_thread
 from .encoder import encode_analysis
 from .errors import ParameterError
 from .quantization import Quantizer
@@ -228,7 +229,7 @@ def _step_for_proxy(proxy, target_proxy, lo=STEP_RANGE[0], hi=STEP_RANGE[1]):
     return lo
 
 
-@transform.single_blas_thread
+@single_blas_thread
 def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
     """Smallest container whose measured surface error is at most ``max_error``.
 
@@ -371,7 +372,7 @@ def _next_step(below, above, points, target, finest):
     return float(np.clip(step, finest, STEP_RANGE[1]))
 
 
-@transform.single_blas_thread
+@single_blas_thread
 def encode_for_size(analysis, max_bytes, keep=None, progress=None, kind="rms"):
     """Least-error container of at most ``max_bytes`` bytes.
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-import functools
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -32,19 +31,6 @@ MAX_PROBE_SEED = 15
 # of them fit the memory budget, else rounded (used in error form, see
 # PatchAnalysis.synthesise), else not at all for the patches past the budget.
 BASIS_DTYPES = (np.float64, np.float32, np.float16)
-#: Optional section (format version 3) by which a file lets its decoder solve
-#: low-rate patches for their kept pairs only (:func:`lowest_pairs_patches`).
-SOLVER_TAG = "SOLV"
-#: Such patches keep at most this many 256ths of their coefficients: MRRR for
-#: the lowest pairs beat divide and conquer for all of them up to ~18 % kept
-#: on horse's 600-vertex patches (0.29x the time at 5 %, 0.61x at 10 %).
-LOWEST_PAIRS_MAX_256THS = 38
-#: How far that route's decoded positions may be from the default route's,
-#: relative to the bbox diagonal (round-off; the tests hold it to this).
-LOWEST_PAIRS_TOLERANCE = 1e-11
-#: The encoder writes the section only when the patches it covers hold at
-#: least this many vertices: below that it saves milliseconds and costs 13 bytes.
-LOWEST_PAIRS_MIN_VERTICES = 10_000
 
 
 @dataclass
@@ -229,38 +215,6 @@ def _stored(B, keep_basis):
     return B if keep_basis is True or np.dtype(keep_basis) == np.float64 else B.astype(keep_basis)
 
 
-def lowest_pairs_patches(counts, sizes, limit=LOWEST_PAIRS_MAX_256THS):
-    """Which patches a decoder may solve for their kept pairs only: ``256·k <= limit·n`` (bool array).
-
-    Examples
-    --------
-    >>> lowest_pairs_patches([10, 200], [600, 600]).tolist()
-    [True, False]
-    """
-    return 256 * np.asarray(counts, dtype=np.int64) <= int(limit) * np.asarray(sizes, dtype=np.int64)
-
-
-def solver_section(kind, counts, sizes):
-    """The ``SOLV`` payload for these kept counts, or None when the file is better without it.
-
-    One byte: :data:`LOWEST_PAIRS_MAX_256THS`. Kirchhoff patches only (the
-    Tutte operator's generalised problem has no tridiagonal route here).
-    """
-    chosen = lowest_pairs_patches(counts, sizes)
-    if kind != "kirchhoff" or int(np.asarray(sizes)[chosen].sum()) < LOWEST_PAIRS_MIN_VERTICES:
-        return None
-    return bytes([LOWEST_PAIRS_MAX_256THS])
-
-
-def unpack_solver_section(payload):
-    """The 256ths limit a ``SOLV`` payload sets (0, no patch, when the file has none)."""
-    if payload is None:
-        return 0
-    if len(payload) != 1 or payload[0] >= 256:
-        raise ContainerError("SOLV section must be one byte")
-    return payload[0]
-
-
 def synthesise_patch(kind, local_edges, n, coefficients, seeds, lowest_pairs=False):
     """Rebuild a patch's coordinates from its kept coefficients (decoder side).
 
@@ -278,7 +232,7 @@ def synthesise_patch(kind, local_edges, n, coefficients, seeds, lowest_pairs=Fal
         Solve for the lowest ``k + 1`` pairs only (MRRR; one more eigenvalue
         to see that ``k`` ends a cluster), as a ``SOLV`` section allows.
         Positions then differ from the default route by round-off (at most
-        :data:`LOWEST_PAIRS_TOLERANCE` of the diagonal in the tests).
+        :data:`eigenbasis.LOWEST_PAIRS_TOLERANCE` of the diagonal in the tests).
 
     Returns
     -------
@@ -338,7 +292,7 @@ def patch_layout(faces, n_vertices, patch_size):
     return members, patch_edges(faces, ids, members, E)
 
 
-def synthesise(kind, members, local_edges, coefficients, seeds, workers=None, progress=None, lowest_pairs=None):
+def synthesise(kind, members, local_edges, coefficients, seeds, workers=None, progress=None, solver_section=None):
     """Positions of a whole mesh from every patch's kept coefficients (decoder side).
 
     Parameters
@@ -352,8 +306,9 @@ def synthesise(kind, members, local_edges, coefficients, seeds, workers=None, pr
     seeds : list of dicts, per patch (see :func:`synthesise_patch`)
     workers : int, optional
     progress : callable, optional
-    lowest_pairs : (n_patches,) bool array, optional
-        Patches to solve for their kept pairs only (:func:`lowest_pairs_patches`).
+    solver_section : bytes, optional
+        The file's ``SOLV`` payload: the patches it covers
+        (:func:`eigenbasis.lowest_pairs_patches`) are solved for their kept pairs only.
 
     Returns
     -------
@@ -361,7 +316,8 @@ def synthesise(kind, members, local_edges, coefficients, seeds, workers=None, pr
         Centred positions.
     """
     n = sum(len(idx) for idx in members)
-    lowest = np.zeros(len(members), dtype=bool) if lowest_pairs is None else np.asarray(lowest_pairs, dtype=bool)
+    lowest = eigenbasis.lowest_pairs_patches([len(c) for c in coefficients], [len(idx) for idx in members],
+                                             eigenbasis.unpack_solver_section(solver_section))
     jobs = [(kind, e, len(idx), c, s, bool(low))
             for idx, e, c, s, low in zip(members, local_edges, coefficients, seeds, lowest)]
     X = np.empty((n, coefficients[0].shape[1] if coefficients else 3))
@@ -454,27 +410,6 @@ def _limit_blas_threads():
 def _one_blas_thread(func, job):
     _limit_blas_threads()
     return func(*job)
-
-
-def single_blas_thread(func):
-    """Run ``func`` with BLAS limited to one thread in this process (a decorator).
-
-    For the encoder's stages after the analysis (rate control, quantization,
-    entropy coding): their products in the calling process are small (one patch's
-    basis times a few columns), where a second BLAS thread costs more than it
-    saves, and the patch pool already keeps every core busy; on a shared
-    machine two threads made 80 such products 7-12x slower (0.36-0.62 s
-    against 0.05-0.08 s on horse's bases).
-    """
-
-    @functools.wraps(func)
-    def limited(*args, **kwargs):
-        from threadpoolctl import threadpool_limits
-
-        with threadpool_limits(1):
-            return func(*args, **kwargs)
-
-    return limited
 
 
 def default_workers():

@@ -115,20 +115,20 @@ def low_rate_file():
 
 def test_low_rate_files_let_the_decoder_solve_only_the_kept_pairs(low_rate_file):
     version, sections, _ = bitstream.read_sections(low_rate_file)
-    assert version == 3 and sections[transform.SOLVER_TAG] == bytes([transform.LOWEST_PAIRS_MAX_256THS])
+    assert version == 3 and sections[eigenbasis.SOLVER_TAG] == bytes([eigenbasis.LOWEST_PAIRS_MAX_256THS])
     params = bitstream.unpack_params(sections["PARM"])
     members, _ = transform.patch_layout(connectivity.decode(sections["CONN"])[0], params.n_vertices,
                                         params.patch_size)
     sizes = np.array([len(m) for m in members])
     counts = bitstream.unpack_keep(sections["KEEP"], sizes, params.keep)
-    assert transform.lowest_pairs_patches(counts, sizes).mean() > 0.5
+    assert eigenbasis.lowest_pairs_patches(counts, sizes).mean() > 0.5
     # The same file without the section: version 2, decoded by divide and conquer.
-    plain = bitstream.assemble({t: p for t, p in sections.items() if t != transform.SOLVER_TAG}, version=2)
+    plain = bitstream.assemble({t: p for t, p in sections.items() if t != eigenbasis.SOLVER_TAG}, version=2)
     assert container.version(plain) == 2 and len(plain) == len(low_rate_file) - 13
     V, F = spectralc.decode(low_rate_file)
     V0, F0 = spectralc.decode(plain)
     assert np.array_equal(F, F0)
-    assert np.abs(V - V0).max() <= transform.LOWEST_PAIRS_TOLERANCE * np.linalg.norm(np.ptp(V0, axis=0))
+    assert np.abs(V - V0).max() <= eigenbasis.LOWEST_PAIRS_TOLERANCE * np.linalg.norm(np.ptp(V0, axis=0))
 
 
 def test_a_prefix_of_a_low_rate_file_still_decodes(low_rate_file):
@@ -143,6 +143,6 @@ def test_files_above_the_threshold_stay_version_2():
 
 def test_a_malformed_solver_section_is_refused(low_rate_file):
     _, sections, _ = bitstream.read_sections(low_rate_file)
-    sections[transform.SOLVER_TAG] = b"\x26\x00"
+    sections[eigenbasis.SOLVER_TAG] = b"\x26\x00"
     with pytest.raises(ContainerError, match="SOLV"):
         spectralc.decode(bitstream.assemble(sections, version=2))
