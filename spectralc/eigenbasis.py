@@ -165,6 +165,8 @@ def lowest_tridiagonal_eigenpairs(d, e, k):
     n, k = len(d), int(k)
     if not 1 <= k <= n:
         raise InternalError(f"asked for {k} of {n} eigenpairs")
+    import scipy.linalg.lapack as lapack
+
     d = np.array(d, dtype=np.float64)
     off = np.zeros(n, dtype=np.float64)  # dstemr wants length n
     off[: n - 1] = e
@@ -207,27 +209,6 @@ def unpack_solver_section(payload):
     if len(payload) != 1 or payload[0] >= 256:
         raise ContainerError("SOLV section must be one byte")
     return payload[0]
-
-
-def single_blas_thread(func):
-    """Run ``func`` with BLAS limited to one thread in this process (a decorator).
-
-    For the encoder's stages after the analysis (rate control, quantization,
-    entropy coding; the patch solves have their own limit in ``transform``): their products in the calling process are small (one patch's
-    basis times a few columns), where a second BLAS thread costs more than it
-    saves, and the patch pool already keeps every core busy; on a shared
-    machine two threads made 80 such products 7-12x slower (0.36-0.62 s
-    against 0.05-0.08 s on horse's bases).
-    """
-
-    @functools.wraps(func)
-    def limited(*args, **kwargs):
-        from threadpoolctl import threadpool_limits
-
-        with threadpool_limits(1):
-            return func(*args, **kwargs)
-
-    return limited
 
 
 class Tridiagonalisation:

@@ -14,10 +14,9 @@ import numpy as np
 
 from . import bitstream, entropy, outliers, partition, predictive, progressive
 from .analysis import coefficient_terms, outlier_corrections, probe_sums, quantize_analysis
-from .eigenbasis import SOLVER_TAG, parse_count, single_blas_thread, solver_section
+from .eigenbasis import SOLVER_TAG, parse_count, solver_section
 
 
-@single_blas_thread
 def encode_analysis(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR, progressive_layout=True):
     """Quantize, entropy-code and pack an :class:`~spectralc.analysis.Analysis` into container bytes.
 

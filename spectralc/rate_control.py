@@ -30,9 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import predictive
+from . import predictive, transform
 from .analysis import kept_counts, reconstruct
-from .eigenbasis import single_blas_thread
 from .encoder import encode_analysis
 from .errors import ParameterError
 from .quantization import Quantizer
@@ -229,7 +228,7 @@ def _step_for_proxy(proxy, target_proxy, lo=STEP_RANGE[0], hi=STEP_RANGE[1]):
     return lo
 
 
-@single_blas_thread
+@transform.with_one_blas_thread
 def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
     """Smallest container whose measured surface error is at most ``max_error``.
 
@@ -372,7 +371,7 @@ def _next_step(below, above, points, target, finest):
     return float(np.clip(step, finest, STEP_RANGE[1]))
 
 
-@single_blas_thread
+@transform.with_one_blas_thread
 def encode_for_size(analysis, max_bytes, keep=None, progress=None, kind="rms"):
     """Least-error container of at most ``max_bytes`` bytes.
 
