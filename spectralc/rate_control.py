@@ -472,10 +472,10 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     progress : callable, optional
         Called with a short status text after each measurement.
     beat : int, optional
-        Give up (return None) before any estimate when the file on the grid
-        the theory gives (RMS ``step / √12``, :data:`predictive.RMS_PER_STEP`,
-        less the margins) is not smaller than this many bytes: the verified
-        step is rarely coarser, and a finer grid only costs more.
+        Give up (return None) before any estimate when the file on twice the
+        grid the theory gives (RMS ``step / √12``,
+        :data:`predictive.RMS_PER_STEP`, less the margins), the coarsest the
+        first search tries, is not smaller than this many bytes.
 
     Returns
     -------
@@ -497,7 +497,8 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
 
     ratio, margin = 1.0, 1.0 - SAFETY
     step = (1.0 - margin - ESTIMATE_SLACK) * (max_error / predictive.RMS_PER_STEP if kind == "rms" else max_error)
-    if beat is not None and len(predictive.encode(mesh, step=step, plan=plan)) >= beat:
+    # The first search stays within [step / 2, 2 step] (:func:`_grid_step`): no file it finds is smaller than 2 step's.
+    if beat is not None and len(predictive.encode(mesh, step=2 * step, plan=plan)) >= beat:
         return None
     best, under, trials = None, None, []
     for _ in range(MAX_MEASUREMENTS):
