@@ -44,6 +44,7 @@ class Analysis:
     members: list
     patches: list  # of transform.PatchAnalysis
     timings: dict = field(default_factory=dict)
+    order: np.ndarray | None = None  # input vertex of each decoder-order vertex
 
     @property
     def n_vertices(self):
@@ -111,7 +112,7 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     jobs = [(laplacian, e, X[idx], R[idx], dt) for idx, e, dt in zip(members, local_edges, storage)]
     patches = transform.run_patches(transform.analyse_patch, jobs, workers, progress)
     timings["transform"] = time.perf_counter() - t
-    return Analysis(V, F, conn, origin, step_unit(V), patch_size, laplacian, members, patches, timings)
+    return Analysis(V, F, conn, origin, step_unit(V), patch_size, laplacian, members, patches, timings, order)
 
 
 def kept_counts(analysis, keep):

@@ -42,7 +42,8 @@ SECTION_TAGS[3] = SECTION_TAGS[2]
 #: with no optional section is written as version 2, byte for byte as before.
 #: They are written after the required sections in this dict's order; a
 #: reader refuses a tag it does not know rather than silently drop data.
-OPTIONAL_TAGS = {}
+OPTIONAL_TAGS = {"UVSM": "attributes.uv", "UVCO": "attributes.uv", "NRML": "attributes.normals",
+                 "MATL": "attributes.materials"}
 #: Sections a version-2 (or 3) prefix must hold whole before any geometry decodes.
 PREFIX_TAGS = ("PARM", "CONN", "KEEP", "SEED", "BAND")
 
@@ -278,6 +279,16 @@ def assemble(payloads, version=container.FORMAT_VERSION):
     return container.pack({tag: payloads[tag] for tag in (*tags, *optional)}, version)
 
 
+def with_optional(blob, optional):
+    """A container of the codec's with optional sections ``{tag: payload}`` added (version 2 becomes 3).
+
+    No sections: ``blob`` itself, byte for byte.
+    """
+    if not optional:
+        return blob
+    return assemble({**container.unpack(blob), **optional}, container.version(blob))
+
+
 def read_sections(data, partial=False):
     """Version and sections of a verified container holding every section its version has.
 
@@ -331,23 +342,34 @@ def read_params(data, partial=False):
 def describe(data):
     """Header, parameters and section sizes of a container, as a JSON-ready dict.
 
-    ``geometry_bytes`` counts everything but the connectivity section
-    (container header, parameters, patch table, coefficients, checksum).
+    ``geometry_bytes`` counts everything but the connectivity section and
+    the attribute (optional) sections (so: the container header, parameters,
+    patch table, coefficients, checksum); ``attribute_bytes`` maps each
+    attribute (``uv``, ``normals``, ``materials``: the owner in
+    :data:`OPTIONAL_TAGS`) to the bytes of its sections.
     """
     sections = container.unpack(data)
     params = unpack_params(sections.get("PARM", b""))
     sizes = {tag: len(p) + container.SECTION_HEADER_SIZE for tag, p in sections.items()}
     n = max(params.n_vertices, 1)
     conn = sizes.get("CONN", 0)
+    attribute_bytes = {}
+    for tag, size in sizes.items():
+        if tag in OPTIONAL_TAGS:
+            name = OPTIONAL_TAGS[tag].rsplit(".", 1)[-1]
+            attribute_bytes[name] = attribute_bytes.get(name, 0) + size
+    geometry = len(data) - conn - sum(attribute_bytes.values())
     info = {
         "format_version": container.version(data),
         "bytes": len(data),
         "sections": sizes,
         "connectivity_bytes": conn,
-        "geometry_bytes": len(data) - conn,
+        "geometry_bytes": geometry,
+        "attribute_bytes": attribute_bytes,
         "bpv": 8 * len(data) / n,
-        "geometry_bpv": 8 * (len(data) - conn) / n,
+        "geometry_bpv": 8 * geometry / n,
         "connectivity_bpv": 8 * conn / n,
+        "attribute_bpv": {name: 8 * size / n for name, size in attribute_bytes.items()},
         "connectivity": connectivity.describe(sections["CONN"]) if "CONN" in sections else None,
     }
     info.update(params.as_dict())

@@ -24,11 +24,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import bitstream, rate_control
+from . import attributes, bitstream, rate_control
+from .attributes import normals as normal_coder
+from .attributes import uv as uv_coder
 from .analysis import DEFAULT_PATCH_SIZE, analyse
 from .decoder import decode
 from .eigenbasis import parse_count
-from .encoder import encode_analysis
+from .encoder import encode_analysis, encode_attributes
 from .errors import ParameterError
 from .quantization import Quantizer, check_bits, check_step
 
@@ -46,7 +48,7 @@ DEFAULT_MAX_ERROR = 1.9e-4
 LAPLACIANS = tuple(bitstream.LAPLACIAN_CODES)
 ERROR_KINDS = rate_control.ERROR_KINDS
 
-__all__ = ["Settings", "EncodeResult", "encode", "encode_bytes", "decode", "describe", "read_params",
+__all__ = ["Settings", "EncodeResult", "encode", "encode_bytes", "decode", "decode_mesh", "describe", "read_params",
            "DEFAULT_KEEP", "DEFAULT_MAX_ERROR", "DEFAULT_PATCH_SIZE", "LAPLACIANS", "ERROR_KINDS"]
 
 describe = bitstream.describe
@@ -97,7 +99,18 @@ class Settings:
         Decode with the input's vertex order (costs the permutation's bits).
     progressive : bool
         Write format version 2, band-ordered, whose every prefix decodes
-        (:mod:`spectralc.progressive`); False writes the single-payload version 1.
+        (:mod:`spectralc.progressive`); False writes the single-payload version 1
+        (which has no attribute sections: attributes are then not kept).
+    uv_error : float
+        UV bound (:mod:`spectralc.attributes.uv`): every decoded texture
+        coordinate is within this fraction of the UV range of the input's.
+    uv_predictor : {"projection", "parallelogram"}
+        How new UVs are predicted (bench/RESULTS.md measures both).
+    normals : {"recompute", "keep"}
+        Input normals: recomputed by the decoder from the decoded geometry
+        (nothing stored), or coded within ``normal_error`` degrees.
+    normal_error : float
+        Angle bound of kept normals, in degrees.
 
     Examples
     --------
@@ -120,6 +133,10 @@ class Settings:
     workers: int | None = None
     preserve_order: bool = False
     progressive: bool = True
+    uv_error: float = uv_coder.DEFAULT_UV_ERROR
+    uv_predictor: str = uv_coder.DEFAULT_PREDICTOR
+    normals: str = normal_coder.DEFAULT_MODE
+    normal_error: float = normal_coder.DEFAULT_NORMAL_ERROR
 
     def __post_init__(self):
         modes = {"step": self.step, "bits": self.bits, "max_error": self.max_error,
@@ -145,6 +162,11 @@ class Settings:
         if self.workers is not None and (int(self.workers) != self.workers or self.workers < 1):
             raise ParameterError(f"workers must be a whole number of at least 1, got {self.workers}")
         bitstream.check_laplacian(self.laplacian)
+        fields["uv_error"] = uv_coder.check_uv_error(self.uv_error)
+        if self.uv_predictor not in uv_coder.PREDICTORS:
+            raise ParameterError(f"unknown UV predictor {self.uv_predictor!r} (use {', '.join(uv_coder.PREDICTORS)})")
+        normal_coder.check_mode(self.normals)
+        fields["normal_error"] = normal_coder.check_normal_error(self.normal_error)
         if self.speed not in SPEED_PATCH_SIZES:
             raise ParameterError(f"unknown speed preset {self.speed!r} (use {', '.join(SPEED_PATCH_SIZES)})")
         patch_size = SPEED_PATCH_SIZES[self.speed] if self.patch_size is None else self.patch_size
@@ -182,6 +204,8 @@ class EncodeResult:
     rate_control : rate_control.RateControlResult or None
         The search's result (its measured ``error``, ``predicted`` error and
         ``trials``) when rate control ran.
+    notes : list of str
+        What the attribute coders want said (e.g. that normals are recomputed).
     """
 
     blob: bytes
@@ -191,9 +215,10 @@ class EncodeResult:
     faces: np.ndarray
     timings: dict = field(default_factory=dict)
     rate_control: object = None
+    notes: list = field(default_factory=list)
 
 
-def encode(vertices, faces, settings=None, progress=None, status=None):
+def encode(vertices, faces, settings=None, progress=None, status=None, mesh=None):
     """Compress a triangle mesh as ``settings`` say.
 
     Parameters
@@ -206,6 +231,11 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
         Called as ``progress(done, total)`` after each patch analysed.
     status : callable, optional
         Called with a short text after each rate-control measurement.
+    mesh : formats.base.Mesh, optional
+        The mesh ``vertices`` and ``faces`` come from (as :func:`mesh_io.read`
+        returns it): its UVs, normals and materials are coded too
+        (:mod:`spectralc.attributes`), in format version 3. Without it, or
+        with ``progressive=False``, only positions and triangles are.
 
     Returns
     -------
@@ -237,7 +267,35 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
         if not settings.progressive:  # the search wrote version 2; same levels, one payload
             blob = encode_analysis(analysis, keep, step, progressive_layout=False)
     timings = {**analysis.timings, ("rate control" if rate else "quantize+entropy"): time.perf_counter() - t}
-    return EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched)
+    notes = []
+    if mesh is not None and settings.progressive:
+        t = time.perf_counter()
+        blob, notes = encode_attributes(blob, analysis, mesh, settings, settings.workers)
+        timings["attributes"] = time.perf_counter() - t
+    return EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched, notes)
+
+
+def decode_mesh(data, **options):
+    """Decompress ``.spc`` bytes into a :class:`~spectralc.formats.base.Mesh` with its attributes.
+
+    ``options`` are :func:`decode`'s. The mesh's ``uv``/``uv_indices``,
+    ``normals``/``normal_indices``, ``mtllib``/``material_names``/``face_materials``
+    are what the file carries (None or empty otherwise), indexed like its
+    vertices and faces.
+
+    Examples
+    --------
+    >>> from spectralc import mesh_io
+    >>> m = mesh_io.read("sample_meshes/spot.obj")
+    >>> out = decode_mesh(encode(m.vertices, m.faces, Settings(step=1e-3), mesh=m).blob)
+    >>> len(out.uv) == len(np.unique(m.uv_indices)), out.normals
+    (True, None)
+    """
+    from .formats.base import Mesh
+
+    fields = {}
+    V, F = decode(data, attributes=fields, **options)
+    return Mesh(V, F, **fields)
 
 
 def encode_bytes(vertices, faces, **options):

@@ -15,11 +15,13 @@ import time
 
 import numpy as np
 
+from . import attributes as attribute_stage
 from . import bitstream, connectivity, entropy, outliers, partition, progressive, transform
 from .errors import ContainerError, ParameterError
 
 
-def decode(data, workers=None, timings=None, progress=None, partial=False, bands=None, report=None):
+def decode(data, workers=None, timings=None, progress=None, partial=False, bands=None, report=None,
+           attributes=None):
     """Decompress ``.spc`` container bytes into ``(vertices, faces)``.
 
     The triangles are the input's, each with its orientation, in the
@@ -52,6 +54,11 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
         relative to the bbox diagonal, that Parseval predicts from the band
         table (before outlier corrections; exact for Kirchhoff, in the
         degree-weighted norm for Tutte).
+    attributes : dict, optional
+        Filled with the attributes the file carries (:mod:`spectralc.attributes`:
+        ``uv``, ``uv_indices``, ``normals``, ``mtllib``, ... as
+        :class:`~spectralc.formats.base.Mesh` fields, indexed like the
+        decoded mesh), from a complete file only. Without it they are not decoded.
 
     Returns
     -------
@@ -120,10 +127,18 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     timings["entropy"] = time.perf_counter() - t
 
     t = time.perf_counter()
+    context = attribute_stage.Context(faces, n, members, local_edges, params.laplacian, seeds, counts,
+                                      positions_of=lambda: positions)
+    wanted = attributes is not None and complete and any(tag in sections for tag in bitstream.OPTIONAL_TAGS)
+    names, extra = attribute_stage.columns(sections, context) if wanted else ([], None)
     levels = rows if shown is None else np.hstack([rows, shown])
     splits = np.cumsum(counts)[:-1]
     coeffs = [params.quantizer.dequantize(q) for q in np.split(levels, splits)]
+    width = levels.shape[1]
+    if extra is not None:
+        coeffs = [np.hstack([c, e]) for c, e in zip(coeffs, extra)]
     X = transform.synthesise(params.laplacian, members, local_edges, coeffs, seeds, workers, progress)
+    X, signals = X[:, :width], X[:, width:]
     timings["transform"] = time.perf_counter() - t
 
     if version == 1:
@@ -144,7 +159,12 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
         fix_idx, fix_levels = outliers.unpack(sections["OUTL"], n)
         outliers.apply(X, fix_idx, fix_levels, params.quantizer)
     report["complete"] = whole
-    return X + params.origin, faces
+    positions = X + params.origin
+    if wanted and whole:
+        t = time.perf_counter()
+        attributes.update(attribute_stage.decode(sections, context, signals, names))
+        timings["attributes"] = time.perf_counter() - t
+    return positions, faces
 
 
 def _decode_bands(sections, contexts, n_contexts, bands, complete):

@@ -26,9 +26,12 @@ ROUNDING_FRACTION_OF_STEP = 0.01
 #: Faces looked at before all of them, when checking that not every face is degenerate.
 DEGENERACY_PROBE = 1024
 PRECISIONS = ("auto", "float32", "float64")
+#: Significant digits of texture coordinates for ``precision="auto"``: UVs are
+#: of order 1, so rounding stays under 5e-9, far below any UV grid step.
+UV_DIGITS_AUTO = 8
 
 __all__ = ["Mesh", "FORMATS", "read", "write", "to_bytes", "validate", "merge_duplicate_vertices",
-           "format_from_name", "sniff_format", "parse_precision"]
+           "format_from_name", "sniff_format", "parse_precision", "writable_attributes"]
 
 
 def format_from_name(name: str) -> str | None:
@@ -329,7 +332,18 @@ def _writer_options(file_type, precision, step, vertices):
     return {"digits": precision if isinstance(precision, int) else _digits_for(tolerance, magnitude)}
 
 
-def to_bytes(vertices, faces, file_type: str, precision=None, step: float | None = None) -> bytes:
+def writable_attributes(file_type: str) -> tuple:
+    """The :class:`Mesh` attribute fields the writer of ``file_type`` writes (``uv``, ``normals``, ...).
+
+    Examples
+    --------
+    >>> "uv" in writable_attributes("obj"), writable_attributes("stl")
+    (True, ())
+    """
+    return tuple(getattr(formats.MODULES[file_type.lower()], "ATTRIBUTES", ()))
+
+
+def to_bytes(vertices, faces, file_type: str, precision=None, step: float | None = None, attributes=None) -> bytes:
     """Serialise ``(V, F)`` in the given format (OBJ/OFF ascii, PLY/STL binary), deterministically.
 
     Parameters
@@ -347,6 +361,10 @@ def to_bytes(vertices, faces, file_type: str, precision=None, step: float | None
         least as precise; ``"float32"`` is float precision. STL is always float32.
     step : float, optional
         Absolute quantization step, for ``precision="auto"``.
+    attributes : dict, optional
+        :class:`Mesh` fields (``uv``, ``uv_indices``, ``normals``, ...); the
+        ones the format can hold (:func:`writable_attributes`) are written,
+        the others are not (the caller says so).
 
     Returns
     -------
@@ -362,8 +380,13 @@ def to_bytes(vertices, faces, file_type: str, precision=None, step: float | None
     if file_type not in FORMATS:
         raise MeshError(f"unsupported output format {file_type!r} (use one of {', '.join(FORMATS)})")
     V, F = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
-    options = _writer_options(file_type, parse_precision(precision), step, V)
-    return formats.MODULES[file_type].write(V, F, **options)
+    precision = parse_precision(precision)
+    options = _writer_options(file_type, precision, step, V)
+    fields = {k: v for k, v in (attributes or {}).items()
+              if k in writable_attributes(file_type) and v is not None}
+    if "uv" in fields:
+        options["uv_digits"] = (UV_DIGITS_AUTO if precision == "auto" else options.get("digits", FULL_DIGITS))
+    return formats.MODULES[file_type].write(V, F, **options, **fields)
 
 
 def write(path, vertices, faces, file_type: str | None = None, precision=None, step=None) -> None:

@@ -41,13 +41,14 @@ def encoded(tmp_path_factory):
     return out, result
 
 
-def test_encode_reports_one_line_with_sizes_and_warns_about_dropped_uvs(encoded):
+def test_encode_reports_one_line_with_sizes_and_keeps_the_uvs(encoded):
     out, result = encoded
     lines = result.stderr.strip().splitlines()
-    assert any("dropped uv" in l for l in lines)
+    assert not any("dropped" in l for l in lines)
     report = [l for l in lines if "bpv" in l]
     assert len(report) == 1
     assert "2930 V 5856 F" in report[0] and f"{out.stat().st_size} bytes" in report[0]
+    assert ", uv " in report[0]  # the size split names the attribute
     assert result.stdout == ""
 
 

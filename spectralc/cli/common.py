@@ -237,10 +237,18 @@ def emit_json(obj) -> None:
     click.echo(json.dumps(obj, sort_keys=True, allow_nan=False))
 
 
-def report_dropped(mesh, name: str) -> None:
-    """Say on stderr what reading ``mesh`` dropped or merged (nothing when the file was plain)."""
-    if mesh.dropped:
+def report_dropped(mesh, name: str, dropped=None) -> None:
+    """Say on stderr what reading ``mesh`` dropped, repaired or merged (nothing when the file was plain).
+
+    ``dropped`` names what the command does not carry (default: everything
+    but positions and triangles, ``mesh.dropped``).
+    """
+    for message in mesh.warnings:
+        warn(f"{name}: {message}")
+    if dropped is None and mesh.dropped:
         warn(f"{name}: dropped {', '.join(mesh.dropped)} (the output carries positions and triangles only)")
+    elif dropped:
+        warn(f"{name}: dropped {', '.join(dropped)} (not carried by spectralc)")
     if mesh.unreferenced:
         warn(f"{name}: dropped {mesh.unreferenced} unreferenced vertices (no face uses them)")
     if mesh.merged:

@@ -93,7 +93,8 @@ def command(mesh_a, mesh_b, samples, input_format, open_curve, as_json, quiet, v
         if error["far_fraction"] > 0 and not quiet:
             warn(far_apart_message(error))
     if as_json:
-        emit_json(schema.record("compare", {"a": mesh_a, "b": mesh_b, "error": schema.surface_error(error)}))
+        emit_json(schema.record("compare", {"a": mesh_a, "b": mesh_b, "error": schema.surface_error(error),
+                                             "attribute_error": None}))
     else:
         click.echo(format_table(error))
     if verbose and not quiet:

@@ -106,19 +106,35 @@ def decode_file(path, target, fmt, workers=None, force=False, progress=False, pr
     stages, prefix = {}, {}
     name = "stdin" if path == "-" else os.path.basename(path)
     try:
+        attributes = {}
         with common.progress_bar(progress, f"{name}: eigenbases") as bar:
             V, F = codec.decode(data, workers=workers, timings=stages, progress=bar, partial=partial, bands=bands,
-                                report=prefix)
+                                report=prefix, attributes=attributes)
         params = codec.read_params(data, partial=partial)
         patches = params["n_patches"]
     except ContainerError as exc:
         raise ContainerError(common.naming(path, exc)) from exc
-    mesh_bytes = mesh_io.to_bytes(V, F, fmt, precision=precision, step=params["step"] * params["diagonal"])
+    lost = unwritten_attributes(attributes, fmt)
+    if lost:
+        common.warn(f"{target}: {fmt.upper()} cannot hold the file's {', '.join(lost)}; "
+                    "not written (decode to .obj to keep them)")
+    mesh_bytes = mesh_io.to_bytes(V, F, fmt, precision=precision, step=params["step"] * params["diagonal"],
+                                  attributes=attributes)
     common.write_atomic(target, mesh_bytes, force=force)
     return schema.record("decode", {
         "input": path, "output": target, "vertices": len(V), "faces": len(F), "patches": patches,
         "bytes": len(data), "seconds": time.perf_counter() - t0, "stages": schema.stages(stages),
         "progressive": prefix if partial or bands is not None else None})
+
+
+def unwritten_attributes(attributes, fmt):
+    """Names of the decoded attributes (``uv``, ``normals``, ``materials``...) that format ``fmt`` cannot write."""
+    from .. import mesh_io
+
+    writable = mesh_io.writable_attributes(fmt)
+    names = {"uv": "uv", "normals": "normals", "colors": "colors", "face_materials": "materials", "mtllib": "materials"}
+    return sorted({names.get(k, k) for k, v in attributes.items()
+                   if v is not None and (not hasattr(v, "__len__") or len(v)) and k in names and k not in writable})
 
 
 def _report(r, verbose):

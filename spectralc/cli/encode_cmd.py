@@ -8,7 +8,9 @@ import time
 
 import click
 
-from .. import codec
+from .. import attributes, codec
+from ..attributes import normals as normal_coder
+from ..attributes import uv as uv_coder
 from ..errors import ParameterError
 from ..metrics import surface_error
 from . import batch, common, curve_cmds, schema
@@ -86,6 +88,13 @@ def _parse_keep(text):
 @click.option("--progressive/--no-progressive", default=True, show_default=True,
               help="Band-ordered layout (format version 2): every prefix of the file decodes "
                    "(decode --partial); --no-progressive writes version 1.")
+@click.option("--uv-error", type=float, default=uv_coder.DEFAULT_UV_ERROR, show_default=True,
+              help="Texture coordinates: every decoded UV within this fraction of the UV range of the input's.")
+@click.option("--normals", "normals_mode", type=click.Choice(normal_coder.MODES), default=normal_coder.DEFAULT_MODE,
+              show_default=True, help="Input normals: recomputed from the decoded geometry (nothing stored), or "
+              "kept (coded within --normal-error).")
+@click.option("--normal-error", type=float, default=normal_coder.DEFAULT_NORMAL_ERROR, show_default=True,
+              help="Angle bound of kept normals, in degrees.")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
               help="Files encoded at once (several inputs).")
 @curve_cmds.open_option
@@ -99,7 +108,8 @@ def _parse_keep(text):
 @common.verbose_option
 @common.guarded
 def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, laplacian, workers, max_error,
-            max_error_kind, target_bpv, target_size, preserve_order, progressive, jobs, open_curve, metrics,
+            max_error_kind, target_bpv, target_size, preserve_order, progressive, uv_error, normals_mode, normal_error,
+            jobs, open_curve, metrics,
             keep_unreferenced, scheduler, input_format, force, as_json, quiet, verbose):
     if as_json and output == "-":
         raise ParameterError("--json and -o - would both write to stdout; write the .spc to a file")
@@ -107,7 +117,8 @@ def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, lap
     settings = codec.Settings(keep=_parse_keep(keep), step=step, bits=bits, max_error=max_error,
                               error_kind=max_error_kind, target_bpv=target_bpv, target_size=target_size,
                               speed=speed, patch_size=patch_size, laplacian=laplacian, workers=workers,
-                              preserve_order=preserve_order, progressive=progressive)
+                              preserve_order=preserve_order, progressive=progressive, uv_error=uv_error,
+                              normals=normals_mode, normal_error=normal_error)
     options = dict(settings=settings, workers=workers, metrics=metrics, input_format=input_format, force=force,
                    quiet=quiet, progress=not quiet and common.stderr_is_terminal(), open_curve=open_curve,
                    keep_unreferenced=keep_unreferenced)
@@ -139,12 +150,16 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
     """Encode one file with :class:`codec.Settings`; return the report dict (also what ``--json`` prints)."""
     t0 = time.perf_counter()
     mesh = common.read_mesh(path, input_format, keep_unreferenced=keep_unreferenced)
+    dropped = attributes.dropped(mesh, settings)
     if not quiet:
-        common.report_dropped(mesh, path)
+        common.report_dropped(mesh, path, dropped)
     t_read = time.perf_counter() - t0
     with common.progress_bar(progress, f"{os.path.basename(path)}: eigenbases") as bar:
         status = (lambda text: bar.set_postfix_str(text)) if bar else None
-        result = codec.encode(mesh.vertices, mesh.faces, settings, progress=bar, status=status)
+        result = codec.encode(mesh.vertices, mesh.faces, settings, progress=bar, status=status, mesh=mesh)
+    if not quiet:
+        for line in result.notes:
+            common.note(f"{path}: {line}")
     stages = {"read": t_read, **result.timings}
     common.write_atomic(target, result.blob, force=force)
     info = codec.describe(result.blob)
@@ -157,9 +172,9 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
         report["error"] = schema.surface_error(rc.error)
     report.update({
         "input": path, "output": target, "vertices": len(mesh.vertices), "faces": len(mesh.faces),
-        "merged_vertices": mesh.merged, "unreferenced_vertices": mesh.unreferenced, "dropped": mesh.dropped, "bytes": info["bytes"],
+        "merged_vertices": mesh.merged, "unreferenced_vertices": mesh.unreferenced, "dropped": dropped, "bytes": info["bytes"],
         "bpv": info["bpv"], "geometry_bpv": info["geometry_bpv"], "connectivity_bpv": info["connectivity_bpv"],
-        "keep": result.keep, "step": result.step, "patch_size": settings.patch_size, "patches": info["n_patches"],
+        "attribute_bpv": info["attribute_bpv"], "attribute_error": None, "keep": result.keep, "step": result.step, "patch_size": settings.patch_size, "patches": info["n_patches"],
         "laplacian": settings.laplacian, "preserve_order": settings.preserve_order,
         "connectivity": info.get("connectivity"),
         "seconds": time.perf_counter() - t0, "stages": stages,
@@ -186,7 +201,9 @@ def _report_line(r):
         return curve_cmds.report_line(r)
     line = (f"{r['input']}: {r['vertices']} V {r['faces']} F -> {r['output']} {r['bytes']} bytes, "
             f"{r['bpv']:.2f} bpv (geometry {r['geometry_bpv']:.2f}, connectivity {r['connectivity_bpv']:.2f}"
-            f"{_connectivity_note(r.get('connectivity'))}), {r['seconds']:.2f} s")
+            f"{_connectivity_note(r.get('connectivity'))}"
+            + "".join(f", {k} {v:.2f}" for k, v in (r.get("attribute_bpv") or {}).items())
+            + f"), {r['seconds']:.2f} s")
     if r["error"]:
         e = r["error"]
         line += f"; surface error rms {e['rms_rel']:.3g} max {e['max_rel']:.3g} (of bbox diagonal)"

@@ -68,7 +68,9 @@ def describe_file(path: str) -> dict:
         "diagonal": info["diagonal"], "origin": info["origin"], "metis": info["metis"],
         "preserve_order": conn.get("preserve_order"), "bytes": info["bytes"], "bpv": info["bpv"],
         "geometry_bpv": info["geometry_bpv"], "connectivity_bpv": info["connectivity_bpv"],
+        "attribute_bpv": info["attribute_bpv"],
         "geometry_bytes": info["geometry_bytes"], "connectivity_bytes": info["connectivity_bytes"],
+        "attribute_bytes": info["attribute_bytes"],
         "sections": info["sections"], "connectivity": info["connectivity"]})
 
 
@@ -84,7 +86,8 @@ def format_table(r: dict) -> str:
              else "the connectivity coder's"),
             ("bytes", r["bytes"]),
             ("bits per vertex", f"{r['bpv']:.3f} (geometry {r['geometry_bpv']:.3f}, "
-                                f"connectivity {r['connectivity_bpv']:.3f})")]
+                                f"connectivity {r['connectivity_bpv']:.3f}"
+                                + "".join(f", {k} {v:.3f}" for k, v in r["attribute_bpv"].items()) + ")")]
     conn = r["connectivity"] or {}
     if conn:
         rows.append(("connectivity coder", f"{conn['edgebreaker_components']} Edgebreaker component(s), "

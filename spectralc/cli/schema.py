@@ -39,13 +39,14 @@ DIRECTION_KEYS = ("rms_abs", "mean_abs", "max_abs")
 FIELDS = {
     "encode": ("input", "output", "vertices", "faces", "patches", "merged_vertices", "unreferenced_vertices",
                "dropped", "bytes",
-               "bpv", "geometry_bpv", "connectivity_bpv", "keep", "step", "patch_size", "laplacian",
-               "preserve_order", "connectivity", "error", "rate_control", "seconds", "stages"),
+               "bpv", "geometry_bpv", "connectivity_bpv", "attribute_bpv", "keep", "step", "patch_size", "laplacian",
+               "preserve_order", "connectivity", "error", "attribute_error", "rate_control", "seconds", "stages"),
     "decode": ("input", "output", "vertices", "faces", "patches", "bytes", "seconds", "stages", "progressive"),
     "info": ("input", "format_version", "vertices", "faces", "patches", "patch_size", "laplacian", "keep",
              "step", "diagonal", "origin", "metis", "preserve_order", "bytes", "bpv", "geometry_bpv",
-             "connectivity_bpv", "geometry_bytes", "connectivity_bytes", "sections", "connectivity"),
-    "compare": ("a", "b", "error"),
+             "connectivity_bpv", "attribute_bpv", "geometry_bytes", "connectivity_bytes", "attribute_bytes",
+             "sections", "connectivity"),
+    "compare": ("a", "b", "error", "attribute_error"),
 }
 
 #: The keys of the record of an input that failed (``status`` is ``"error"``).

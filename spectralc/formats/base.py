@@ -41,8 +41,15 @@ class Mesh:
         Other per-element properties, keyed ``"element.property"`` (``"vertex.quality"``).
     elements : dict of str to int
         Other elements (PLY ``material``, ``edge``...) and their record counts.
-    materials : bool
-        The file assigns materials (OBJ ``usemtl``).
+    mtllib : list of str
+        Material library files the file names (OBJ ``mtllib``), in order.
+    material_names : list of str
+        Materials the faces use (OBJ ``usemtl``), in order of first use.
+    face_materials : (m,) int array or None
+        Each triangle's index into ``material_names`` (-1: none), or None
+        when the file assigns no materials.
+    warnings : list of str
+        What the reader repaired (e.g. texture indices past the end), for the caller to say.
     merged : int
         Vertices removed because they shared a position with another.
     unreferenced : int
@@ -59,9 +66,17 @@ class Mesh:
     lines: list = field(default_factory=list)
     properties: dict = field(default_factory=dict)
     elements: dict = field(default_factory=dict)
-    materials: bool = False
+    mtllib: list = field(default_factory=list)
+    material_names: list = field(default_factory=list)
+    face_materials: np.ndarray | None = None
+    warnings: list = field(default_factory=list)
     merged: int = 0
     unreferenced: int = 0
+
+    @property
+    def materials(self) -> bool:
+        """The file names a material library or assigns materials."""
+        return bool(self.mtllib) or self.face_materials is not None
 
     @property
     def dropped(self) -> list:

@@ -1,9 +1,11 @@
-"""Wavefront OBJ: ``v``, ``vt``, ``vn``, ``f`` (any ``v/vt/vn`` form, polygons, negative indices) and ``l``.
+"""Wavefront OBJ: ``v``, ``vt``, ``vn``, ``f`` (any ``v/vt/vn`` form, polygons, negative indices), ``l``,
+``mtllib`` and ``usemtl``.
 
 The file is grouped by keyword in one pass over its lines; each group is
-then parsed with numpy at once. ``o``, ``g``, ``s``, ``mtllib`` and unknown
-keywords are skipped; ``usemtl`` is remembered so that the dropped-attributes
-warning can say that materials were dropped.
+then parsed with numpy at once. ``o``, ``g``, ``s`` and unknown keywords are
+skipped. ``mtllib`` lines are kept as written, and ``usemtl`` gives every
+triangle its material. The writer writes UVs (``vt``), normals (``vn``) and
+materials back when it is given them (:data:`ATTRIBUTES`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,9 @@ from ..errors import MeshError
 from .base import FULL_DIGITS, Mesh, fan_corners, parse_numbers, text_format
 
 #: The keywords whose lines are parsed; every other line is skipped.
-PARSED = (b"v", b"vt", b"vn", b"f", b"l", b"usemtl")
+PARSED = (b"v", b"vt", b"vn", b"f", b"l", b"usemtl", b"mtllib")
+#: The :class:`~spectralc.formats.base.Mesh` fields :func:`write` can write.
+ATTRIBUTES = ("uv", "uv_indices", "normals", "normal_indices", "mtllib", "material_names", "face_materials")
 
 
 def looks_binary(data: bytes) -> bool:
@@ -110,11 +114,13 @@ def _rows(keyword, numbers, text, counts, min_columns):
     return values[starts[:, None] + np.arange(min_columns)], counts
 
 
-def _corner_indices(keyword, numbers, text, counts, defined):
+def _corner_indices(keyword, numbers, text, counts, defined, warnings=None):
     """Split ``f``/``l`` corners: 0-based (vertex, uv, normal) indices, -1 where absent.
 
     ``defined[kind]`` holds the line numbers of the ``v``/``vt``/``vn`` lines,
-    which is what negative (relative) indices count back from.
+    which is what negative (relative) indices count back from. A texture or
+    normal index past the end loses that attribute (a line is appended to
+    ``warnings``), a vertex index past the end is an error.
     """
     line_of = np.repeat(numbers, counts)
     n_corners = len(line_of)
@@ -140,6 +146,12 @@ def _corner_indices(keyword, numbers, text, counts, defined):
         bad = (idx >= len(defined[kind])) | ((raw != 0) & (idx < 0))
         if np.any(bad) and kind != b"v":
             idx[bad] = -1  # a broken UV or normal index loses that attribute, not the surface
+            if warnings is not None:
+                i = int(np.argmax(bad))
+                what = "texture coordinate" if kind == b"vt" else "normal"
+                warnings.append(f"line {int(line_of[i])}: {keyword.decode()} refers to {what} {raw[i]}, but "
+                                f"{len(defined[kind])} are defined; {int(np.count_nonzero(bad))} corner(s) "
+                                f"lose their {what}s")
         elif np.any(bad):
             i = int(np.argmax(bad))
             line = int(line_of[i])
@@ -177,11 +189,12 @@ def read(data: bytes) -> Mesh:
     colors = None
     if len(columns) and np.all(columns == columns[0]) and columns[0] in (6, 7):
         colors = rows[:, 3:]  # the common "v x y z r g b [a]" extension
-    uv = _rows("vt", *groups[b"vt"], 1)[0][:, :2] if len(groups[b"vt"][0]) else None
-    normals = _rows("vn", *groups[b"vn"], 3)[0][:, :3] if len(groups[b"vn"][0]) else None
+    uv = _finite("vt", groups[b"vt"][0], _rows("vt", *groups[b"vt"], 1)[0][:, :2]) if len(groups[b"vt"][0]) else None
+    normals = _finite("vn", groups[b"vn"][0], _rows("vn", *groups[b"vn"], 3)[0][:, :3]) if len(groups[b"vn"][0]) else None
 
     numbers = groups[b"f"][0]
-    counts, (v, t, n) = _corner_indices(b"f", *groups[b"f"], defined)
+    repaired = []
+    counts, (v, t, n) = _corner_indices(b"f", *groups[b"f"], defined, repaired)
     if len(counts) and counts.min() < 3:
         i = int(np.argmax(counts < 3))
         raise MeshError(f"line {numbers[i]}: a face needs at least 3 vertices, this one has {counts[i]}")
@@ -190,25 +203,114 @@ def read(data: bytes) -> Mesh:
     uv_indices = t[corners] if uv is not None else None
     normal_indices = n[corners] if normals is not None else None
 
+    names, face_materials = _materials(groups[b"usemtl"], numbers, counts)
+    mtllib = [line.decode("utf-8", "replace").strip() for line in groups[b"mtllib"][1].split(b"\n")
+              if line.strip()] if len(groups[b"mtllib"][0]) else []
     lines = []
     if len(groups[b"l"][0]):
         counts, (lv, _, _) = _corner_indices(b"l", *groups[b"l"], defined)
         lines = np.split(lv, np.cumsum(counts)[:-1])
     return Mesh(vertices, faces, normals=normals, normal_indices=normal_indices, uv=uv,
-                uv_indices=uv_indices, colors=colors, lines=lines,
-                materials=len(groups[b"usemtl"][0]) > 0)
+                uv_indices=uv_indices, colors=colors, lines=lines, mtllib=mtllib, material_names=names,
+                face_materials=face_materials, warnings=repaired)
 
 
-def write(vertices, faces, digits: int = FULL_DIGITS) -> bytes:
+def _finite(keyword, numbers, values):
+    """``values`` if every row is finite, else a MeshError naming the first bad line."""
+    bad = ~np.isfinite(values).all(axis=1)
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        raise MeshError(f"line {numbers[i]}: {keyword} {i + 1} has a NaN or infinite coordinate")
+    return values
+
+
+def _materials(usemtl, face_lines, counts):
+    """Material names in order of first use and each triangle's index into them (None without ``usemtl``)."""
+    numbers, text, _ = usemtl
+    if not len(numbers):
+        return [], None
+    written = [line.decode("utf-8", "replace").strip() for line in text.split(b"\n")]
+    names = list(dict.fromkeys(written))
+    index = np.array([names.index(name) for name in written] + [-1], dtype=np.int64)
+    polygon = index[np.searchsorted(numbers, face_lines) - 1]  # the last usemtl above; -1 before the first
+    return names, np.repeat(polygon, np.asarray(counts) - 2)
+
+
+def write(vertices, faces, digits: int = FULL_DIGITS, uv=None, uv_indices=None, normals=None, normal_indices=None,
+          mtllib=(), material_names=(), face_materials=None, uv_digits: int = FULL_DIGITS) -> bytes:
     """OBJ text with ``digits`` significant digits per coordinate (1-based ``f`` lines).
+
+    With UVs (``uv`` and per-corner ``uv_indices``) and normals the faces are
+    written ``f v/vt/vn`` (``v/vt``, ``v//vn``; a face with a -1 index gets
+    neither of that attribute); with materials, ``mtllib`` lines come first
+    and the faces are grouped by material (stable), each group after its
+    ``usemtl`` line. ``uv_digits`` are the significant digits of ``vt`` values.
 
     Examples
     --------
     >>> write(np.array([[0.5, 1 / 3, 2.0]]), np.array([[0, 0, 0]]), digits=4)
     b'# written by spectralc\\nv 0.5 0.3333 2\\nf 1 1 1\\n'
+    >>> print(write(np.eye(3), [[0, 1, 2]], uv=[[0, 0], [1, 0], [0, 1]], uv_indices=[[0, 1, 2]],
+    ...             mtllib=["m.mtl"], material_names=["skin"], face_materials=[0]).decode(), end="")
+    # written by spectralc
+    mtllib m.mtl
+    v 1 0 0
+    v 0 1 0
+    v 0 0 1
+    vt 0 0
+    vt 1 0
+    vt 0 1
+    usemtl skin
+    f 1/1 2/2 3/3
     """
     out = io.StringIO()
     out.write("# written by spectralc\n")
+    for library in mtllib:
+        out.write(f"mtllib {library}\n")
     np.savetxt(out, vertices, fmt=text_format(digits, 3, "v "))
-    np.savetxt(out, np.asarray(faces) + 1, fmt="f %d %d %d")
-    return out.getvalue().encode("ascii")
+    F = np.asarray(faces, dtype=np.int64) + 1
+    columns = [F]
+    if uv is not None and uv_indices is not None:
+        np.savetxt(out, np.asarray(uv, dtype=np.float64), fmt=text_format(uv_digits, 2, "vt "))
+        columns.append(np.asarray(uv_indices, dtype=np.int64) + 1)
+    else:
+        columns.append(None)
+    if normals is not None and normal_indices is not None:
+        np.savetxt(out, np.asarray(normals, dtype=np.float64), fmt=text_format(6, 3, "vn "))
+        columns.append(np.asarray(normal_indices, dtype=np.int64) + 1)
+    else:
+        columns.append(None)
+    if face_materials is None or not len(material_names):
+        _write_faces(out, columns, np.arange(len(F)))
+        return out.getvalue().encode("utf-8")
+    groups = np.asarray(face_materials, dtype=np.int64)
+    order = np.argsort(groups, kind="stable")
+    starts = np.flatnonzero(np.diff(groups[order], prepend=-2))
+    for begin, end in zip(starts, [*starts[1:], len(order)]):
+        group = int(groups[order[begin]])
+        if group >= 0:
+            out.write(f"usemtl {material_names[group]}\n")
+        _write_faces(out, columns, order[begin:end])
+    return out.getvalue().encode("utf-8")
+
+
+def _write_faces(out, columns, rows):
+    """The ``f`` lines of ``rows``: ``v``, ``v/vt``, ``v//vn`` or ``v/vt/vn`` per face, as it has them."""
+    F, T, N = (None if c is None else c[rows] for c in columns)
+    has_t = np.zeros(len(rows), bool) if T is None else np.all(T > 0, axis=1)
+    has_n = np.zeros(len(rows), bool) if N is None else np.all(N > 0, axis=1)
+    kinds = has_t.astype(int) + 2 * has_n
+    # Runs of one kind keep the file's face order and stay one savetxt each.
+    bounds = np.flatnonzero(np.diff(kinds, prepend=-1))
+    for begin, end in zip(bounds, [*bounds[1:], len(rows)]):
+        kind = int(kinds[begin])
+        part = slice(begin, end)
+        if kind == 0:
+            table, fmt = F[part], "f %d %d %d"
+        elif kind == 1:
+            table, fmt = np.stack([F[part], T[part]], axis=2).reshape(-1, 6), "f %d/%d %d/%d %d/%d"
+        elif kind == 2:
+            table, fmt = np.stack([F[part], N[part]], axis=2).reshape(-1, 6), "f %d//%d %d//%d %d//%d"
+        else:
+            table, fmt = np.stack([F[part], T[part], N[part]], axis=2).reshape(-1, 9), "f %d/%d/%d %d/%d/%d %d/%d/%d"
+        np.savetxt(out, table, fmt=fmt)

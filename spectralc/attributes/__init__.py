@@ -1,0 +1,307 @@
+"""Attribute stage: what a mesh carries besides positions and triangles, as optional container sections.
+
+The geometry and connectivity stages code positions and triangles; this
+stage codes the rest (UVs with their seams, normals, materials, colours)
+into the optional sections of format version 3 (``bitstream.OPTIONAL_TAGS``)
+and gives it back. It is called once by the encoder (:func:`encode`, after
+the geometry is chosen) and by the decoder (:func:`columns` before the patch
+bases are rebuilt, :func:`decode` after), and knows nothing of their
+internals beyond the :class:`Context` they hand it.
+
+Coders
+------
+:data:`CODERS` maps a name to a *coder*: a module (or any object) with
+
+``TAGS``
+    The optional section tags it writes (each listed in
+    ``bitstream.OPTIONAL_TAGS`` with the coder as owner).
+``encode(source, context) -> {tag: bytes}``
+    Code what ``source`` (a :class:`~spectralc.formats.base.Mesh`, in the
+    input's indexing) carries; an empty dict when it has nothing to store.
+    ``context.settings`` holds the bounds (``uv_error``, ``normals``, ...).
+``decode(sections, context) -> {field: value}``
+    Given the coder's own sections (only those present), the
+    :class:`~spectralc.formats.base.Mesh` fields it restores, indexed like the
+    decoded mesh (per decoded vertex, per decoded corner, per decoded face).
+``carries(source, settings) -> list of str``
+    The names (as in ``Mesh.dropped``) of what it will carry from ``source``.
+``columns(sections, context) -> list of (k_p, d) arrays or None`` (optional)
+    Spectral coders only: per patch, the dequantized coefficients of the
+    signal the decoder should synthesise on the patch bases together with
+    the geometry (``transform.synthesise`` with extra columns: each basis is
+    rebuilt once). Row ``j`` of patch ``p`` multiplies basis vector ``j``;
+    at most ``context.counts[p]`` rows (the geometry's kept count), fewer
+    are padded with zeros. The synthesised signal is then
+    ``context.signals[name]`` ((n, d), decoded vertex order) in ``decode``.
+
+A spectral coder projects on the encoder side with
+:meth:`Context.project`, which uses the bases the analysis kept.
+
+Indexing
+--------
+The connectivity coder renumbers vertices and reorders (and may rotate)
+triangles. ``context.order[k]`` is the input vertex of decoded vertex ``k``
+(per-vertex values: ``colors[context.order]``); ``context.corners[f, j]``
+is the input's flat corner index (``3 * face + corner``) of decoded corner
+``j`` of decoded face ``f`` (per-corner values:
+``uv_indices.ravel()[context.corners]``; per-face ones:
+``face_materials[context.corners[:, 0] // 3]``). Both exist on the encoder
+side only; the decoder's context has the decoded mesh alone.
+
+Examples
+--------
+>>> from spectralc import codec, mesh_io
+>>> mesh = mesh_io.read("sample_meshes/spot.obj")
+>>> blob = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3), mesh=mesh).blob
+>>> decoded = codec.decode_mesh(blob)
+>>> decoded.uv is not None, decoded.uv_indices.shape == decoded.faces.shape
+(True, True)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import materials, normals, uv
+
+#: name -> coder, in the order their sections are written. ``color`` adds ``"colors"``.
+CODERS = {"uv": uv, "normals": normals, "materials": materials}
+
+__all__ = ["CODERS", "Context", "encode", "columns", "decode", "carried", "dropped", "section_owner"]
+
+
+@dataclass
+class Context:
+    """What a coder may know about the mesh it codes attributes of.
+
+    Attributes
+    ----------
+    faces : (m, 3) int64 array
+        The decoded triangles (decoded vertex numbering, decoded face order,
+        decoded first corner): what every per-corner and per-face value is
+        indexed by.
+    n_vertices : int
+    members, local_edges : lists
+        The patch layout (``transform.patch_layout``): decoded vertex indices
+        of each patch, its inner edges in local indices.
+    laplacian : str
+    seeds : list of dicts
+        Per patch, the probe seeds the basis is rebuilt with.
+    counts : (n_patches,) int array
+        Basis vectors the decoder rebuilds per patch (the geometry's kept counts).
+    settings : codec.Settings or None
+        The encode's settings (encoder side only).
+    order : (n,) int array or None
+        Input vertex of each decoded vertex (encoder side only).
+    corners : (m, 3) int array or None
+        Input flat corner index of each decoded corner (encoder side only).
+    signals : dict
+        Decoder side: name -> (n, d) signal synthesised from the coder's :func:`columns`.
+    notes : list of str
+        Lines a coder wants said to the user (the library prints nothing).
+    positions_of : callable
+        Returns the decoded positions ((n, 3), decoded vertex order); called
+        lazily by :attr:`positions` (the encoder computes them only when a
+        coder asks).
+    project_on : callable or None
+        Encoder side: ``project_on(signal)`` -> per-patch coefficients on the
+        whole basis (``(n_p, d)`` each); see :meth:`project`.
+    """
+
+    faces: np.ndarray
+    n_vertices: int
+    members: list
+    local_edges: list
+    laplacian: str
+    seeds: list
+    counts: np.ndarray
+    positions_of: object
+    settings: object = None
+    order: np.ndarray | None = None
+    corners: np.ndarray | None = None
+    project_on: object = None
+    signals: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+    _positions: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def positions(self):
+        """The decoded positions, (n, 3) in decoded vertex order (computed once, when first asked)."""
+        if self._positions is None:
+            self._positions = np.asarray(self.positions_of(), dtype=np.float64)
+        return self._positions
+
+    def project(self, signal):
+        """Encoder side: a per-vertex signal ((n, d), decoded order) on every patch basis.
+
+        Returns
+        -------
+        list of (n_p, d) float arrays
+            All the coefficients of each patch; the decoder can use the first
+            ``counts[p]`` of them (:func:`columns`).
+        """
+        if self.project_on is None:
+            raise ValueError("projection is only available when encoding")
+        return self.project_on(np.asarray(signal, dtype=np.float64))
+
+
+def carried(source, settings):
+    """Names (as in ``Mesh.dropped``) of what the attribute coders carry from ``source``.
+
+    Nothing for format version 1 (``settings.progressive`` False), which has no optional sections.
+    """
+    if source is None or not getattr(settings, "progressive", True):
+        return []
+    return [name for coder in CODERS.values() for name in coder.carries(source, settings)]
+
+
+def dropped(source, settings):
+    """Names of what ``source`` carries that an encode with ``settings`` does not keep (for the warning)."""
+    keep = set(carried(source, settings))
+    return [name for name in source.dropped if name not in keep]
+
+
+def encode(source, context):
+    """The optional sections of every coder that has something of ``source`` to store.
+
+    Parameters
+    ----------
+    source : formats.base.Mesh or None
+        The mesh as read (input indexing); None codes nothing.
+    context : Context
+        Encoder side (``order``, ``corners``, ``settings`` set).
+
+    Returns
+    -------
+    dict {tag: bytes}
+        In :data:`CODERS` order; empty when there is nothing to store (the
+        file then stays format version 2).
+    """
+    sections = {}
+    if source is None:
+        return sections
+    for coder in CODERS.values():
+        sections.update(coder.encode(source, context))
+    return sections
+
+
+def columns(sections, context):
+    """Decoder side, before the bases are rebuilt: every spectral coder's coefficients, side by side.
+
+    Returns
+    -------
+    names : list of (name, width)
+        Which coder owns which extra columns, in order.
+    coefficients : list of (counts[p], w) float arrays or None
+        Per patch, all the extra columns (zero-padded to ``counts[p]`` rows);
+        None when no coder has any.
+    """
+    names, parts = [], []
+    for name, coder in CODERS.items():
+        own = {tag: sections[tag] for tag in coder.TAGS if tag in sections}
+        get = getattr(coder, "columns", None)
+        if not own or get is None:
+            continue
+        per_patch = get(own, context)
+        if per_patch is None:
+            continue
+        padded = []
+        for k, c in zip(context.counts, per_patch):
+            c = np.asarray(c, dtype=np.float64).reshape(len(c), -1)
+            out = np.zeros((int(k), c.shape[1]))
+            out[: min(len(c), int(k))] = c[: int(k)]
+            padded.append(out)
+        names.append((name, padded[0].shape[1] if padded else 0))
+        parts.append(padded)
+    if not parts:
+        return [], None
+    return names, [np.hstack(row) for row in zip(*parts)]
+
+
+def decode(sections, context, synthesised=None, names=()):
+    """Decoder side: the Mesh fields every coder restores from its sections.
+
+    Parameters
+    ----------
+    sections : dict {tag: bytes}
+        The file's sections (only the coders' tags are looked at).
+    context : Context
+        Decoder side.
+    synthesised : (n, w) float array, optional
+        The extra columns :func:`columns` asked for, synthesised.
+    names : list of (name, width)
+        From :func:`columns`.
+
+    Returns
+    -------
+    dict
+        ``Mesh`` field -> value (``uv``, ``uv_indices``, ``normals``, ...).
+    """
+    start = 0
+    for name, width in names:
+        context.signals[name] = synthesised[:, start : start + width]
+        start += width
+    fields = {}
+    for coder in CODERS.values():
+        own = {tag: sections[tag] for tag in coder.TAGS if tag in sections}
+        if own:
+            fields.update(coder.decode(own, context))
+    return fields
+
+
+def section_owner(tag):
+    """The name of the coder that writes section ``tag``, or None."""
+    for name, coder in CODERS.items():
+        if tag in coder.TAGS:
+            return name
+    return None
+
+
+def corner_map(input_faces, decoded_faces):
+    """For each decoded corner, the input's flat corner index (``3 * face + corner``).
+
+    The connectivity coder keeps every triangle and its orientation but
+    reorders triangles and may start one at another corner; equal
+    triangles are matched in order.
+
+    Parameters
+    ----------
+    input_faces : (m, 3) int array
+        The input's triangles in decoded vertex numbering (input face order).
+    decoded_faces : (m, 3) int array
+
+    Returns
+    -------
+    (m, 3) int64 array
+
+    Examples
+    --------
+    >>> corner_map(np.array([[0, 1, 2], [2, 1, 3]]), np.array([[1, 3, 2], [1, 2, 0]])).tolist()
+    [[4, 5, 3], [1, 2, 0]]
+    """
+    a, sa = _canonical_rotation(np.asarray(input_faces, np.int64))
+    b, sb = _canonical_rotation(np.asarray(decoded_faces, np.int64))
+    oa = np.lexsort(a.T[::-1])
+    ob = np.lexsort(b.T[::-1])
+    if not np.array_equal(a[oa], b[ob]):
+        raise ValueError("decoded triangles are not the input's")
+    face_of = np.empty(len(b), dtype=np.int64)
+    face_of[ob] = oa
+    # decoded corner j is canonical corner (j - sb) of its face, input corner (j - sb + sa).
+    j = np.arange(3)
+    corner = (j[None, :] - sb[:, None] + sa[face_of][:, None]) % 3
+    return 3 * face_of[:, None] + corner
+
+
+def _canonical_rotation(F):
+    """Each triangle rotated to its lexicographically smallest rotation, and the rotation used."""
+    rotations = np.stack([np.roll(F, -s, axis=1) for s in range(3)], axis=1)  # (m, 3 rotations, 3)
+    best = np.zeros(len(F), dtype=np.int64)
+    for s in (1, 2):
+        cand, cur = rotations[np.arange(len(F)), s], rotations[np.arange(len(F)), best]
+        smaller = (cand[:, 0] < cur[:, 0]) | ((cand[:, 0] == cur[:, 0]) & (
+            (cand[:, 1] < cur[:, 1]) | ((cand[:, 1] == cur[:, 1]) & (cand[:, 2] < cur[:, 2]))))
+        best[smaller] = s
+    return rotations[np.arange(len(F)), best], best
