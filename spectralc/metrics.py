@@ -96,17 +96,29 @@ def face_samples(vertices, faces, count, seed=SAMPLING_SEED):
     True
     """
     V = np.asarray(vertices, dtype=np.float64)
-    T = V[np.asarray(faces)]
+    face, bary = face_sample_coordinates(V, faces, count, seed)
+    T = V[np.asarray(faces)[face]]
+    return bary[:, :1] * T[:, 0] + bary[:, 1:2] * T[:, 1] + bary[:, 2:] * T[:, 2]
+
+
+def face_sample_coordinates(vertices, faces, count, seed=SAMPLING_SEED):
+    """Where :func:`face_samples` puts its points: each point's face and barycentric coordinates.
+
+    Returns
+    -------
+    face : (count,) int array
+    bary : (count, 3) float array
+    """
+    T = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
     areas = 0.5 * np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
     rng = np.random.default_rng(seed)
     cumulative = np.cumsum(areas)
     picked = np.searchsorted(cumulative, rng.random(count) * cumulative[-1], side="right")
     picked = np.minimum(picked, len(T) - 1)
     # Square-root warping of two uniforms gives uniform barycentric coordinates.
-    r1 = np.sqrt(rng.random(count))[:, None]
-    r2 = rng.random(count)[:, None]
-    A, B, C = T[picked, 0], T[picked, 1], T[picked, 2]
-    return (1.0 - r1) * A + r1 * (1.0 - r2) * B + r1 * r2 * C
+    r1 = np.sqrt(rng.random(count))
+    r2 = rng.random(count)
+    return picked, np.column_stack([1.0 - r1, r1 * (1.0 - r2), r1 * r2])
 
 
 def edge_samples(vertices, faces, count):

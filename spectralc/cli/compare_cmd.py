@@ -82,9 +82,12 @@ def command(mesh_a, mesh_b, samples, input_format, open_curve, as_json, quiet, v
     from .. import metrics
 
     t0 = t1 = time.perf_counter()
+    attribute_error = None
     if curve_cmds.is_curve_input(mesh_a) and curve_cmds.is_curve_input(mesh_b):
         error = curve_cmds.compare_curves(mesh_a, mesh_b, samples, open_curve)
     else:
+        from ..attribute_metrics import attribute_error as measure_attributes
+
         reference = read_mesh(mesh_a, input_format)
         test = read_mesh(mesh_b, input_format)
         t1 = time.perf_counter()
@@ -92,13 +95,43 @@ def command(mesh_a, mesh_b, samples, input_format, open_curve, as_json, quiet, v
                                       test.vertices, test.faces, samplenum=samples)
         if error["far_fraction"] > 0 and not quiet:
             warn(far_apart_message(error))
+        if has_attributes(reference) or has_attributes(test):
+            attribute_error = measure_attributes(reference, test)
     if as_json:
         emit_json(schema.record("compare", {"a": mesh_a, "b": mesh_b, "error": schema.surface_error(error),
-                                             "attribute_error": None}))
+                                             "attribute_error": attribute_error}))
     else:
         click.echo(format_table(error))
+        if attribute_error:
+            click.echo(format_attribute_table(attribute_error))
     if verbose and not quiet:
         click.echo(f"  stages: read {t1 - t0:.2f} s, metric {time.perf_counter() - t1:.2f} s", err=True)
+
+
+def has_attributes(mesh) -> bool:
+    """Whether ``mesh`` has UVs or normals (what :func:`attribute_metrics.attribute_error` measures)."""
+    return mesh.uv is not None or mesh.normals is not None
+
+
+def format_attribute_table(error: dict) -> str:
+    """Render :func:`spectralc.attribute_metrics.attribute_error`'s result as lines under the surface table.
+
+    Examples
+    --------
+    >>> print(format_attribute_table({"uv": {"rms_rel": 1e-4, "max_rel": 2e-4, "range": 1.0, "samples": 10},
+    ...                               "normals": None, "colors": None}))
+    uv rms          1.0000e-04  (of A's UV range)
+    uv max          2.0000e-04
+    """
+    lines = []
+    if error.get("uv"):
+        uv = error["uv"]
+        lines += [f"{'uv rms':<12}{uv['rms_rel']:>12.4e}  (of A's UV range)", f"{'uv max':<12}{uv['max_rel']:>12.4e}"]
+    if error.get("normals"):
+        n = error["normals"]
+        lines += [f"{'normal rms':<12}{n['rms_deg']:>12.4g}  degrees (A: {n['a_normals']}, B: {n['b_normals']})",
+                  f"{'normal max':<12}{n['max_deg']:>12.4g}  degrees"]
+    return "\n".join(lines)
 
 
 def far_apart_message(error: dict) -> str:

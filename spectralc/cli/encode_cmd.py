@@ -12,6 +12,7 @@ from .. import attributes, codec
 from ..attributes import normals as normal_coder
 from ..attributes import uv as uv_coder
 from ..errors import ParameterError
+from ..attribute_metrics import attribute_error
 from ..metrics import surface_error
 from . import batch, common, curve_cmds, schema
 
@@ -179,11 +180,15 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
         "connectivity": info.get("connectivity"),
         "seconds": time.perf_counter() - t0, "stages": stages,
     })
-    if metrics and report["error"] is None:
+    carried = info["attribute_bytes"]
+    if metrics and (report["error"] is None or carried):
         t = time.perf_counter()
-        V, F = codec.decode(result.blob, workers=settings.workers)
-        err = surface_error(result.vertices, result.faces, V, F)
-        report["error"] = schema.surface_error(err)
+        decoded = codec.decode_mesh(result.blob, workers=settings.workers)
+        if report["error"] is None:
+            err = surface_error(result.vertices, result.faces, decoded.vertices, decoded.faces)
+            report["error"] = schema.surface_error(err)
+        if carried:
+            report["attribute_error"] = attribute_error(mesh, decoded)
         stages["metrics"] = time.perf_counter() - t
     report["stages"] = schema.stages(stages)
     return schema.record("encode", report)
@@ -207,6 +212,11 @@ def _report_line(r):
     if r["error"]:
         e = r["error"]
         line += f"; surface error rms {e['rms_rel']:.3g} max {e['max_rel']:.3g} (of bbox diagonal)"
+    a = r.get("attribute_error") or {}
+    if a.get("uv"):
+        line += f"; uv error rms {a['uv']['rms_rel']:.3g} max {a['uv']['max_rel']:.3g} (of the UV range)"
+    if a.get("normals"):
+        line += f"; normal error rms {a['normals']['rms_deg']:.3g} max {a['normals']['max_deg']:.3g} degrees"
     if r["rate_control"]:
         rc = r["rate_control"]
         line += (f"; rate control chose keep {r['keep']:g}, step {r['step']:.3g} after "
