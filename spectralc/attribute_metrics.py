@@ -99,7 +99,7 @@ def closest_points(V, F, points, diagonal=None):
     --------
     >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
     >>> f, b, ok = closest_points(V, np.array([[0, 1, 2]]), np.array([[0.25, 0.25, 1.0]]))
-    >>> f[0, 0], np.round(b[0, 0], 6).tolist()
+    >>> int(f[0, 0]), np.round(b[0, 0], 6).tolist()
     (0, [0.5, 0.25, 0.25])
     """
     V = np.asarray(V, dtype=np.float64)

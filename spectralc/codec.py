@@ -24,9 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import attributes, bitstream, rate_control
-from .attributes import normals as normal_coder
-from .attributes import uv as uv_coder
+from . import bitstream, rate_control
 from .analysis import DEFAULT_PATCH_SIZE, analyse
 from .decoder import decode
 from .eigenbasis import parse_count
@@ -44,12 +42,21 @@ SPEED_PATCH_SIZES = {"fast": 300, "default": DEFAULT_PATCH_SIZE, "small": 1000}
 # With no step given, rate control finds the coarsest step whose measured
 # relative surface RMS error is at most this (Draco's default file is ~7e-5).
 DEFAULT_MAX_ERROR = 1.9e-4
+#: Default UV bound: every decoded texture coordinate within this fraction of
+#: the UV range (the larger side of the UV bounding box) of the input's; the
+#: grid is then as fine as a 12-bit one.
+DEFAULT_UV_ERROR = 1.0 / 4096
+#: What ``normals`` may ask: recompute them from the decoded geometry (nothing
+#: stored but the fact), or keep the input's within ``normal_error`` degrees.
+NORMALS_MODES = ("recompute", "keep")
+#: Default angle bound of kept normals, in degrees.
+DEFAULT_NORMAL_ERROR = 1.0
 #: The Laplacians a file can be written with (the format's code table).
 LAPLACIANS = tuple(bitstream.LAPLACIAN_CODES)
 ERROR_KINDS = rate_control.ERROR_KINDS
 
-__all__ = ["Settings", "EncodeResult", "encode", "encode_bytes", "decode", "decode_mesh", "describe", "read_params",
-           "DEFAULT_KEEP", "DEFAULT_MAX_ERROR", "DEFAULT_PATCH_SIZE", "LAPLACIANS", "ERROR_KINDS"]
+__all__ = ["Settings", "EncodeResult", "encode", "encode_bytes", "decode", "describe", "read_params",
+           "DEFAULT_KEEP", "DEFAULT_MAX_ERROR", "DEFAULT_UV_ERROR", "DEFAULT_NORMAL_ERROR", "NORMALS_MODES", "DEFAULT_PATCH_SIZE", "LAPLACIANS", "ERROR_KINDS"]
 
 describe = bitstream.describe
 read_params = bitstream.read_params
@@ -104,8 +111,9 @@ class Settings:
     uv_error : float
         UV bound (:mod:`spectralc.attributes.uv`): every decoded texture
         coordinate is within this fraction of the UV range of the input's.
-    uv_predictor : {"projection", "parallelogram"}
-        How new UVs are predicted (bench/RESULTS.md measures both).
+    uv_predictor : {"parallelogram", "projection"}, optional
+        How new UVs are predicted (default: the UV coder's,
+        :data:`spectralc.attributes.uv.DEFAULT_PREDICTOR`; bench/RESULTS.md measures both).
     normals : {"recompute", "keep"}
         Input normals: recomputed by the decoder from the decoded geometry
         (nothing stored), or coded within ``normal_error`` degrees.
@@ -133,10 +141,10 @@ class Settings:
     workers: int | None = None
     preserve_order: bool = False
     progressive: bool = True
-    uv_error: float = uv_coder.DEFAULT_UV_ERROR
-    uv_predictor: str = uv_coder.DEFAULT_PREDICTOR
-    normals: str = normal_coder.DEFAULT_MODE
-    normal_error: float = normal_coder.DEFAULT_NORMAL_ERROR
+    uv_error: float = DEFAULT_UV_ERROR
+    uv_predictor: str | None = None
+    normals: str = "recompute"
+    normal_error: float = DEFAULT_NORMAL_ERROR
 
     def __post_init__(self):
         modes = {"step": self.step, "bits": self.bits, "max_error": self.max_error,
@@ -162,11 +170,12 @@ class Settings:
         if self.workers is not None and (int(self.workers) != self.workers or self.workers < 1):
             raise ParameterError(f"workers must be a whole number of at least 1, got {self.workers}")
         bitstream.check_laplacian(self.laplacian)
-        fields["uv_error"] = uv_coder.check_uv_error(self.uv_error)
-        if self.uv_predictor not in uv_coder.PREDICTORS:
-            raise ParameterError(f"unknown UV predictor {self.uv_predictor!r} (use {', '.join(uv_coder.PREDICTORS)})")
-        normal_coder.check_mode(self.normals)
-        fields["normal_error"] = normal_coder.check_normal_error(self.normal_error)
+        if not (np.isfinite(self.uv_error) and 0 < self.uv_error < 0.5):
+            raise ParameterError(f"uv-error must be a fraction of the UV range in (0, 0.5), got {self.uv_error}")
+        if self.normals not in NORMALS_MODES:
+            raise ParameterError(f"unknown normals mode {self.normals!r} (use {', '.join(NORMALS_MODES)})")
+        if not (np.isfinite(self.normal_error) and 0 < self.normal_error < 90):
+            raise ParameterError(f"normal-error must be an angle in degrees in (0, 90), got {self.normal_error}")
         if self.speed not in SPEED_PATCH_SIZES:
             raise ParameterError(f"unknown speed preset {self.speed!r} (use {', '.join(SPEED_PATCH_SIZES)})")
         patch_size = SPEED_PATCH_SIZES[self.speed] if self.patch_size is None else self.patch_size
@@ -234,8 +243,9 @@ def encode(vertices, faces, settings=None, progress=None, status=None, mesh=None
     mesh : formats.base.Mesh, optional
         The mesh ``vertices`` and ``faces`` come from (as :func:`mesh_io.read`
         returns it): its UVs, normals and materials are coded too
-        (:mod:`spectralc.attributes`), in format version 3. Without it, or
-        with ``progressive=False``, only positions and triangles are.
+        (:mod:`spectralc.attributes`), in format version 3, and
+        :func:`spectralc.attributes.decode_mesh` gives them back. Without it,
+        or with ``progressive=False``, only positions and triangles are.
 
     Returns
     -------
@@ -270,32 +280,10 @@ def encode(vertices, faces, settings=None, progress=None, status=None, mesh=None
     notes = []
     if mesh is not None and settings.progressive:
         t = time.perf_counter()
-        blob, notes = encode_attributes(blob, analysis, mesh, settings, settings.workers)
+        blob, notes = encode_attributes(blob, analysis, mesh, settings,
+                                        positions_of=lambda data=blob: decode(data, workers=settings.workers)[0])
         timings["attributes"] = time.perf_counter() - t
     return EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched, notes)
-
-
-def decode_mesh(data, **options):
-    """Decompress ``.spc`` bytes into a :class:`~spectralc.formats.base.Mesh` with its attributes.
-
-    ``options`` are :func:`decode`'s. The mesh's ``uv``/``uv_indices``,
-    ``normals``/``normal_indices``, ``mtllib``/``material_names``/``face_materials``
-    are what the file carries (None or empty otherwise), indexed like its
-    vertices and faces.
-
-    Examples
-    --------
-    >>> from spectralc import mesh_io
-    >>> m = mesh_io.read("sample_meshes/spot.obj")
-    >>> out = decode_mesh(encode(m.vertices, m.faces, Settings(step=1e-3), mesh=m).blob)
-    >>> len(out.uv) == len(np.unique(m.uv_indices)), out.normals
-    (True, None)
-    """
-    from .formats.base import Mesh
-
-    fields = {}
-    V, F = decode(data, attributes=fields, **options)
-    return Mesh(V, F, **fields)
 
 
 def encode_bytes(vertices, faces, **options):

@@ -15,7 +15,6 @@ import time
 
 import numpy as np
 
-from . import attributes as attribute_stage
 from . import bitstream, connectivity, entropy, outliers, partition, progressive, transform
 from .errors import ContainerError, ParameterError
 
@@ -54,11 +53,11 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
         relative to the bbox diagonal, that Parseval predicts from the band
         table (before outlier corrections; exact for Kirchhoff, in the
         degree-weighted norm for Tutte).
-    attributes : dict, optional
-        Filled with the attributes the file carries (:mod:`spectralc.attributes`:
-        ``uv``, ``uv_indices``, ``normals``, ``mtllib``, ... as
-        :class:`~spectralc.formats.base.Mesh` fields, indexed like the
-        decoded mesh), from a complete file only. Without it they are not decoded.
+    attributes : spectralc.attributes.Decoding, optional
+        The attribute stage's collector: given one, the attributes the file
+        carries are decoded too (from a complete file only) and end up in its
+        ``fields`` (:func:`spectralc.attributes.decode_mesh` does this).
+        Without it they are not decoded.
 
     Returns
     -------
@@ -127,10 +126,9 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     timings["entropy"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    context = attribute_stage.Context(faces, n, members, local_edges, params.laplacian, seeds, counts,
-                                      positions_of=lambda: positions)
     wanted = attributes is not None and complete and any(tag in sections for tag in bitstream.OPTIONAL_TAGS)
-    names, extra = attribute_stage.columns(sections, context) if wanted else ([], None)
+    extra = attributes.columns(sections, faces, n, members, local_edges, params.laplacian, seeds,
+                               counts) if wanted else None
     levels = rows if shown is None else np.hstack([rows, shown])
     splits = np.cumsum(counts)[:-1]
     coeffs = [params.quantizer.dequantize(q) for q in np.split(levels, splits)]
@@ -162,7 +160,7 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     positions = X + params.origin
     if wanted and whole:
         t = time.perf_counter()
-        attributes.update(attribute_stage.decode(sections, context, signals, names))
+        attributes.finish(positions, signals)
         timings["attributes"] = time.perf_counter() - t
     return positions, faces
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import attributes, bitstream, connectivity, decoder, entropy, outliers, partition, progressive, transform
+from . import attributes, bitstream, entropy, outliers, partition, progressive
 from .analysis import coefficient_terms, outlier_corrections, probe_sums, quantize_analysis
 from .eigenbasis import parse_count
 
@@ -73,59 +73,12 @@ def encode_analysis(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR
     return bitstream.assemble(sections, version=2)
 
 
-def encode_attributes(blob, analysis, source, settings, workers=None):
-    """``blob`` with the attribute sections of ``source`` (:mod:`spectralc.attributes`) added.
 
-    Called once, after the geometry is chosen: the coders see the decoded
-    triangles, the vertex permutation, the kept counts and (when one asks)
-    the positions the decoder will compute, decoded from ``blob`` itself.
+def encode_attributes(blob, analysis, source, settings, positions_of):
+    """``blob`` with the attribute sections of ``source`` added, and the coders' notes.
 
-    Parameters
-    ----------
-    blob : bytes
-        A version-2 container of ``analysis``.
-    analysis : Analysis
-    source : formats.base.Mesh or None
-        The mesh the analysis came from (input indexing); None adds nothing.
-    settings : codec.Settings
-
-    Returns
-    -------
-    blob : bytes
-        Version 3 when a coder stored something, else ``blob`` unchanged.
-    notes : list of str
-        What the coders want said (e.g. that normals are recomputed).
+    The attribute stage (:func:`spectralc.attributes.attach`), called once
+    after the geometry is chosen; ``positions_of()`` returns the positions
+    the decoder computes from ``blob`` (asked for only by a coder that needs them).
     """
-    if source is None or not attributes.carried(source, settings):
-        return blob, []
-    faces = connectivity.decode(analysis.connectivity)[0]
-    sections = bitstream.read_sections(blob)[1]
-    sizes = np.array([len(m) for m in analysis.members], dtype=np.int64)
-    params = bitstream.unpack_params(sections["PARM"])
-    ids = np.empty(analysis.n_vertices, dtype=np.int64)
-    for p, idx in enumerate(analysis.members):
-        ids[idx] = p
-    local_edges = transform.patch_edges(analysis.faces, ids, analysis.members)
-    context = attributes.Context(
-        faces=faces, n_vertices=analysis.n_vertices, members=analysis.members, local_edges=local_edges,
-        laplacian=analysis.laplacian, seeds=[p.seeds for p in analysis.patches],
-        counts=bitstream.unpack_keep(sections["KEEP"], sizes, params.keep),
-        positions_of=lambda: decoder.decode(blob, workers=workers)[0], settings=settings, order=analysis.order,
-        corners=attributes.corner_map(analysis.faces, faces), project_on=lambda X: _project(analysis, local_edges, X))
-    return bitstream.with_optional(blob, attributes.encode(source, context)), context.notes
-
-
-def _project(analysis, local_edges, X):
-    """A per-vertex signal (decoder order) on every patch basis: ``Bᵀ M x`` per patch.
-
-    Uses the bases :func:`analysis.analyse` kept in float64, else solves the patch again.
-    """
-    out = []
-    for idx, e, p in zip(analysis.members, local_edges, analysis.patches):
-        x = X[idx]
-        if p.basis is not None and p.basis.dtype == np.float64:
-            M = transform.patch_operator(analysis.laplacian, e, len(idx))[1]
-            out.append(p.basis.T @ (x if M is None else M @ x))
-        else:
-            out.append(transform.analyse_patch(analysis.laplacian, e, x, np.zeros((len(idx), 0))).coefficients)
-    return out
+    return attributes.attach(blob, analysis, source, settings, positions_of)

@@ -71,7 +71,7 @@ def test_spot_uvs_come_back_within_the_bound_with_their_seams(spot, uv_error):
     blob = codec.encode(spot.vertices, spot.faces, codec.Settings(step=1e-3, preserve_order=True,
                                                                   uv_error=uv_error), mesh=spot).blob
     assert container.version(blob) == 3
-    decoded = codec.decode_mesh(blob)
+    decoded = attributes.decode_mesh(blob)
     a, b, ia, ib = per_corner(spot, decoded, "uv")
     extent = np.ptp(spot.uv[np.unique(spot.uv_indices)], axis=0).max()
     err = np.abs(a - b).max() / extent
@@ -92,7 +92,7 @@ def test_both_uv_predictors_round_trip_a_torus_with_two_seams(predictor):
     mesh = textured_torus()
     blob = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3, preserve_order=True,
                                                                   uv_predictor=predictor), mesh=mesh).blob
-    decoded = codec.decode_mesh(blob)
+    decoded = attributes.decode_mesh(blob)
     a, b, ia, ib = per_corner(mesh, decoded, "uv")
     assert np.abs(a - b).max() <= codec.Settings().uv_error * (1 + 1e-9)
     assert same_partition(decoded.faces, ia, ib)
@@ -140,7 +140,7 @@ def test_materials_groups_follow_their_faces(tmp_path):
     mesh = mesh_io.read(tmp_path / "two.obj")
     assert mesh.material_names == ["red", "blue"]
     blob = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3, preserve_order=True), mesh=mesh).blob
-    decoded = codec.decode_mesh(blob)
+    decoded = attributes.decode_mesh(blob)
     cm = attributes.corner_map(mesh.faces, decoded.faces)
     assert decoded.mtllib == ["two.mtl"] and decoded.material_names == ["red", "blue"]
     assert np.array_equal(decoded.face_materials, mesh.face_materials[cm[:, 0] // 3])
@@ -151,7 +151,7 @@ def test_normals_are_recomputed_by_default_and_said_so(tmp_path):
     result = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3), mesh=mesh)
     assert any("recomputes" in note for note in result.notes)
     assert codec.describe(result.blob)["attribute_bytes"]["normals"] == 1 + container.SECTION_HEADER_SIZE
-    decoded = codec.decode_mesh(result.blob)
+    decoded = attributes.decode_mesh(result.blob)
     assert np.allclose(decoded.normals, normal_coder.vertex_normals(decoded.vertices, decoded.faces))
     assert np.array_equal(decoded.normal_indices, decoded.faces)
 
@@ -163,7 +163,7 @@ def test_kept_normals_are_within_the_angle_bound(bound):
     mesh.normals = mesh.normals + 0.2 * rng.normal(size=mesh.normals.shape)  # not the recomputed ones
     settings = codec.Settings(step=1e-3, preserve_order=True, normals="keep", normal_error=bound)
     result = codec.encode(mesh.vertices, mesh.faces, settings, mesh=mesh)
-    decoded = codec.decode_mesh(result.blob)
+    decoded = attributes.decode_mesh(result.blob)
     a, b, _, _ = per_corner(mesh, decoded, "normals")
     a = a / np.linalg.norm(a, axis=1, keepdims=True)
     angle = normal_coder.angle_degrees(a, b)
@@ -215,7 +215,7 @@ def test_a_vt_index_past_the_end_is_a_warning_and_the_face_loses_its_uvs(tmp_pat
     assert result.exit_code == 0, result.output
     warning = [l for l in result.stderr.splitlines() if "texture coordinate 9" in l]
     assert len(warning) == 1 and f"line {len(V) + 3 + len(F)}" in warning[0]
-    decoded = codec.decode_mesh((tmp_path / "p.spc").read_bytes())
+    decoded = attributes.decode_mesh((tmp_path / "p.spc").read_bytes())
     assert np.count_nonzero(np.all(decoded.uv_indices < 0, axis=1)) == 1
 
 
@@ -226,7 +226,7 @@ def test_corrupted_attribute_sections_are_container_errors(spot):
         for cut in (0, 5, len(sections[tag]) // 2):
             broken = bitstream.assemble({**sections, tag: sections[tag][:cut]}, version=3)
             with pytest.raises(ContainerError):
-                codec.decode_mesh(broken)
+                attributes.decode_mesh(broken)
     # Positions alone still decode (the attributes are only read when asked for).
     V, F = codec.decode(bitstream.assemble({**sections, "UVCO": b""}, version=3))
     assert len(F) == len(spot.faces)

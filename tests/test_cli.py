@@ -61,7 +61,8 @@ def test_encode_json_goes_to_stdout_and_matches_file(tmp_path):
     # spot.obj has 2930 "v" lines, none of them shared: nothing to merge.
     assert report["vertices"] == 2930 and report["merged_vertices"] == 0
     assert 0 < report["error"]["rms_rel"] < 1e-3
-    assert report["connectivity_bpv"] + report["geometry_bpv"] == pytest.approx(report["bpv"])
+    assert report["connectivity_bpv"] + report["geometry_bpv"] + report["attribute_bpv"]["uv"] \
+        == pytest.approx(report["bpv"])
 
 
 def test_decode_writes_mesh_with_input_face_count(encoded, tmp_path):

@@ -31,7 +31,7 @@ def test_fast_preset_writes_smaller_patches_that_decode(tmp_path):
         assert result.exit_code == 0, result.output
         files[speed] = out.read_bytes()
     mesh = spectralc.read(src)
-    same = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3, patch_size=300)).blob
+    same = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3, patch_size=300), mesh=mesh).blob
     assert files["fast"] == same
     fast, default = (codec.describe(files[s]) for s in ("fast", "default"))
     assert fast["patch_size"] == 300 and default["patch_size"] == codec.DEFAULT_PATCH_SIZE

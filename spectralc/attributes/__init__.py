@@ -3,10 +3,12 @@
 The geometry and connectivity stages code positions and triangles; this
 stage codes the rest (UVs with their seams, normals, materials, colours)
 into the optional sections of format version 3 (``bitstream.OPTIONAL_TAGS``)
-and gives it back. It is called once by the encoder (:func:`encode`, after
-the geometry is chosen) and by the decoder (:func:`columns` before the patch
-bases are rebuilt, :func:`decode` after), and knows nothing of their
-internals beyond the :class:`Context` they hand it.
+and gives it back. The encoder calls it once (:func:`attach`, after the
+geometry is chosen); the decoder calls the :class:`Decoding` it is handed
+before the patch bases are rebuilt (:meth:`Decoding.columns`) and after
+(:meth:`Decoding.finish`). Coders know nothing of either's internals
+beyond the :class:`Context` they get. From Python: ``codec.encode(V, F,
+settings, mesh=mesh)`` and :func:`decode_mesh`.
 
 Coders
 ------
@@ -53,7 +55,7 @@ Examples
 >>> from spectralc import codec, mesh_io
 >>> mesh = mesh_io.read("sample_meshes/spot.obj")
 >>> blob = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3), mesh=mesh).blob
->>> decoded = codec.decode_mesh(blob)
+>>> decoded = decode_mesh(blob)
 >>> decoded.uv is not None, decoded.uv_indices.shape == decoded.faces.shape
 (True, True)
 """
@@ -64,12 +66,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import bitstream, connectivity, decoder, transform
+from ..formats.base import Mesh
 from . import materials, normals, uv
 
 #: name -> coder, in the order their sections are written. ``color`` adds ``"colors"``.
 CODERS = {"uv": uv, "normals": normals, "materials": materials}
 
-__all__ = ["CODERS", "Context", "encode", "columns", "decode", "carried", "dropped", "section_owner"]
+__all__ = ["CODERS", "Context", "Decoding", "attach", "decode_mesh", "encode", "columns", "decode", "carried",
+           "dropped", "section_owner", "corner_map"]
 
 
 @dataclass
@@ -249,6 +254,115 @@ def decode(sections, context, synthesised=None, names=()):
         if own:
             fields.update(coder.decode(own, context))
     return fields
+
+
+def attach(blob, analysis, source, settings, positions_of):
+    """Encoder side, once: ``blob`` with the attribute sections of ``source`` added.
+
+    Parameters
+    ----------
+    blob : bytes
+        A version-2 container of ``analysis`` (:mod:`spectralc.encoder`).
+    analysis : analysis.Analysis
+    source : formats.base.Mesh or None
+        The mesh the analysis came from (input indexing); None adds nothing.
+    settings : codec.Settings
+    positions_of : callable
+        Returns the positions the decoder computes from ``blob``.
+
+    Returns
+    -------
+    blob : bytes
+        Version 3 when a coder stored something, else ``blob`` itself.
+    notes : list of str
+        What the coders want said (e.g. that normals are recomputed).
+    """
+    if source is None or not carried(source, settings):
+        return blob, []
+    context = encoder_context(blob, analysis, settings, positions_of)
+    return bitstream.with_optional(blob, encode(source, context)), context.notes
+
+
+def encoder_context(blob, analysis, settings, positions_of):
+    """The :class:`Context` of ``analysis`` encoded as ``blob``: the decoder's view plus the input's indexing."""
+    faces = connectivity.decode(analysis.connectivity)[0]
+    sections = bitstream.read_sections(blob)[1]
+    sizes = np.array([len(m) for m in analysis.members], dtype=np.int64)
+    keep = bitstream.unpack_params(sections["PARM"]).keep
+    ids = np.empty(analysis.n_vertices, dtype=np.int64)
+    for p, idx in enumerate(analysis.members):
+        ids[idx] = p
+    local_edges = transform.patch_edges(analysis.faces, ids, analysis.members)
+    return Context(faces=faces, n_vertices=analysis.n_vertices, members=analysis.members, local_edges=local_edges,
+                   laplacian=analysis.laplacian, seeds=[p.seeds for p in analysis.patches],
+                   counts=bitstream.unpack_keep(sections["KEEP"], sizes, keep), positions_of=positions_of,
+                   settings=settings, order=analysis.order, corners=corner_map(analysis.faces, faces),
+                   project_on=lambda X: _project(analysis, local_edges, X))
+
+
+def _project(analysis, local_edges, X):
+    """A per-vertex signal (decoder order) on every patch basis: ``Bᵀ M x`` per patch.
+
+    Uses the bases :func:`analysis.analyse` kept in float64, else solves the patch again.
+    """
+    out = []
+    for idx, e, p in zip(analysis.members, local_edges, analysis.patches):
+        x = X[idx]
+        if p.basis is not None and p.basis.dtype == np.float64:
+            M = transform.patch_operator(analysis.laplacian, e, len(idx))[1]
+            out.append(p.basis.T @ (x if M is None else M @ x))
+        else:
+            out.append(transform.analyse_patch(analysis.laplacian, e, x, np.zeros((len(idx), 0))).coefficients)
+    return out
+
+
+class Decoding:
+    """The decoder's handle on the attribute stage: collects the decoded attributes in :attr:`fields`.
+
+    :func:`spectralc.decoder.decode` calls :meth:`columns` with the decoded
+    connectivity and patch layout before it rebuilds the bases, and
+    :meth:`finish` with the positions after.
+    """
+
+    def __init__(self):
+        self.fields = {}
+        self.context = None
+        self._sections = None
+        self._names = []
+
+    def columns(self, sections, faces, n_vertices, members, local_edges, laplacian, seeds, counts):
+        """Per patch, the extra coefficient columns to synthesise with the geometry (None: none)."""
+        self._sections = sections
+        self.context = Context(faces, n_vertices, members, local_edges, laplacian, seeds, counts,
+                               positions_of=lambda: self._positions)
+        self._names, extra = columns(sections, self.context)
+        return extra
+
+    def finish(self, positions, signals):
+        """Decode every coder's sections now that the positions (and extra columns) are known."""
+        self._positions = positions
+        self.fields.update(decode(self._sections, self.context, signals, self._names))
+
+
+def decode_mesh(data, **options):
+    """Decompress ``.spc`` bytes into a :class:`~spectralc.formats.base.Mesh` with its attributes.
+
+    ``options`` are :func:`spectralc.decoder.decode`'s. The mesh's
+    ``uv``/``uv_indices``, ``normals``/``normal_indices``,
+    ``mtllib``/``material_names``/``face_materials`` are what the file
+    carries (None or empty otherwise), indexed like its vertices and faces.
+
+    Examples
+    --------
+    >>> from spectralc import codec, mesh_io
+    >>> m = mesh_io.read("sample_meshes/spot.obj")
+    >>> out = decode_mesh(codec.encode(m.vertices, m.faces, codec.Settings(step=1e-3), mesh=m).blob)
+    >>> len(out.uv) == len(np.unique(m.uv_indices)), out.normals
+    (True, None)
+    """
+    collector = Decoding()
+    V, F = decoder.decode(data, attributes=collector, **options)
+    return Mesh(V, F, **collector.fields)
 
 
 def section_owner(tag):

@@ -30,27 +30,10 @@ from ..errors import ContainerError, ParameterError
 from . import seams
 
 TAGS = ("NRML",)
-#: ``normals`` choices: "recompute" stores nothing but the fact, "keep" codes the input's.
-MODES = ("recompute", "keep")
-DEFAULT_MODE = "recompute"
-#: Default angle bound of kept normals, in degrees.
-DEFAULT_NORMAL_ERROR = 1.0
 #: Grid resolutions tried for kept normals (bits per octahedral axis).
 BITS_RANGE = (4, 20)
 _RECOMPUTED, _KEPT = 0, 1
 _LENGTH = struct.Struct("<I")
-
-
-def check_mode(mode):
-    if mode not in MODES:
-        raise ParameterError(f"unknown normals mode {mode!r} (use {', '.join(MODES)})")
-    return mode
-
-
-def check_normal_error(degrees):
-    if not (np.isfinite(degrees) and 0 < degrees < 90):
-        raise ParameterError(f"normal-error must be an angle in degrees in (0, 90), got {degrees}")
-    return float(degrees)
 
 
 def carries(source, settings):
@@ -130,12 +113,11 @@ def encode(source, context):
     """``{"NRML": ...}``: one byte (recompute) or the coded normals (keep); empty without normals."""
     if not _has_normals(source):
         return {}
-    mode = check_mode(getattr(context.settings, "normals", DEFAULT_MODE))
-    if mode == "recompute":
+    if context.settings.normals == "recompute":  # codec.Settings checked the mode and the bound
         context.notes.append("normals are not stored: the decoder recomputes them from the decoded geometry "
                              "(--normals keep stores them)")
         return {"NRML": bytes([_RECOMPUTED])}
-    bound = check_normal_error(getattr(context.settings, "normal_error", DEFAULT_NORMAL_ERROR))
+    bound = context.settings.normal_error
     N = np.asarray(source.normals, dtype=np.float64)
     ids = np.asarray(source.normal_indices, dtype=np.int64).ravel()[context.corners]
     has = np.all(ids >= 0, axis=1)

@@ -43,21 +43,12 @@ from . import seams
 from ..errors import ContainerError, ParameterError
 
 TAGS = ("UVSM", "UVCO")
-#: Default UV error bound: a fraction of the UV range (the larger side of the UV bounding box).
-DEFAULT_UV_ERROR = 1.0 / 4096
 #: Value predictors: "projection" (Draco's, from decoded positions), "parallelogram" (UV space only).
 PREDICTORS = {"projection": 0, "parallelogram": 1}
 DEFAULT_PREDICTOR = "parallelogram"
 _HEAD = struct.Struct("<IBddd")
 # Predictor kinds per new UV (contexts): both other corners known, one, none.
 _TWO, _ONE, _NONE = 0, 1, 2
-
-
-def check_uv_error(value):
-    """``value`` if it is a usable UV error bound (a fraction of the UV range in (0, 0.5)), else ParameterError."""
-    if not (np.isfinite(value) and 0 < value < 0.5):
-        raise ParameterError(f"uv-error must be a fraction of the UV range in (0, 0.5), got {value}")
-    return float(value)
 
 
 def carries(source, settings):
@@ -81,12 +72,14 @@ def encode(source, context):
         bad = int(used[np.argmax(~np.isfinite(uv[used]).all(axis=1))])
         raise ParameterError(f"texture coordinate {bad + 1} is NaN or infinite")
     seams_payload, first, corner_uv = seams.pack(context.faces, ids, has)
-    bound = check_uv_error(getattr(context.settings, "uv_error", DEFAULT_UV_ERROR))
+    bound = context.settings.uv_error  # codec.Settings checked it
     lo = uv[used].min(axis=0)
     extent = float(np.ptp(uv[used], axis=0).max())
     step = 2.0 * bound * extent if extent > 0 else 1.0
     grid = np.rint((uv[first] - lo) / step).astype(np.int64)
-    predictor = getattr(context.settings, "uv_predictor", DEFAULT_PREDICTOR)
+    predictor = context.settings.uv_predictor or DEFAULT_PREDICTOR
+    if predictor not in PREDICTORS:
+        raise ParameterError(f"unknown UV predictor {predictor!r} (use {', '.join(PREDICTORS)})")
     positions = context.positions if predictor == "projection" else None
     residuals, kinds = _residuals(context.faces, corner_uv, has, grid, lo, step, positions)
     values = (_HEAD.pack(len(first), PREDICTORS[predictor], *lo, step)

@@ -120,8 +120,8 @@ def format_attribute_table(error: dict) -> str:
     --------
     >>> print(format_attribute_table({"uv": {"rms_rel": 1e-4, "max_rel": 2e-4, "range": 1.0, "samples": 10},
     ...                               "normals": None, "colors": None}))
-    uv rms          1.0000e-04  (of A's UV range)
-    uv max          2.0000e-04
+    uv rms        1.0000e-04  (of A's UV range)
+    uv max        2.0000e-04
     """
     lines = []
     if error.get("uv"):

@@ -94,6 +94,7 @@ def _decode_one(item, settings):
 def decode_file(path, target, fmt, workers=None, force=False, progress=False, precision="auto", partial=False,
                 max_bytes=None, bands=None):
     """Decode one container file (or its first ``max_bytes``) to ``target``; return its JSON record (:mod:`.schema`)."""
+    from .. import attributes as attribute_stage
     from .. import codec, mesh_io
     from ..errors import ContainerError
 
@@ -106,10 +107,11 @@ def decode_file(path, target, fmt, workers=None, force=False, progress=False, pr
     stages, prefix = {}, {}
     name = "stdin" if path == "-" else os.path.basename(path)
     try:
-        attributes = {}
+        collector = attribute_stage.Decoding()
         with common.progress_bar(progress, f"{name}: eigenbases") as bar:
             V, F = codec.decode(data, workers=workers, timings=stages, progress=bar, partial=partial, bands=bands,
-                                report=prefix, attributes=attributes)
+                                report=prefix, attributes=collector)
+        attributes = collector.fields
         params = codec.read_params(data, partial=partial)
         patches = params["n_patches"]
     except ContainerError as exc:

@@ -9,8 +9,6 @@ import time
 import click
 
 from .. import attributes, codec
-from ..attributes import normals as normal_coder
-from ..attributes import uv as uv_coder
 from ..errors import ParameterError
 from ..attribute_metrics import attribute_error
 from ..metrics import surface_error
@@ -89,12 +87,12 @@ def _parse_keep(text):
 @click.option("--progressive/--no-progressive", default=True, show_default=True,
               help="Band-ordered layout (format version 2): every prefix of the file decodes "
                    "(decode --partial); --no-progressive writes version 1.")
-@click.option("--uv-error", type=float, default=uv_coder.DEFAULT_UV_ERROR, show_default=True,
+@click.option("--uv-error", type=float, default=codec.DEFAULT_UV_ERROR, show_default=True,
               help="Texture coordinates: every decoded UV within this fraction of the UV range of the input's.")
-@click.option("--normals", "normals_mode", type=click.Choice(normal_coder.MODES), default=normal_coder.DEFAULT_MODE,
+@click.option("--normals", "normals_mode", type=click.Choice(codec.NORMALS_MODES), default="recompute",
               show_default=True, help="Input normals: recomputed from the decoded geometry (nothing stored), or "
               "kept (coded within --normal-error).")
-@click.option("--normal-error", type=float, default=normal_coder.DEFAULT_NORMAL_ERROR, show_default=True,
+@click.option("--normal-error", type=float, default=codec.DEFAULT_NORMAL_ERROR, show_default=True,
               help="Angle bound of kept normals, in degrees.")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
               help="Files encoded at once (several inputs).")
@@ -183,7 +181,7 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
     carried = info["attribute_bytes"]
     if metrics and (report["error"] is None or carried):
         t = time.perf_counter()
-        decoded = codec.decode_mesh(result.blob, workers=settings.workers)
+        decoded = attributes.decode_mesh(result.blob, workers=settings.workers)
         if report["error"] is None:
             err = surface_error(result.vertices, result.faces, decoded.vertices, decoded.faces)
             report["error"] = schema.surface_error(err)
