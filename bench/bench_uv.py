@@ -122,7 +122,7 @@ def draco(mesh, target_rms, uv_bits, level):
     V, T, F = split_at_seams(mesh)
     for bits in range(8, 20):
         blob = DracoPy.encode(V.astype(np.float32), F.astype(np.uint32), quantization_bits=bits,
-                              compression_level=level, tex_coord=T.astype(np.float32),
+                              compression_level=level, tex_coord=T.astype(np.float64),
                               tex_coord_quantization_bits=uv_bits)
         d = DracoPy.decode(blob)
         DV, DF = np.asarray(d.points, np.float64), np.asarray(d.faces, np.int64)

@@ -3,11 +3,13 @@
 A vertex on a seam carries several values, one per side. The decoded
 triangles are walked in order, corner by corner; the first corner at a
 vertex opens the vertex's list of values, and every later corner codes one
-symbol: the position of its value in that list, or the list's length for a
-new value. The context of a symbol is how many corners of the vertex came
-before (capped at :data:`SEAM_CONTEXTS`), which the decoder knows from the
-connectivity alone, so almost every symbol is 0 and costs a few hundredths
-of a bit. Value ids are numbered in the order they first appear.
+symbol: the position of its value in that list, reordered so that the value
+of the corner across its first edge shared with an earlier face comes first
+(away from seams that is the answer), or the list's length for a new value.
+The context of a symbol (:func:`seam_contexts`) comes from the connectivity
+alone, so the decoder knows it before it decodes; almost every symbol is 0
+and costs a few hundredths of a bit. Value ids are numbered in the order
+they first appear.
 """
 
 from __future__ import annotations
@@ -20,79 +22,125 @@ import numpy as np
 from .. import entropy
 from ..errors import ContainerError
 
-#: Seam symbols get a context per count of earlier corners at the vertex, up to this.
-SEAM_CONTEXTS = 4
+#: Seam symbol contexts: 3 ranks (1, 2, 3 or more earlier corners at the vertex) x 3 adjacency counts.
+SEAM_CONTEXTS = 9
 _FLAG_MASK = 1
 _LENGTH = struct.Struct("<I")
 
 
-def seam_contexts(faces, has):
-    """Context of each seam symbol: earlier corners at the corner's vertex (capped), for corners after the first.
+def _adjacent(faces, has):
+    """Per corner of the faces with values (walking order): the earlier corners at its vertex across its two edges.
 
-    Known to the decoder from the connectivity (and the face mask) alone.
+    For corner ``j`` of face ``r`` at vertex ``v``, the faces before ``r``
+    (with values) that hold the edge from ``v`` to the next corner, then to
+    the previous one, give the corner they have at ``v`` (the first such face
+    per edge). Yields ``(r, j, v, rank, across)``: ``rank`` is how many
+    corners at ``v`` came before, ``across`` the list of ``(face, corner)``.
     """
-    corners = faces[has].ravel()
-    order = np.argsort(corners, kind="stable")
-    rank = np.empty(len(corners), dtype=np.int64)
-    sorted_v = corners[order]
-    starts = np.searchsorted(sorted_v, sorted_v, side="left")
-    rank[order] = np.arange(len(corners)) - starts
-    later = rank > 0
-    return np.minimum(rank[later], SEAM_CONTEXTS) - 1
+    rows = np.flatnonzero(has).tolist()
+    edge_faces = {}
+    seen = {}
+    for r in rows:
+        face = faces[r].tolist()
+        for j, v in enumerate(face):
+            across = []
+            for w in (face[(j + 1) % 3], face[(j + 2) % 3]):
+                hit = edge_faces.get((v, w) if v < w else (w, v))
+                if hit is not None:
+                    g = hit
+                    across.append((g, faces[g].tolist().index(v)))
+            rank = seen.get(v, 0)
+            seen[v] = rank + 1
+            yield r, j, v, rank, across
+        for j in range(3):
+            u, w = face[j], face[(j + 1) % 3]
+            edge_faces.setdefault((u, w) if u < w else (w, u), r)
+
+
+def _context(rank, across):
+    return 3 * (min(rank, 3) - 1) + min(len(across), 2)
+
+
+def seam_contexts(faces, has):
+    """Context of each seam symbol (corners after the first at their vertex, walking order).
+
+    ``3 (min(rank, 3) − 1) + min(adjacent, 2)``: how many corners of the
+    vertex came before, and across how many of the corner's two edges an
+    earlier face lies. Both come from the connectivity (and the face mask) alone.
+    """
+    return np.array([_context(rank, across) for _, _, _, rank, across in _adjacent(faces, has) if rank > 0],
+                    dtype=np.int64)
+
+
+def _candidates(lists, v, out, across):
+    """The vertex's values, the one of the first adjacent earlier corner first (the likely one)."""
+    values = lists[v]
+    if across:
+        predicted = out[across[0][0], across[0][1]]
+        return [predicted] + [x for x in values if x != predicted]
+    return list(values)
 
 
 def seam_symbols(faces, ids, has):
-    """Seam symbols of the corners (input UV ids per decoded corner) and each new UV's input id.
+    """Seam symbols of the corners (input value ids per decoded corner) and each decoded value's input id.
+
+    A later corner at a vertex codes the position of its value among the
+    vertex's values, the one across its first edge with an earlier face
+    first (so 0 is "no seam here"), or their count for a new value.
 
     Returns
     -------
     symbols : (contexts, values)
         For every corner after the first at its vertex, in walking order.
     first : (k,) int array
-        The input UV id of each decoded UV, in the order they appear.
+        The input id of each decoded value, in the order they appear.
     """
-    lists = {}
-    values, first = [], []
-    for v, i in zip(faces[has].ravel().tolist(), ids[has].ravel().tolist()):
-        seen = lists.get(v)
-        if seen is None:
-            lists[v] = [i]
+    lists, decoded_of = {}, {}
+    out = np.full(faces.shape, -1, dtype=np.int64)
+    contexts, values, first = [], [], []
+    for r, j, v, rank, across in _adjacent(faces, has):
+        i = int(ids[r, j])
+        key = (v, i)
+        if rank == 0:
+            lists[v] = []
+        else:
+            options = _candidates(lists, v, out, across)
+            known = decoded_of.get(key)
+            contexts.append(_context(rank, across))
+            values.append(options.index(known) if known is not None else len(options))
+        if key not in decoded_of:
+            decoded_of[key] = len(first)
+            lists[v].append(len(first))
             first.append(i)
-            continue
-        try:
-            values.append(seen.index(i))
-        except ValueError:
-            values.append(len(seen))
-            seen.append(i)
-            first.append(i)
-    contexts = seam_contexts(faces, has)
-    return (contexts, np.array(values, dtype=np.int64)), np.array(first, dtype=np.int64)
+        out[r, j] = decoded_of[key]
+    return (np.array(contexts, dtype=np.int64), np.array(values, dtype=np.int64)), np.array(first, dtype=np.int64)
 
 
 def corner_ids(faces, symbols, has):
-    """The decoded UV id of every corner ((m, 3), -1 on faces without UVs) from the seam symbols."""
+    """The decoded value id of every corner ((m, 3), -1 on faces without values) from the seam symbols."""
     values = np.asarray(symbols[1]).tolist()
     lists = {}
     out = np.full(faces.shape, -1, dtype=np.int64)
     k, next_id = 0, 0
-    rows = np.flatnonzero(has)
-    flat = faces[rows].tolist()
-    for r, face in zip(rows.tolist(), flat):
-        for j, v in enumerate(face):
-            seen = lists.get(v)
-            if seen is None:
-                lists[v] = [next_id]
-                out[r, j] = next_id
-                next_id += 1
-                continue
-            s = values[k]
-            k += 1
-            if s == len(seen):
-                seen.append(next_id)
-                next_id += 1
-            elif not 0 <= s < len(seen):
-                raise ContainerError("UV seam section is corrupted (symbol out of range)")
-            out[r, j] = seen[s]
+    for r, j, v, rank, across in _adjacent(faces, has):
+        if rank == 0:
+            lists[v] = [next_id]
+            out[r, j] = next_id
+            next_id += 1
+            continue
+        options = _candidates(lists, v, out, across)
+        if k >= len(values):
+            raise ContainerError("seam section is corrupted (too few symbols)")
+        s = values[k]
+        k += 1
+        if s == len(options):
+            lists[v].append(next_id)
+            out[r, j] = next_id
+            next_id += 1
+        elif 0 <= s < len(options):
+            out[r, j] = options[s]
+        else:
+            raise ContainerError("seam section is corrupted (symbol out of range)")
     return out
 
 
