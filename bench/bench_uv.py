@@ -151,7 +151,9 @@ def main():
                                    mesh=mesh).blob
             corner_err, _ = per_corner_uv_error(mesh, ordered)
             results[predictor] = (info, corner_err, result)
-        info, corner_err, result = results["parallelogram"]
+        result = codec.encode(mesh.vertices, mesh.faces, codec.Settings(**settings), mesh=mesh)  # keeps the smaller
+        info = codec.describe(result.blob)
+        corner_err = max(r[1] for r in results.values())
         decoded = attributes.decode_mesh(result.blob)
         rms = surface_error(mesh.vertices, mesh.faces, decoded.vertices, decoded.faces)["rms"]
         sampled = uv_error(mesh, decoded)
@@ -160,20 +162,21 @@ def main():
         rows.append((name, mesh, info, results, corner_err, rms, sampled, cut_bytes, draco_rows))
         print(f"{name}: {time.perf_counter() - t:.1f} s", file=sys.stderr)
 
-    print("\n| mesh | V / UVs | spectralc bytes (geometry + connectivity + UV) | UV seams (UVSM) | UV values: "
+    print("\n| mesh | V / UVs | spectralc bytes, default (geometry + connectivity + UV) | UV seams (UVSM) | UV values: "
           "parallelogram / projection / patch basis, seams cut | surface RMS | UV error per corner / sampled "
           "RMS / sampled max | Draco -cl 7, 11 / 12 UV bits | Draco -cl 10, 11 / 12 | ratio to Draco -cl 10, 11 bits |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name, mesh, info, results, corner_err, rms, sampled, cut_bytes, draco_rows in rows:
         s = info["sections"]
         n_uv = len(np.unique(mesh.uv_indices))
+        para = results["parallelogram"][0]["sections"]["UVCO"]
         proj = results["projection"][0]["sections"]["UVCO"]
         d7 = "/".join(f"{draco_rows[(7, b)][0]}" for b in (11, 12))
         d10 = "/".join(f"{draco_rows[(10, b)][0]}" for b in (11, 12))
         dq = draco_rows[(10, 11)]
         print(f"| {name} | {len(mesh.vertices)} / {n_uv} | {info['bytes']} ({info['geometry_bytes']} + "
               f"{info['connectivity_bytes']} + {info['attribute_bytes']['uv']}) | {s['UVSM']} | "
-              f"{s['UVCO']} / {proj} / {cut_bytes} | {rms:.3g} (Draco {dq[2]:.3g} at {dq[1]} bits) | "
+              f"{para} / {proj} / {cut_bytes} | {rms:.3g} (Draco {dq[2]:.3g} at {dq[1]} bits) | "
               f"{corner_err:.4g} / {sampled['rms_rel']:.3g} / {sampled['max_rel']:.3g} "
               f"(Draco 11 bits: {dq[3]['rms_rel']:.3g} / {dq[3]['max_rel']:.3g}) | {d7} | {d10} | "
               f"{info['bytes'] / dq[0]:.2f} |")

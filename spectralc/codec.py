@@ -112,8 +112,8 @@ class Settings:
         UV bound (:mod:`spectralc.attributes.uv`): every decoded texture
         coordinate is within this fraction of the UV range of the input's.
     uv_predictor : {"parallelogram", "projection"}, optional
-        How new UVs are predicted (default: the UV coder's,
-        :data:`spectralc.attributes.uv.DEFAULT_PREDICTOR`; bench/RESULTS.md measures both).
+        How new UVs are predicted (:data:`spectralc.attributes.uv.PREDICTORS`);
+        by default the encoder tries both and keeps the smaller (bench/RESULTS.md).
     normals : {"recompute", "keep"}
         Input normals: recomputed by the decoder from the decoded geometry
         (nothing stored), or coded within ``normal_error`` degrees.

@@ -66,10 +66,16 @@ def spot():
     return mesh_io.read(SPOT)
 
 
+@pytest.fixture(scope="module")
+def spot_blobs(spot):
+    """spot encoded at two UV bounds (vertex order kept, so that corners can be matched)."""
+    return {e: codec.encode(spot.vertices, spot.faces, codec.Settings(step=1e-3, preserve_order=True, uv_error=e),
+                            mesh=spot).blob for e in (1 / 4096, 1 / 256)}
+
+
 @pytest.mark.parametrize("uv_error", [1 / 4096, 1 / 256])
-def test_spot_uvs_come_back_within_the_bound_with_their_seams(spot, uv_error):
-    blob = codec.encode(spot.vertices, spot.faces, codec.Settings(step=1e-3, preserve_order=True,
-                                                                  uv_error=uv_error), mesh=spot).blob
+def test_spot_uvs_come_back_within_the_bound_with_their_seams(spot, spot_blobs, uv_error):
+    blob = spot_blobs[uv_error]
     assert container.version(blob) == 3
     decoded = attributes.decode_mesh(blob)
     a, b, ia, ib = per_corner(spot, decoded, "uv")
@@ -81,9 +87,8 @@ def test_spot_uvs_come_back_within_the_bound_with_their_seams(spot, uv_error):
     assert len(decoded.uv) == len(np.unique(spot.uv_indices))  # spot has 3225 vt for 2930 vertices
 
 
-def test_a_coarser_uv_bound_gives_a_smaller_file(spot):
-    sizes = [codec.describe(codec.encode(spot.vertices, spot.faces, codec.Settings(step=1e-3, uv_error=e),
-                                         mesh=spot).blob)["attribute_bytes"]["uv"] for e in (1 / 4096, 1 / 256)]
+def test_a_coarser_uv_bound_gives_a_smaller_file(spot_blobs):
+    sizes = [codec.describe(spot_blobs[e])["attribute_bytes"]["uv"] for e in (1 / 4096, 1 / 256)]
     assert sizes[1] < 0.8 * sizes[0]
 
 
@@ -111,7 +116,7 @@ def test_cli_round_trip_of_a_textured_obj_keeps_vt_and_mtllib(tmp_path):
     source = tmp_path / "spot.obj"
     source.write_bytes(b"mtllib spot.mtl\nusemtl spot_texture\n" + SPOT.read_bytes())
     (tmp_path / "spot.mtl").write_text("newmtl spot_texture\nmap_Kd spot_texture.png\n")
-    result = run("encode", source, "-o", tmp_path / "s.spc")
+    result = run("encode", source, "-o", tmp_path / "s.spc", "--step", "1e-3")
     assert result.exit_code == 0, result.output
     assert "dropped" not in result.stderr
     result = run("decode", tmp_path / "s.spc", "-o", tmp_path / "out.obj")
@@ -219,9 +224,8 @@ def test_a_vt_index_past_the_end_is_a_warning_and_the_face_loses_its_uvs(tmp_pat
     assert np.count_nonzero(np.all(decoded.uv_indices < 0, axis=1)) == 1
 
 
-def test_corrupted_attribute_sections_are_container_errors(spot):
-    blob = codec.encode(spot.vertices, spot.faces, codec.Settings(step=1e-3), mesh=spot).blob
-    sections = container.unpack(blob)
+def test_corrupted_attribute_sections_are_container_errors(spot, spot_blobs):
+    sections = container.unpack(spot_blobs[1 / 4096])
     for tag in ("UVSM", "UVCO"):
         for cut in (0, 5, len(sections[tag]) // 2):
             broken = bitstream.assemble({**sections, tag: sections[tag][:cut]}, version=3)
@@ -236,7 +240,7 @@ def test_compare_reports_uv_and_normal_errors(tmp_path):
     mesh = textured_torus()
     path = tmp_path / "t.obj"
     path.write_bytes(mesh_io.to_bytes(mesh.vertices, mesh.faces, "obj", attributes=vars(mesh)))
-    assert run("encode", path, "-o", tmp_path / "t.spc", "--normals", "keep").exit_code == 0
+    assert run("encode", path, "-o", tmp_path / "t.spc", "--normals", "keep", "--step", "1e-3").exit_code == 0
     assert run("decode", tmp_path / "t.spc", "-o", tmp_path / "d.obj").exit_code == 0
     result = run("compare", path, tmp_path / "d.obj", "--json")
     assert result.exit_code == 0, result.output

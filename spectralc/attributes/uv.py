@@ -4,31 +4,32 @@ A vertex on a texture seam carries several UVs, one per chart that meets
 there. Both sections walk the decoded triangles in order, corner by corner.
 
 Seams (``UVSM``)
-    The first corner at a vertex opens the vertex's list of UVs. Every later
-    corner at that vertex codes one symbol: the position of its UV in the
-    list, or the list's length for a new UV (a seam). The context is how
-    many corners of the vertex came before (capped), which the decoder knows
-    from the connectivity alone. Almost every symbol is 0, and costs a few
-    hundredths of a bit. Faces where the input has a corner without a UV
-    have no UVs at all; a mask marks them when there are any.
+    Which corners share a UV: a seam payload of :mod:`spectralc.attributes.seams`
+    (one symbol per corner after the first at a vertex, nearly always "the
+    same as across the edge"). Faces where the input has a corner without a
+    UV have no UVs at all; a mask marks them when there are any.
 Values (``UVCO``)
     UVs are quantized on a grid of step ``2 · uv_error · range`` (range: the
     larger side of the UV bounding box), so every coordinate is within
     ``uv_error · range`` of the input. A new UV is predicted from the UVs
-    its triangle already has. With two (the common case) the predictor is
-    Draco's texture-coordinate prediction: the new corner's decoded 3D
-    position, projected on the opposite edge, is carried into UV space along
-    that edge, with the orientation of the last triangle whose UVs were
-    complete (:data:`PREDICTORS` also has the parallelogram rule in UV space,
-    measured in bench/RESULTS.md). With one it is that UV, with none the
-    last UV decoded. Residuals on the grid are entropy-coded
+    its triangle already has. With two (the common case) there are two
+    predictors (:data:`PREDICTORS`), and the encoder keeps whichever codes
+    the mesh smaller (unless ``Settings.uv_predictor`` names one): the
+    parallelogram rule in UV space, across the edge to an earlier triangle
+    with the same UVs on it (else the edge's midpoint), and Draco's
+    texture-coordinate prediction, which carries the new corner's decoded 3D
+    position, projected on the opposite edge, into UV space along that edge,
+    with the orientation of the last triangle whose UVs were complete. The
+    first wins on charts that stretch the surface (spot, a torus's angle
+    chart), the second on nearly isometric atlases (xatlas on cow):
+    bench/RESULTS.md. With one known UV the prediction is that UV, with none
+    the last UV decoded. Residuals on the grid are entropy-coded
     (:func:`spectralc.entropy.encode_integers`), one context per predictor
     kind and axis.
 
 Payload layouts::
 
-    UVSM: flags (u8: bit 0 = face mask follows), [mask length (u32 LE), mask (lzma of packed bits)],
-          symbols (entropy payload)
+    UVSM: a seam payload (seams.pack)
     UVCO: n_uv (u32 LE), predictor (u8), u_min v_min step (f64 LE), residuals (entropy payload)
 """
 
@@ -45,7 +46,6 @@ from ..errors import ContainerError, ParameterError
 TAGS = ("UVSM", "UVCO")
 #: Value predictors: "projection" (Draco's, from decoded positions), "parallelogram" (UV space only).
 PREDICTORS = {"projection": 0, "parallelogram": 1}
-DEFAULT_PREDICTOR = "parallelogram"
 _HEAD = struct.Struct("<IBddd")
 # Predictor kinds per new UV (contexts): both other corners known, one, none.
 _TWO, _ONE, _NONE = 0, 1, 2
@@ -77,13 +77,16 @@ def encode(source, context):
     extent = float(np.ptp(uv[used], axis=0).max())
     step = 2.0 * bound * extent if extent > 0 else 1.0
     grid = np.rint((uv[first] - lo) / step).astype(np.int64)
-    predictor = context.settings.uv_predictor or DEFAULT_PREDICTOR
-    if predictor not in PREDICTORS:
-        raise ParameterError(f"unknown UV predictor {predictor!r} (use {', '.join(PREDICTORS)})")
-    positions = context.positions if predictor == "projection" else None
-    residuals, kinds = _residuals(context.faces, corner_uv, has, grid, lo, step, positions)
-    values = (_HEAD.pack(len(first), PREDICTORS[predictor], *lo, step)
-              + entropy.encode_integers(residuals.ravel(), _axis_contexts(kinds), 6))
+    chosen = context.settings.uv_predictor
+    if chosen is not None and chosen not in PREDICTORS:
+        raise ParameterError(f"unknown UV predictor {chosen!r} (use {', '.join(PREDICTORS)})")
+    candidates = []
+    for predictor in PREDICTORS if chosen is None else (chosen,):
+        positions = context.positions if predictor == "projection" else None
+        residuals, kinds = _residuals(context.faces, corner_uv, has, grid, lo, step, positions)
+        candidates.append(_HEAD.pack(len(first), PREDICTORS[predictor], *lo, step)
+                          + entropy.encode_integers(residuals.ravel(), _axis_contexts(kinds), 6))
+    values = min(candidates, key=len)
     return {"UVSM": seams_payload, "UVCO": values}
 
 
