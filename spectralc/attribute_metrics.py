@@ -10,10 +10,9 @@ interpolated, normalised normals. A mesh without normals is given the
 area-weighted vertex normals of its surface
 (:func:`attributes.normals.vertex_normals`), what a viewer computes.
 
-The closest point on B is searched among the :data:`CANDIDATES` triangles
-whose centroids are nearest the sample (a k-d tree), exact within those;
-for a decoded mesh, whose triangles are the reference's moved by far less
-than their size, that is the closest point. A sample whose match falls
+The closest point on B is exact: a k-d tree of B's triangle centroids gives
+a first distance, and every triangle whose centroid is within that distance
+plus its own radius is measured (:func:`closest_points`). A sample whose match falls
 across a UV seam (the two sides of the seam are one surface point with two
 UVs) would count a whole chart jump. Where B moved, the closest point is
 only known to within how far B moved, along the surface as well as across
@@ -31,13 +30,15 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .attributes.normals import angle_degrees, vertex_normals
+from .attributes.normals import vertex_normals
 from .metrics import face_sample_coordinates
 
 #: Samples on the reference (at least; one per face if there are more faces).
 MIN_SAMPLES = 20000
-#: Triangles (nearest centroids) searched for each sample's closest point.
+#: Closest triangles kept per sample (the seam rule chooses among them).
 CANDIDATES = 16
+#: Samples per batch of the exact search (bounds its memory).
+CHUNK = 2048
 #: Candidates this many RMS sample distances farther than the closest still count as closest (seams).
 SEAM_FACTOR = 5.0
 #: ... and this much of A's bbox diagonal more (round-off).
@@ -84,7 +85,12 @@ def _samples(mesh, samplenum=None):
 
 
 def closest_points(V, F, points, diagonal=None):
-    """Closest point on ``(V, F)`` for each of ``points``, among the :data:`CANDIDATES` nearest triangles.
+    """Closest points on ``(V, F)`` for each of ``points``: the :data:`CANDIDATES` nearest triangles, exactly.
+
+    A triangle with centroid ``c`` and radius ``r`` (farthest corner from
+    ``c``) can only hold a point within ``d`` of ``p`` if ``|p − c| ≤ d + r``;
+    ``d`` starts as the distance to the triangles of the nearest centroids,
+    and every triangle that passes the test is measured.
 
     Returns
     -------
@@ -104,19 +110,55 @@ def closest_points(V, F, points, diagonal=None):
     """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
+    points = np.asarray(points, dtype=np.float64)
     k = min(CANDIDATES, len(F))
-    tree = cKDTree(V[F].mean(axis=1))
-    candidates = tree.query(points, k=k)[1].reshape(len(points), k)
-    A, B, C = (V[F[candidates, j]] for j in range(3))
-    bary = _closest_barycentric(np.repeat(points[:, None, :], k, axis=1), A, B, C)
-    Q = bary[..., :1] * A + bary[..., 1:2] * B + bary[..., 2:] * C
-    d = np.linalg.norm(Q - points[:, None, :], axis=2)
-    order = np.argsort(d, axis=1, kind="stable")
-    rows = np.arange(len(points))[:, None]
-    candidates, bary, d = candidates[rows, order], bary[rows, order], d[rows, order]
+    centroids = V[F].mean(axis=1)
+    radius = np.linalg.norm(V[F] - centroids[:, None, :], axis=2).max(axis=1)
+    tree = cKDTree(centroids)
+    near = tree.query(points, k=k)[1].reshape(len(points), k)
+    bound = _distances(points, V, F, near)[1].min(axis=1)
+    faces = np.empty((len(points), k), dtype=np.int64)
+    bary = np.empty((len(points), k, 3))
+    d = np.empty((len(points), k))
+    for start in range(0, len(points), CHUNK):
+        part = slice(start, start + CHUNK)
+        balls = tree.query_ball_point(points[part], bound[part] + radius.max())
+        counts = np.array([len(b) for b in balls])
+        rows = np.repeat(np.arange(len(counts)), counts)
+        cand = np.concatenate([np.asarray(b, dtype=np.int64) for b in balls])
+        gap = np.linalg.norm(points[part][rows] - centroids[cand], axis=1)
+        keep = gap <= bound[part][rows] + radius[cand] + 1e-12 * (1 + bound[part][rows])
+        rows, cand = rows[keep], cand[keep]
+        b_all, d_all = _distances(points[part][rows][:, None, :], V, F, cand[:, None])
+        d_all = d_all[:, 0]
+        order = np.lexsort((d_all, rows))
+        rows, cand, b_all, d_all = rows[order], cand[order], b_all[order, 0], d_all[order]
+        rank = np.arange(len(rows)) - np.searchsorted(rows, rows)
+        top = rank < k
+        faces[part] = -1
+        d[part] = np.inf
+        faces[part][rows[top], rank[top]] = cand[top]
+        bary[part][rows[top], rank[top]] = b_all[top]
+        d[part][rows[top], rank[top]] = d_all[top]
+    # Fewer than k triangles passed for a point: repeat its closest (never valid twice over).
+    missing = faces < 0
+    faces[missing] = np.broadcast_to(faces[:, :1], faces.shape)[missing]
+    bary[missing] = np.broadcast_to(bary[:, :1], bary.shape)[missing]
     tolerance = SEAM_TOLERANCE * (diagonal if diagonal else _diagonal(V))
     spread = SEAM_FACTOR * float(np.sqrt(np.mean(d[:, 0] ** 2))) if len(d) else 0.0
-    return candidates, bary, d <= d[:, :1] + spread + tolerance
+    return faces, bary, (d <= d[:, :1] + spread + tolerance) & ~missing
+
+
+def _distances(P, V, F, candidates):
+    """Barycentric coordinates and distance of the closest point on each candidate triangle.
+
+    ``P`` is (k, 3) or (k, 1, 3), ``candidates`` (k, c).
+    """
+    P = P.reshape(len(P), 1, 3)
+    A, B, C = (V[F[candidates, j]] for j in range(3))
+    bary = _closest_barycentric(np.broadcast_to(P, A.shape), A, B, C)
+    Q = bary[..., :1] * A + bary[..., 1:2] * B + bary[..., 2:] * C
+    return bary, np.linalg.norm(Q - P, axis=2)
 
 
 def _closest_barycentric(P, A, B, C):
@@ -187,7 +229,7 @@ def uv_error(reference, test, samples=None, match=None):
 
 
 def normal_error(reference, test, samples=None, match=None):
-    """Angle between the interpolated normals at matched samples, in degrees.
+    """Angle between the interpolated normals at matched samples, in degrees (seams as for UVs: the nearest).
 
     Returns
     -------
@@ -200,8 +242,9 @@ def normal_error(reference, test, samples=None, match=None):
     Na, ia, sa = _normals_of(reference)
     Nb, ib, sb = _normals_of(test)
     a = _unit(_interpolate(Na, ia, samples[0], samples[2]))
-    b = _unit(_interpolate(Nb, ib, faces_b[:, 0], bary_b[:, 0]))
-    angle = angle_degrees(a, b)
+    b = _unit(_interpolate(Nb, ib, faces_b, bary_b))  # (k, c, 3): every candidate, as for UVs
+    cosine = np.clip(np.einsum("kd,kcd->kc", a, b), -1.0, 1.0)
+    angle = np.degrees(np.arccos(np.where(valid & np.isfinite(cosine), cosine, -np.inf).max(axis=1)))
     angle = angle[np.isfinite(angle)]
     if not angle.size:
         return None

@@ -260,6 +260,13 @@ def test_attribute_error_is_zero_for_identical_meshes_and_sees_a_uv_shift():
     assert abs(attribute_error(mesh, shifted, samplenum=2000)["uv"]["rms_rel"] - 0.01) < 1e-6
 
 
+def test_matching_is_exact_on_meshes_with_large_triangles():
+    # suzanne mixes large and small triangles: matching a sample to the nearest
+    # centroids only once gave 159 degrees between a mesh and itself.
+    mesh = mesh_io.read(SAMPLES / "suzanne.obj")
+    assert attribute_error(mesh, mesh, samplenum=5000)["normals"]["max_deg"] < 1e-4
+
+
 def test_encode_metrics_and_decode_to_ply_say_what_happened_to_the_attributes(tmp_path):
     result = run("encode", SPOT, "-o", tmp_path / "s.spc", "--step", "1e-3", "--metrics", "--json")
     record = json.loads(result.stdout)
