@@ -175,6 +175,17 @@ def test_kept_normals_are_within_the_angle_bound(bound):
     assert angle.max() <= bound and angle.max() > bound / 8
 
 
+def test_tangential_bound_scales_with_the_uv_bound_and_the_mesh():
+    from spectralc.attributes.uv import tangential_bound
+
+    mesh = textured_torus()
+    bound = tangential_bound(mesh, 1 / 4096)
+    assert tangential_bound(mesh, 1 / 2048) == pytest.approx(2 * bound)
+    bigger = Mesh(3 * mesh.vertices, mesh.faces, uv=mesh.uv, uv_indices=mesh.uv_indices)
+    assert tangential_bound(bigger, 1 / 4096) == pytest.approx(3 * bound)
+    assert tangential_bound(Mesh(mesh.vertices, mesh.faces), 1 / 4096) is None
+
+
 def test_octahedral_map_round_trips_unit_vectors():
     rng = np.random.default_rng(1)
     N = rng.normal(size=(1000, 3))

@@ -51,6 +51,40 @@ _HEAD = struct.Struct("<IBddd")
 _TWO, _ONE, _NONE = 0, 1, 2
 
 
+#: Triangle edges whose UV-per-length stretch :func:`tangential_bound` takes (a high quantile, not
+#: the maximum, which a sliver triangle decides).
+STRETCH_QUANTILE = 0.95
+
+
+def tangential_bound(source, uv_error):
+    """How far a vertex may move along the surface before its texture moves by ``uv_error`` (mesh units).
+
+    The hook for geometry stages that code tangential and normal offsets
+    apart (issue 11 item 4): moving a point by ``t`` along a triangle moves
+    its UV by about ``t`` times the triangle's stretch ``|Δuv| / |Δx|``; the
+    bound is ``uv_error · range`` over the :data:`STRETCH_QUANTILE` of the
+    stretch of the UV edges. None when ``source`` has no UVs.
+
+    Examples
+    --------
+    >>> from spectralc.formats.base import Mesh
+    >>> V = np.array([[0., 0, 0], [2, 0, 0], [0, 2, 0]])
+    >>> mesh = Mesh(V, np.array([[0, 1, 2]]), uv=V[:, :2] / 2, uv_indices=np.array([[0, 1, 2]]))
+    >>> tangential_bound(mesh, 1 / 4096) * 4096   # UV range 1, stretch 1/2: 2 units per UV unit
+    2.0
+    """
+    if not _has_uv(source):
+        return None
+    has = np.all(source.uv_indices >= 0, axis=1)
+    F, T = source.faces[has], source.uv_indices[has]
+    uv, V = np.asarray(source.uv, dtype=np.float64), np.asarray(source.vertices, dtype=np.float64)
+    du = np.linalg.norm(uv[T] - uv[np.roll(T, 1, axis=1)], axis=2).ravel()
+    dx = np.linalg.norm(V[F] - V[np.roll(F, 1, axis=1)], axis=2).ravel()
+    stretch = np.quantile(du[dx > 0] / dx[dx > 0], STRETCH_QUANTILE)
+    extent = float(np.ptp(uv[np.unique(T)], axis=0).max())
+    return float(uv_error * extent / stretch) if stretch > 0 else float("inf")
+
+
 def carries(source, settings):
     """``["uv"]`` when ``source`` has texture coordinates on some triangle."""
     return ["uv"] if _has_uv(source) else []
