@@ -143,15 +143,13 @@ def main():
         settings = dict(step=base.step, keep=base.keep)
         results = {}
         for predictor in ("parallelogram", "projection"):
-            result = codec.encode(mesh.vertices, mesh.faces, codec.Settings(uv_predictor=predictor, **settings),
-                                  mesh=mesh)
+            result = attributes.encode_mesh(mesh, codec.Settings(uv_predictor=predictor, **settings))
             info = codec.describe(result.blob)
-            ordered = codec.encode(mesh.vertices, mesh.faces, codec.Settings(uv_predictor=predictor,
-                                                                             preserve_order=True, **settings),
-                                   mesh=mesh).blob
+            ordered = attributes.encode_mesh(mesh, codec.Settings(uv_predictor=predictor, preserve_order=True,
+                                                                  **settings)).blob
             corner_err, _ = per_corner_uv_error(mesh, ordered)
             results[predictor] = (info, corner_err, result)
-        result = codec.encode(mesh.vertices, mesh.faces, codec.Settings(**settings), mesh=mesh)  # keeps the smaller
+        result = attributes.encode_mesh(mesh, codec.Settings(**settings))  # keeps the smaller
         info = codec.describe(result.blob)
         corner_err = max(r[1] for r in results.values())
         decoded = attributes.decode_mesh(result.blob)

@@ -55,6 +55,82 @@ class Analysis:
         return Quantizer(step, self.diagonal)
 
 
+@dataclass
+class Ordered:
+    """A mesh in the decoder's vertex order with its connectivity payload: what every geometry mode starts from.
+
+    :class:`Analysis` has the same attributes (and the spectral analysis on top).
+    """
+
+    vertices: np.ndarray  # decoder order, not centred
+    faces: np.ndarray  # decoder order
+    connectivity: bytes
+    origin: np.ndarray
+    diagonal: float
+    patch_size: int
+    laplacian: str
+    order: np.ndarray | None = None  # input vertex of each decoder-order vertex
+
+    @property
+    def n_vertices(self):
+        return len(self.vertices)
+
+
+def split_unreferenced(vertices, faces):
+    """The vertices some face uses, with the faces renumbered, and the others.
+
+    Returns
+    -------
+    surface : (k, 3) float array
+        The referenced vertices, in input order.
+    faces : (m, 3) int64 array
+        ``faces`` indexing ``surface``.
+    unreferenced : (n − k,) int64 array
+        Input indices of the vertices no face uses, ascending.
+
+    Examples
+    --------
+    >>> S, F, u = split_unreferenced(np.eye(4, 3), [[0, 2, 3]])
+    >>> F.tolist(), u.tolist()
+    ([[0, 1, 2]], [1])
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    used = np.zeros(len(V), dtype=bool)
+    used[F.ravel()] = True
+    new = np.cumsum(used) - 1
+    return V[used], new[F], np.flatnonzero(~used)
+
+
+def decoder_order(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff", preserve_order=False):
+    """Check a mesh, code its connectivity and renumber it in the order the decoder will return.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+    patch_size : int
+    laplacian : {"kirchhoff", "tutte"}
+        Recorded in PARM (checked here).
+    preserve_order : bool
+        See :func:`analyse`.
+
+    Returns
+    -------
+    Ordered
+    """
+    V, F = validate(vertices, faces)
+    bitstream.check_laplacian(laplacian)
+    patch_size = bitstream.check_patch_size(patch_size)
+    bitstream.check_mesh_size(len(V), len(F))
+    conn, order = connectivity.encode(F, len(V), preserve_order=preserve_order)
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(len(order))
+    V, F = V[order], inverse[F]
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    return Ordered(V, F, conn, (lo + hi) / 2.0, step_unit(V), patch_size, laplacian, order)
+
+
 def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff", workers=None,
             keep_bases="auto", progress=None, preserve_order=False):
     """Run the encoder's expensive stages once: connectivity, partition, eigenbases, projection.
@@ -84,16 +160,10 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     -------
     Analysis
     """
-    V, F = validate(vertices, faces)
-    bitstream.check_laplacian(laplacian)
-    patch_size = bitstream.check_patch_size(patch_size)
-    bitstream.check_mesh_size(len(V), len(F))
     timings = {}
     t = time.perf_counter()
-    conn, order = connectivity.encode(F, len(V), preserve_order=preserve_order)
-    inverse = np.empty_like(order)
-    inverse[order] = np.arange(len(order))
-    V, F = V[order], inverse[F]
+    ordered = decoder_order(vertices, faces, patch_size, laplacian, preserve_order)
+    V, F, conn, patch_size = ordered.vertices, ordered.faces, ordered.connectivity, ordered.patch_size
     timings["connectivity"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -101,8 +171,7 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     timings["partition"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    lo, hi = V.min(axis=0), V.max(axis=0)
-    origin = (lo + hi) / 2.0
+    origin = ordered.origin
     X = V - origin
     R = bitstream.checksum_probes(len(V))
     if keep_bases == "auto":
@@ -112,7 +181,8 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     jobs = [(laplacian, e, X[idx], R[idx], dt) for idx, e, dt in zip(members, local_edges, storage)]
     patches = transform.run_patches(transform.analyse_patch, jobs, workers, progress)
     timings["transform"] = time.perf_counter() - t
-    return Analysis(V, F, conn, origin, step_unit(V), patch_size, laplacian, members, patches, timings, order)
+    return Analysis(V, F, conn, origin, ordered.diagonal, patch_size, laplacian, members, patches, timings,
+                    ordered.order)
 
 
 def kept_counts(analysis, keep):

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import connectivity, container, varint
+from . import connectivity, container, partition, varint
 from .eigenbasis import probe_vectors, resolve_count
 from .errors import ContainerError, ParameterError
 from .quantization import Quantizer
@@ -42,8 +42,11 @@ SECTION_TAGS[3] = SECTION_TAGS[2]
 #: with no optional section is written as version 2, byte for byte as before.
 #: They are written after the required sections in this dict's order; a
 #: reader refuses a tag it does not know rather than silently drop data.
-OPTIONAL_TAGS = {"UVSM": "attributes.uv", "UVCO": "attributes.uv", "NRML": "attributes.normals",
-                 "MATL": "attributes.materials"}
+OPTIONAL_TAGS = {"PRED": "spectralc.predictive", "PNTS": "spectralc.predictive",
+                 "UVSM": "spectralc.attributes.uv", "UVCO": "spectralc.attributes.uv",
+                 "NRML": "spectralc.attributes.normals", "MATL": "spectralc.attributes.materials"}
+#: Owners under this prefix are attributes (``describe`` splits their bytes out of the geometry's).
+ATTRIBUTE_OWNER = "spectralc.attributes."
 #: Sections a version-2 (or 3) prefix must hold whole before any geometry decodes.
 PREFIX_TAGS = ("PARM", "CONN", "KEEP", "SEED", "BAND")
 
@@ -175,6 +178,15 @@ def unpack_params(payload):
                   np.array([ox, oy, oz]), keep, metis)
 
 
+def check_patch_count(params, n_patches):
+    """:class:`ContainerError` unless the decoder's partition has PARM's patch count (else METIS differs)."""
+    if n_patches != params.n_patches:
+        raise ContainerError(
+            f"patch count mismatch ({n_patches} vs {params.n_patches}): "
+            f"the file was written with pymetis {params.metis}, this is {partition.metis_version()}"
+        )
+
+
 def _valid_keep_code(code):
     """A fraction in (0, 1], or minus a whole count of at least 2: all :func:`pack_params` writes."""
     return 0 < code <= 1 or (code <= -2 and code == int(code))
@@ -279,14 +291,10 @@ def assemble(payloads, version=container.FORMAT_VERSION):
     return container.pack({tag: payloads[tag] for tag in (*tags, *optional)}, version)
 
 
-def with_optional(blob, optional):
-    """A container of the codec's with optional sections ``{tag: payload}`` added (version 2 becomes 3).
-
-    No sections: ``blob`` itself, byte for byte.
-    """
-    if not optional:
-        return blob
-    return assemble({**container.unpack(blob), **optional}, container.version(blob))
+def add_sections(data, payloads):
+    """Container bytes of ``data`` with the optional sections ``{tag: payload}`` added (version 3)."""
+    version, sections, _ = read_sections(data)
+    return assemble({**sections, **payloads}, version)
 
 
 def read_sections(data, partial=False):
@@ -343,22 +351,28 @@ def describe(data):
     """Header, parameters and section sizes of a container, as a JSON-ready dict.
 
     ``geometry_bytes`` counts everything but the connectivity section and
-    the attribute (optional) sections (so: the container header, parameters,
-    patch table, coefficients, checksum); ``attribute_bytes`` maps each
-    attribute (``uv``, ``normals``, ``materials``: the owner in
-    :data:`OPTIONAL_TAGS`) to the bytes of its sections.
+    the attribute sections (container header, parameters, patch table,
+    coefficients, checksum); ``attribute_bytes`` maps each attribute (``uv``,
+    ``normals``, ``materials``: its owner in :data:`OPTIONAL_TAGS` under
+    :data:`ATTRIBUTE_OWNER`) to the bytes of its sections.
+    ``geometry_mode`` is "predictive" for a file with a PRED section, else "spectral".
+    Vertices no face uses (the PNTS section, ``unreferenced_bytes``) are not
+    surface: the bits per vertex are the rest of the file over PARM's
+    (surface) vertex count.
     """
     sections = container.unpack(data)
     params = unpack_params(sections.get("PARM", b""))
     sizes = {tag: len(p) + container.SECTION_HEADER_SIZE for tag, p in sections.items()}
     n = max(params.n_vertices, 1)
     conn = sizes.get("CONN", 0)
+    points = sizes.get("PNTS", 0)
+    surface = len(data) - points
     attribute_bytes = {}
     for tag, size in sizes.items():
-        if tag in OPTIONAL_TAGS:
-            name = OPTIONAL_TAGS[tag].rsplit(".", 1)[-1]
+        if OPTIONAL_TAGS.get(tag, "").startswith(ATTRIBUTE_OWNER):
+            name = OPTIONAL_TAGS[tag][len(ATTRIBUTE_OWNER):]
             attribute_bytes[name] = attribute_bytes.get(name, 0) + size
-    geometry = len(data) - conn - sum(attribute_bytes.values())
+    geometry = surface - conn - sum(attribute_bytes.values())
     info = {
         "format_version": container.version(data),
         "bytes": len(data),
@@ -366,11 +380,13 @@ def describe(data):
         "connectivity_bytes": conn,
         "geometry_bytes": geometry,
         "attribute_bytes": attribute_bytes,
-        "bpv": 8 * len(data) / n,
+        "unreferenced_bytes": points,
+        "bpv": 8 * surface / n,
         "geometry_bpv": 8 * geometry / n,
         "connectivity_bpv": 8 * conn / n,
         "attribute_bpv": {name: 8 * size / n for name, size in attribute_bytes.items()},
         "connectivity": connectivity.describe(sections["CONN"]) if "CONN" in sections else None,
+        "geometry_mode": "predictive" if "PRED" in sections else "spectral",
     }
     info.update(params.as_dict())
     return info

@@ -25,10 +25,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import bitstream, rate_control
-from .analysis import DEFAULT_PATCH_SIZE, analyse
+from .analysis import DEFAULT_PATCH_SIZE, analyse, decoder_order, split_unreferenced
 from .decoder import decode
 from .eigenbasis import parse_count
-from .encoder import encode_analysis, encode_attributes
+from .encoder import attach_points, encode_analysis, encode_predictive
 from .errors import ParameterError
 from .quantization import Quantizer, check_bits, check_step
 
@@ -54,9 +54,14 @@ DEFAULT_NORMAL_ERROR = 1.0
 #: The Laplacians a file can be written with (the format's code table).
 LAPLACIANS = tuple(bitstream.LAPLACIAN_CODES)
 ERROR_KINDS = rate_control.ERROR_KINDS
+#: Geometry modes: "auto" writes whichever of spectral and predictive
+#: (:mod:`spectralc.predictive`, :func:`rate_control.encode_predictive_for_error`) is smaller under a ``max_error`` bound, and
+#: spectral otherwise; the other two force one.
+MODES = ("auto", "spectral", "predictive")
 
 __all__ = ["Settings", "EncodeResult", "encode", "encode_bytes", "decode", "describe", "read_params",
-           "DEFAULT_KEEP", "DEFAULT_MAX_ERROR", "DEFAULT_UV_ERROR", "DEFAULT_NORMAL_ERROR", "NORMALS_MODES", "DEFAULT_PATCH_SIZE", "LAPLACIANS", "ERROR_KINDS"]
+           "DEFAULT_KEEP", "DEFAULT_MAX_ERROR", "DEFAULT_UV_ERROR", "DEFAULT_NORMAL_ERROR", "NORMALS_MODES",
+           "DEFAULT_PATCH_SIZE", "LAPLACIANS", "ERROR_KINDS", "MODES"]
 
 describe = bitstream.describe
 read_params = bitstream.read_params
@@ -119,6 +124,11 @@ class Settings:
         (nothing stored), or coded within ``normal_error`` degrees.
     normal_error : float
         Angle bound of kept normals, in degrees.
+    mode : {"auto", "spectral", "predictive"}
+        Geometry coder (:data:`MODES`). "auto" tries the predictive mode
+        only for a ``max_error`` bound (the default too) on a progressive
+        file, and keeps it when its file is smaller; "predictive" takes
+        ``max_error``, ``step`` (the grid step) or ``bits`` (Draco's grid).
 
     Examples
     --------
@@ -141,6 +151,7 @@ class Settings:
     workers: int | None = None
     preserve_order: bool = False
     progressive: bool = True
+    mode: str = "auto"
     uv_error: float = DEFAULT_UV_ERROR
     uv_predictor: str | None = None
     normals: str = "recompute"
@@ -176,6 +187,12 @@ class Settings:
             raise ParameterError(f"unknown normals mode {self.normals!r} (use {', '.join(NORMALS_MODES)})")
         if not (np.isfinite(self.normal_error) and 0 < self.normal_error < 90):
             raise ParameterError(f"normal-error must be an angle in degrees in (0, 90), got {self.normal_error}")
+        if self.mode not in MODES:
+            raise ParameterError(f"unknown geometry mode {self.mode!r} (use {', '.join(MODES)})")
+        if self.mode == "predictive" and (self.target_bpv is not None or self.target_size is not None):
+            raise ParameterError("the predictive mode takes max-error, step or bits, not a size target")
+        if self.mode == "predictive" and not self.progressive:
+            raise ParameterError("the predictive mode needs the progressive container (format version 3)")
         if self.speed not in SPEED_PATCH_SIZES:
             raise ParameterError(f"unknown speed preset {self.speed!r} (use {', '.join(SPEED_PATCH_SIZES)})")
         patch_size = SPEED_PATCH_SIZES[self.speed] if self.patch_size is None else self.patch_size
@@ -213,8 +230,17 @@ class EncodeResult:
     rate_control : rate_control.RateControlResult or None
         The search's result (its measured ``error``, ``predicted`` error and
         ``trials``) when rate control ran.
+    mode : {"spectral", "predictive"}
+        The geometry coder the file holds (``keep`` is None in the predictive mode).
+    mode_sizes : dict
+        Bytes of the file each mode tried wrote (``mode="auto"`` under an
+        error bound tries both; a predictive try that gave up early is absent).
     notes : list of str
         What the attribute coders want said (e.g. that normals are recomputed).
+    ordered : analysis.Analysis or analysis.Ordered
+        The mesh in decoder order the file codes (with its patches, in the
+        spectral mode): what :mod:`spectralc.attributes` works from. None
+        when vertices no face uses were added as a point cloud.
     """
 
     blob: bytes
@@ -224,10 +250,13 @@ class EncodeResult:
     faces: np.ndarray
     timings: dict = field(default_factory=dict)
     rate_control: object = None
+    mode: str = "spectral"
+    mode_sizes: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
+    ordered: object = None
 
 
-def encode(vertices, faces, settings=None, progress=None, status=None, mesh=None):
+def encode(vertices, faces, settings=None, progress=None, status=None):
     """Compress a triangle mesh as ``settings`` say.
 
     Parameters
@@ -240,18 +269,27 @@ def encode(vertices, faces, settings=None, progress=None, status=None, mesh=None
         Called as ``progress(done, total)`` after each patch analysed.
     status : callable, optional
         Called with a short text after each rate-control measurement.
-    mesh : formats.base.Mesh, optional
-        The mesh ``vertices`` and ``faces`` come from (as :func:`mesh_io.read`
-        returns it): its UVs, normals and materials are coded too
-        (:mod:`spectralc.attributes`), in format version 3, and
-        :func:`spectralc.attributes.decode_mesh` gives them back. Without it,
-        or with ``progressive=False``, only positions and triangles are.
-
     Returns
     -------
     EncodeResult
+
+    See Also
+    --------
+    spectralc.attributes.encode_mesh : the same for a :class:`~spectralc.formats.base.Mesh`, with its
+        UVs, normals and materials.
     """
     settings = Settings() if settings is None else settings
+    surface, surface_faces, unreferenced = split_unreferenced(vertices, faces)
+    if unreferenced.size and len(surface_faces) and settings.progressive:
+        result = encode(surface, surface_faces, settings, progress, status)
+        indices = unreferenced if settings.preserve_order else None
+        points = np.asarray(vertices, dtype=np.float64)[unreferenced]
+        result.blob, result.vertices, result.faces = attach_points(result.blob, result.vertices, result.faces,
+                                                                   points, indices)
+        result.ordered = None  # the surface's numbering is no longer the file's
+        return result
+    if settings.mode == "predictive":
+        return _encode_predictive(vertices, faces, settings, status)
     analysis = analyse(vertices, faces, settings.patch_size, settings.laplacian, settings.workers,
                        keep_bases="auto", progress=progress, preserve_order=settings.preserve_order)
     t = time.perf_counter()
@@ -277,13 +315,36 @@ def encode(vertices, faces, settings=None, progress=None, status=None, mesh=None
         if not settings.progressive:  # the search wrote version 2; same levels, one payload
             blob = encode_analysis(analysis, keep, step, progressive_layout=False)
     timings = {**analysis.timings, ("rate control" if rate else "quantize+entropy"): time.perf_counter() - t}
-    notes = []
-    if mesh is not None and settings.progressive:
+    result = EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched,
+                          mode_sizes={"spectral": len(blob)}, ordered=analysis)
+    if settings.mode == "auto" and rate is not None and rate[0] == "error" and settings.progressive:
         t = time.perf_counter()
-        blob, notes = encode_attributes(blob, analysis, mesh, settings,
-                                        positions_of=lambda data=blob: decode(data, workers=settings.workers)[0])
-        timings["attributes"] = time.perf_counter() - t
-    return EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched, notes)
+        other = rate_control.encode_predictive_for_error(analysis, rate[1], settings.error_kind, status,
+                                                         beat=len(blob))
+        result.timings["predictive"] = time.perf_counter() - t
+        if other is not None:
+            result.mode_sizes["predictive"] = len(other.blob)
+        if other is not None and len(other.blob) < len(blob):
+            result.blob, result.keep, result.step, result.rate_control = other.blob, None, other.step, other
+            result.mode = "predictive"
+    return result
+
+
+def _encode_predictive(vertices, faces, settings, status):
+    """:func:`encode` with ``mode="predictive"``: no spectral analysis at all."""
+    t = time.perf_counter()
+    mesh = decoder_order(vertices, faces, settings.patch_size, settings.laplacian, settings.preserve_order)
+    timings = {"connectivity": time.perf_counter() - t}
+    t = time.perf_counter()
+    searched = None
+    if settings.rate is None:
+        blob, step = encode_predictive(mesh, step=settings.step, bits=settings.bits)
+    else:
+        searched = rate_control.encode_predictive_for_error(mesh, settings.rate[1], settings.error_kind, status)
+        blob, step = searched.blob, searched.step
+    timings["predictive"] = time.perf_counter() - t
+    return EncodeResult(blob, None, step, mesh.vertices, mesh.faces, timings, searched, "predictive",
+                        {"predictive": len(blob)}, ordered=mesh)
 
 
 def encode_bytes(vertices, faces, **options):
@@ -296,7 +357,7 @@ def encode_bytes(vertices, faces, **options):
     **options
         The fields of :class:`Settings`: ``keep``, ``step``, ``bits``,
         ``max_error``, ``error_kind``, ``target_bpv``, ``target_size``,
-        ``speed``, ``patch_size``, ``laplacian``, ``workers``, ``preserve_order``, ``progressive``.
+        ``speed``, ``patch_size``, ``laplacian``, ``workers``, ``preserve_order``, ``progressive``, ``mode``.
         With none of ``step``/``bits``/``max_error``/``target_*``, rate control
         keeps the surface RMS error under :data:`DEFAULT_MAX_ERROR`.
 

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from . import bitstream, connectivity, entropy, outliers, partition, progressive, transform
+from . import bitstream, connectivity, entropy, outliers, predictive, progressive, transform
 from .errors import ContainerError, ParameterError
 
 
@@ -92,6 +92,8 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     faces, n_conn = connectivity.decode(sections["CONN"])
     if n_conn != n or len(faces) != m:
         raise ContainerError("connectivity does not match the header's vertex/face counts")
+    if "PRED" in sections or params.n_patches == 0:
+        return _decode_predictive(sections, params, faces, complete, bands, report, timings, attributes)
     # Every unreferenced vertex is a patch of its own, and every patch has a
     # byte in KEEP: this bounds the vertex count by the file's content before
     # the partitioner allocates for it.
@@ -103,11 +105,7 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     t = time.perf_counter()
     members, local_edges = transform.patch_layout(faces, n, params.patch_size)
     timings["partition"] = time.perf_counter() - t
-    if len(members) != params.n_patches:
-        raise ContainerError(
-            f"patch count mismatch ({len(members)} vs {params.n_patches}): "
-            f"the file was written with pymetis {params.metis}, this is {partition.metis_version()}"
-        )
+    bitstream.check_patch_count(params, len(members))
     sizes = np.array([len(idx) for idx in members], dtype=np.int64)
     counts = bitstream.unpack_keep(sections["KEEP"], sizes, params.keep)
     seeds = bitstream.unpack_seeds(sections["SEED"], len(members))
@@ -157,12 +155,38 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
         fix_idx, fix_levels = outliers.unpack(sections["OUTL"], n)
         outliers.apply(X, fix_idx, fix_levels, params.quantizer)
     report["complete"] = whole
-    positions = X + params.origin
     if wanted and whole:
         t = time.perf_counter()
-        attributes.finish(positions, signals)
+        attributes.finish(X + params.origin, signals)
         timings["attributes"] = time.perf_counter() - t
-    return positions, faces
+    return _with_points(X + params.origin, faces, sections, params)
+
+
+def _decode_predictive(sections, params, faces, complete, bands, report, timings, attributes=None):
+    """A predictive-mode file (:mod:`spectralc.predictive`): positions from PRED, no bands, no prefixes."""
+    if "PRED" not in sections or not complete:
+        raise ContainerError("file is truncated before the end of its predictive geometry (PRED), "
+                             "which has no prefix to decode")
+    if bands is not None:
+        raise ContainerError("this is a predictive-mode file, which has no band layout: decode it whole")
+    t = time.perf_counter()
+    V = predictive.decode(sections, params, faces)
+    timings["geometry"] = time.perf_counter() - t
+    report["complete"] = True
+    if attributes is not None and any(tag in sections for tag in bitstream.OPTIONAL_TAGS):
+        t = time.perf_counter()  # no patch bases in this mode: only coders that need none
+        attributes.columns(sections, faces, params.n_vertices, None, None, params.laplacian, None, None)
+        attributes.finish(V, None)
+        timings["attributes"] = time.perf_counter() - t
+    return _with_points(V, faces, sections, params)
+
+
+def _with_points(V, faces, sections, params):
+    """The surface with the vertices no face uses (PNTS, when the file has them) merged in."""
+    if "PNTS" not in sections:
+        return V, faces
+    points, indices = predictive.unpack_points(sections["PNTS"], params.quantizer, params.origin, len(V))
+    return predictive.merge_points(V, faces, points, indices)
 
 
 def _decode_bands(sections, contexts, n_contexts, bands, complete):

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import attributes, bitstream, entropy, outliers, partition, progressive
+from . import bitstream, entropy, outliers, partition, predictive, progressive
 from .analysis import coefficient_terms, outlier_corrections, probe_sums, quantize_analysis
 from .eigenbasis import parse_count
 
@@ -73,12 +73,44 @@ def encode_analysis(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR
     return bitstream.assemble(sections, version=2)
 
 
+def encode_predictive(mesh, step=None, bits=None):
+    """The predictive mode's container (:mod:`spectralc.predictive`) on a fixed grid, and its relative step.
 
-def encode_attributes(blob, analysis, source, settings, positions_of):
-    """``blob`` with the attribute sections of ``source`` added, and the coders' notes.
+    Parameters
+    ----------
+    mesh : analysis.Analysis or analysis.Ordered
+    step, bits : optional
+        The grid: relative step, or Draco's ``bits``.
 
-    The attribute stage (:func:`spectralc.attributes.attach`), called once
-    after the geometry is chosen; ``positions_of()`` returns the positions
-    the decoder computes from ``blob`` (asked for only by a coder that needs them).
+    Returns
+    -------
+    blob : bytes
+    step : float
     """
-    return attributes.attach(blob, analysis, source, settings, positions_of)
+    return predictive.encode(mesh, step=step, bits=bits), predictive.grid_quantizer(mesh, step, bits).step
+
+
+def attach_points(blob, vertices, faces, points, indices=None):
+    """Add vertices no face uses to a surface's container, as a point cloud (PNTS, :mod:`spectralc.predictive`).
+
+    Parameters
+    ----------
+    blob : bytes
+        A version-2 or 3 container of the surface.
+    vertices, faces : arrays
+        The surface in its decoded order (what the decoder returns for ``blob``).
+    points : (p, 3) float array
+    indices : (p,) int array, optional
+        Where the points go in the decoded vertex array (ascending; with
+        ``preserve_order``, their input indices); by default after the surface.
+
+    Returns
+    -------
+    blob : bytes
+    vertices, faces : arrays
+        The whole mesh in the order the decoder returns it.
+    """
+    params = bitstream.unpack_params(bitstream.read_sections(blob)[1]["PARM"])
+    payload, order = predictive.pack_points(points, params.quantizer, params.origin, indices)
+    V, F = predictive.merge_points(vertices, faces, np.asarray(points)[order], indices)
+    return bitstream.add_sections(blob, {"PNTS": payload}), V, F

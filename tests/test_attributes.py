@@ -69,8 +69,8 @@ def spot():
 @pytest.fixture(scope="module")
 def spot_blobs(spot):
     """spot encoded at two UV bounds (vertex order kept, so that corners can be matched)."""
-    return {e: codec.encode(spot.vertices, spot.faces, codec.Settings(step=1e-3, preserve_order=True, uv_error=e),
-                            mesh=spot).blob for e in (1 / 4096, 1 / 256)}
+    return {e: attributes.encode_mesh(spot, codec.Settings(step=1e-3, preserve_order=True, uv_error=e)).blob
+            for e in (1 / 4096, 1 / 256)}
 
 
 @pytest.mark.parametrize("uv_error", [1 / 4096, 1 / 256])
@@ -95,8 +95,7 @@ def test_a_coarser_uv_bound_gives_a_smaller_file(spot_blobs):
 @pytest.mark.parametrize("predictor", ["projection", "parallelogram"])
 def test_both_uv_predictors_round_trip_a_torus_with_two_seams(predictor):
     mesh = textured_torus()
-    blob = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3, preserve_order=True,
-                                                                  uv_predictor=predictor), mesh=mesh).blob
+    blob = attributes.encode_mesh(mesh, codec.Settings(step=1e-3, preserve_order=True, uv_predictor=predictor)).blob
     decoded = attributes.decode_mesh(blob)
     a, b, ia, ib = per_corner(mesh, decoded, "uv")
     assert np.abs(a - b).max() <= codec.Settings().uv_error * (1 + 1e-9)
@@ -144,7 +143,7 @@ def test_materials_groups_follow_their_faces(tmp_path):
     (tmp_path / "two.obj").write_text("\n".join(lines) + "\n")
     mesh = mesh_io.read(tmp_path / "two.obj")
     assert mesh.material_names == ["red", "blue"]
-    blob = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3, preserve_order=True), mesh=mesh).blob
+    blob = attributes.encode_mesh(mesh, codec.Settings(step=1e-3, preserve_order=True)).blob
     decoded = attributes.decode_mesh(blob)
     cm = attributes.corner_map(mesh.faces, decoded.faces)
     assert decoded.mtllib == ["two.mtl"] and decoded.material_names == ["red", "blue"]
@@ -153,7 +152,7 @@ def test_materials_groups_follow_their_faces(tmp_path):
 
 def test_normals_are_recomputed_by_default_and_said_so(tmp_path):
     mesh = textured_torus()
-    result = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3), mesh=mesh)
+    result = attributes.encode_mesh(mesh, codec.Settings(step=1e-3))
     assert any("recomputes" in note for note in result.notes)
     assert codec.describe(result.blob)["attribute_bytes"]["normals"] == 1 + container.SECTION_HEADER_SIZE
     decoded = attributes.decode_mesh(result.blob)
@@ -167,7 +166,7 @@ def test_kept_normals_are_within_the_angle_bound(bound):
     rng = np.random.default_rng(0)
     mesh.normals = mesh.normals + 0.2 * rng.normal(size=mesh.normals.shape)  # not the recomputed ones
     settings = codec.Settings(step=1e-3, preserve_order=True, normals="keep", normal_error=bound)
-    result = codec.encode(mesh.vertices, mesh.faces, settings, mesh=mesh)
+    result = attributes.encode_mesh(mesh, settings)
     decoded = attributes.decode_mesh(result.blob)
     a, b, _, _ = per_corner(mesh, decoded, "normals")
     a = a / np.linalg.norm(a, axis=1, keepdims=True)
@@ -197,7 +196,7 @@ def test_octahedral_map_round_trips_unit_vectors():
 def test_files_without_attributes_are_the_version_2_bytes_of_before(tmp_path):
     mesh = mesh_io.read(SAMPLES / "fandisk.obj")
     assert not attributes.carried(mesh, codec.Settings())
-    with_mesh = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3), mesh=mesh).blob
+    with_mesh = attributes.encode_mesh(mesh, codec.Settings(step=1e-3)).blob
     without = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3)).blob
     assert with_mesh == without and container.version(with_mesh) == 2
     result = run("encode", SAMPLES / "fandisk.obj", "-o", tmp_path / "s.spc", "--step", "1e-3")

@@ -3,12 +3,13 @@
 The geometry and connectivity stages code positions and triangles; this
 stage codes the rest (UVs with their seams, normals, materials, colours)
 into the optional sections of format version 3 (``bitstream.OPTIONAL_TAGS``)
-and gives it back. The encoder calls it once (:func:`attach`, after the
-geometry is chosen); the decoder calls the :class:`Decoding` it is handed
-before the patch bases are rebuilt (:meth:`Decoding.columns`) and after
+and gives it back. :func:`encode_mesh` runs ``codec.encode`` and then this
+stage once (:func:`attach`, after the geometry is chosen); :func:`decode_mesh`
+hands ``codec.decode`` a :class:`Decoding`, which the decoder calls before
+the patch bases are rebuilt (:meth:`Decoding.columns`) and after
 (:meth:`Decoding.finish`). Coders know nothing of either's internals
-beyond the :class:`Context` they get. From Python: ``codec.encode(V, F,
-settings, mesh=mesh)`` and :func:`decode_mesh`.
+beyond the :class:`Context` they get. The bounds are ``codec.Settings``
+fields (``uv_error``, ``uv_predictor``, ``normals``, ``normal_error``).
 
 Coders
 ------
@@ -52,9 +53,9 @@ side only; the decoder's context has the decoded mesh alone.
 
 Examples
 --------
->>> from spectralc import codec, mesh_io
+>>> from spectralc import mesh_io
 >>> mesh = mesh_io.read("sample_meshes/spot.obj")
->>> blob = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3), mesh=mesh).blob
+>>> blob = encode_mesh(mesh, codec.Settings(step=1e-3)).blob
 >>> decoded = decode_mesh(blob)
 >>> decoded.uv is not None, decoded.uv_indices.shape == decoded.faces.shape
 (True, True)
@@ -62,18 +63,19 @@ Examples
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import bitstream, connectivity, decoder, transform
+from .. import bitstream, codec, connectivity, transform
 from ..formats.base import Mesh
 from . import materials, normals, uv
 
 #: name -> coder, in the order their sections are written. ``color`` adds ``"colors"``.
 CODERS = {"uv": uv, "normals": normals, "materials": materials}
 
-__all__ = ["CODERS", "Context", "Decoding", "attach", "decode_mesh", "encode", "columns", "decode", "carried",
+__all__ = ["CODERS", "Context", "Decoding", "attach", "encode_mesh", "decode_mesh", "encode", "columns", "decode", "carried",
            "dropped", "section_owner", "corner_map"]
 
 
@@ -263,7 +265,8 @@ def attach(blob, analysis, source, settings, positions_of):
     ----------
     blob : bytes
         A version-2 container of ``analysis`` (:mod:`spectralc.encoder`).
-    analysis : analysis.Analysis
+    analysis : analysis.Analysis or analysis.Ordered
+        What ``blob`` codes (``EncodeResult.ordered``).
     source : formats.base.Mesh or None
         The mesh the analysis came from (input indexing); None adds nothing.
     settings : codec.Settings
@@ -280,24 +283,34 @@ def attach(blob, analysis, source, settings, positions_of):
     if source is None or not carried(source, settings):
         return blob, []
     context = encoder_context(blob, analysis, settings, positions_of)
-    return bitstream.with_optional(blob, encode(source, context)), context.notes
+    sections = encode(source, context)
+    return (bitstream.add_sections(blob, sections) if sections else blob), context.notes
 
 
-def encoder_context(blob, analysis, settings, positions_of):
-    """The :class:`Context` of ``analysis`` encoded as ``blob``: the decoder's view plus the input's indexing."""
-    faces = connectivity.decode(analysis.connectivity)[0]
+def encoder_context(blob, ordered, settings, positions_of):
+    """The :class:`Context` of ``ordered`` encoded as ``blob``: the decoder's view plus the input's indexing.
+
+    ``ordered`` is the ``analysis.Analysis`` (patches and bases known) or
+    the ``analysis.Ordered`` mesh the file was written from. A predictive-mode
+    file (``PRED``) has no patches: ``members``, ``counts``... are then None
+    and :meth:`Context.project` is not available.
+    """
+    faces = connectivity.decode(ordered.connectivity)[0]
+    common = dict(faces=faces, n_vertices=ordered.n_vertices, laplacian=ordered.laplacian,
+                  positions_of=positions_of, settings=settings, order=ordered.order,
+                  corners=corner_map(ordered.faces, faces))
     sections = bitstream.read_sections(blob)[1]
-    sizes = np.array([len(m) for m in analysis.members], dtype=np.int64)
+    if "PRED" in sections or not hasattr(ordered, "patches"):  # the predictive mode won: no bases in the file
+        return Context(members=None, local_edges=None, seeds=None, counts=None, **common)
+    sizes = np.array([len(m) for m in ordered.members], dtype=np.int64)
     keep = bitstream.unpack_params(sections["PARM"]).keep
-    ids = np.empty(analysis.n_vertices, dtype=np.int64)
-    for p, idx in enumerate(analysis.members):
+    ids = np.empty(ordered.n_vertices, dtype=np.int64)
+    for p, idx in enumerate(ordered.members):
         ids[idx] = p
-    local_edges = transform.patch_edges(analysis.faces, ids, analysis.members)
-    return Context(faces=faces, n_vertices=analysis.n_vertices, members=analysis.members, local_edges=local_edges,
-                   laplacian=analysis.laplacian, seeds=[p.seeds for p in analysis.patches],
-                   counts=bitstream.unpack_keep(sections["KEEP"], sizes, keep), positions_of=positions_of,
-                   settings=settings, order=analysis.order, corners=corner_map(analysis.faces, faces),
-                   project_on=lambda X: _project(analysis, local_edges, X))
+    local_edges = transform.patch_edges(ordered.faces, ids, ordered.members)
+    return Context(members=ordered.members, local_edges=local_edges, seeds=[p.seeds for p in ordered.patches],
+                   counts=bitstream.unpack_keep(sections["KEEP"], sizes, keep),
+                   project_on=lambda X: _project(ordered, local_edges, X), **common)
 
 
 def _project(analysis, local_edges, X):
@@ -314,6 +327,34 @@ def _project(analysis, local_edges, X):
         else:
             out.append(transform.analyse_patch(analysis.laplacian, e, x, np.zeros((len(idx), 0))).coefficients)
     return out
+
+
+def encode_mesh(mesh, settings=None, progress=None, status=None):
+    """Compress a :class:`~spectralc.formats.base.Mesh` with its UVs, normals and materials.
+
+    ``codec.encode`` of its positions and triangles, then :func:`attach` of
+    what it carries (format version 3 when there is something; a mesh
+    without attributes gives ``codec.encode``'s bytes exactly).
+
+    Returns
+    -------
+    codec.EncodeResult
+        With ``notes`` from the coders; ``timings["attributes"]``.
+    """
+    settings = codec.Settings() if settings is None else settings
+    result = codec.encode(mesh.vertices, mesh.faces, settings, progress=progress, status=status)
+    if not carried(mesh, settings):
+        return result
+    if result.ordered is None:
+        result.notes.append("attributes are not carried together with unreferenced vertices "
+                            "(--keep-unreferenced); dropped " + ", ".join(carried(mesh, settings)))
+        return result
+    t = time.perf_counter()
+    blob = result.blob
+    result.blob, result.notes = attach(blob, result.ordered, mesh, settings,
+                                       lambda: codec.decode(blob, workers=settings.workers)[0])
+    result.timings["attributes"] = time.perf_counter() - t
+    return result
 
 
 class Decoding:
@@ -347,21 +388,21 @@ class Decoding:
 def decode_mesh(data, **options):
     """Decompress ``.spc`` bytes into a :class:`~spectralc.formats.base.Mesh` with its attributes.
 
-    ``options`` are :func:`spectralc.decoder.decode`'s. The mesh's
+    ``options`` are ``codec.decode``'s. The mesh's
     ``uv``/``uv_indices``, ``normals``/``normal_indices``,
     ``mtllib``/``material_names``/``face_materials`` are what the file
     carries (None or empty otherwise), indexed like its vertices and faces.
 
     Examples
     --------
-    >>> from spectralc import codec, mesh_io
+    >>> from spectralc import mesh_io
     >>> m = mesh_io.read("sample_meshes/spot.obj")
-    >>> out = decode_mesh(codec.encode(m.vertices, m.faces, codec.Settings(step=1e-3), mesh=m).blob)
+    >>> out = decode_mesh(encode_mesh(m, codec.Settings(step=1e-3)).blob)
     >>> len(out.uv) == len(np.unique(m.uv_indices)), out.normals
     (True, None)
     """
     collector = Decoding()
-    V, F = decoder.decode(data, attributes=collector, **options)
+    V, F = codec.decode(data, attributes=collector, **options)
     return Mesh(V, F, **collector.fields)
 
 

@@ -87,6 +87,9 @@ def _parse_keep(text):
 @click.option("--progressive/--no-progressive", default=True, show_default=True,
               help="Band-ordered layout (format version 2): every prefix of the file decodes "
                    "(decode --partial); --no-progressive writes version 1.")
+@click.option("--mode", "mode", type=click.Choice(codec.MODES), default="auto", show_default=True,
+              help="Geometry coder: auto keeps the smaller of spectral and predictive (parallelograms on a "
+                   "grid) under --max-error; predictive also takes --step/--bits as its grid.")
 @click.option("--uv-error", type=float, default=codec.DEFAULT_UV_ERROR, show_default=True,
               help="Texture coordinates: every decoded UV within this fraction of the UV range of the input's.")
 @click.option("--normals", "normals_mode", type=click.Choice(codec.NORMALS_MODES), default="recompute",
@@ -98,7 +101,7 @@ def _parse_keep(text):
               help="Files encoded at once (several inputs).")
 @curve_cmds.open_option
 @click.option("--metrics", is_flag=True, help="Also measure the error against the input (surface distance).")
-@click.option("--keep-unreferenced", is_flag=True, help="Keep vertices that no face uses (dropped by default).")
+@click.option("--keep-unreferenced", is_flag=True, help="Keep vertices that no face uses (dropped by default), coded as a point cloud and left out of the bpv.")
 @common.format_option
 @common.scheduler_option
 @common.force_option
@@ -107,8 +110,8 @@ def _parse_keep(text):
 @common.verbose_option
 @common.guarded
 def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, laplacian, workers, max_error,
-            max_error_kind, target_bpv, target_size, preserve_order, progressive, uv_error, normals_mode, normal_error,
-            jobs, open_curve, metrics,
+            max_error_kind, target_bpv, target_size, preserve_order, progressive, mode, uv_error, normals_mode,
+            normal_error, jobs, open_curve, metrics,
             keep_unreferenced, scheduler, input_format, force, as_json, quiet, verbose):
     if as_json and output == "-":
         raise ParameterError("--json and -o - would both write to stdout; write the .spc to a file")
@@ -116,7 +119,7 @@ def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, lap
     settings = codec.Settings(keep=_parse_keep(keep), step=step, bits=bits, max_error=max_error,
                               error_kind=max_error_kind, target_bpv=target_bpv, target_size=target_size,
                               speed=speed, patch_size=patch_size, laplacian=laplacian, workers=workers,
-                              preserve_order=preserve_order, progressive=progressive, uv_error=uv_error,
+                              preserve_order=preserve_order, progressive=progressive, mode=mode, uv_error=uv_error,
                               normals=normals_mode, normal_error=normal_error)
     options = dict(settings=settings, workers=workers, metrics=metrics, input_format=input_format, force=force,
                    quiet=quiet, progress=not quiet and common.stderr_is_terminal(), open_curve=open_curve,
@@ -155,7 +158,7 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
     t_read = time.perf_counter() - t0
     with common.progress_bar(progress, f"{os.path.basename(path)}: eigenbases") as bar:
         status = (lambda text: bar.set_postfix_str(text)) if bar else None
-        result = codec.encode(mesh.vertices, mesh.faces, settings, progress=bar, status=status, mesh=mesh)
+        result = attributes.encode_mesh(mesh, settings, progress=bar, status=status)
     if not quiet:
         for line in result.notes:
             common.note(f"{path}: {line}")
@@ -173,7 +176,8 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
         "input": path, "output": target, "vertices": len(mesh.vertices), "faces": len(mesh.faces),
         "merged_vertices": mesh.merged, "unreferenced_vertices": mesh.unreferenced, "dropped": dropped, "bytes": info["bytes"],
         "bpv": info["bpv"], "geometry_bpv": info["geometry_bpv"], "connectivity_bpv": info["connectivity_bpv"],
-        "attribute_bpv": info["attribute_bpv"], "attribute_error": None, "keep": result.keep, "step": result.step, "patch_size": settings.patch_size, "patches": info["n_patches"],
+        "attribute_bpv": info["attribute_bpv"], "attribute_error": None,
+        "geometry_mode": result.mode, "unreferenced_bytes": info["unreferenced_bytes"], "keep": result.keep, "step": result.step, "patch_size": settings.patch_size, "patches": info["n_patches"],
         "laplacian": settings.laplacian, "preserve_order": settings.preserve_order,
         "connectivity": info.get("connectivity"),
         "seconds": time.perf_counter() - t0, "stages": stages,
@@ -217,6 +221,7 @@ def _report_line(r):
         line += f"; normal error rms {a['normals']['rms_deg']:.3g} max {a['normals']['max_deg']:.3g} degrees"
     if r["rate_control"]:
         rc = r["rate_control"]
-        line += (f"; rate control chose keep {r['keep']:g}, step {r['step']:.3g} after "
-                 f"{len(rc['trials'])} measurement(s)")
+        chose = (f"keep {r['keep']:g}, step" if r["geometry_mode"] == "spectral"
+                 else "the predictive mode, grid step")
+        line += f"; rate control chose {chose} {r['step']:.3g} after {len(rc['trials'])} measurement(s)"
     return line
