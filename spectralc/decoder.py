@@ -19,6 +19,7 @@ from . import bitstream, connectivity, entropy, outliers, predictive, progressiv
 from .errors import ContainerError, ParameterError
 
 
+@transform.with_one_blas_thread
 def decode(data, workers=None, timings=None, progress=None, partial=False, bands=None, report=None,
            attributes=None):
     """Decompress ``.spc`` container bytes into ``(vertices, faces)``.
@@ -89,6 +90,7 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     version, sections, complete = bitstream.read_sections(data, partial=partial)
     params = bitstream.unpack_params(sections["PARM"])
     n, m = params.n_vertices, params.n_faces
+    workers = transform.workers_for(n, workers)
     faces, n_conn = connectivity.decode(sections["CONN"])
     if n_conn != n or len(faces) != m:
         raise ContainerError("connectivity does not match the header's vertex/face counts")

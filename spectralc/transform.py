@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import functools
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -348,12 +349,48 @@ def patches_on(executor):
         _PATCH_EXECUTOR.reset(token)
 
 
+def one_blas_thread():
+    """Limit every BLAS the solvers use to one thread; also a context manager that restores them.
+
+    scipy's wheels carry their own OpenBLAS, loaded with ``scipy.linalg``,
+    which the codec imports only when it first solves: a limit set before it
+    is loaded would miss it, and the patches would round differently. So it
+    is imported first.
+
+    Examples
+    --------
+    >>> with one_blas_thread():
+    ...     pass
+    """
+    import scipy.linalg  # noqa: F401  (loads scipy's BLAS, see above)
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1)
+
+
+def with_one_blas_thread(func):
+    """Decorator: ``func`` runs under :func:`one_blas_thread`.
+
+    :func:`spectralc.decoder.decode` uses it, and ``spectralc encode`` runs
+    the codec under :func:`one_blas_thread`. Every patch is solved with one
+    thread anyway; what is left are many small products (the entropy coder's
+    model fits), for which waking a second BLAS thread on a shared machine
+    took 3-12 ms each, 0.3-1.5 s of a 1,000-vertex encode
+    (bench/RESULTS.md). Results are the same bytes.
+    """
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        with one_blas_thread():
+            return func(*args, **kwargs)
+
+    return wrapper
+
+
 def _limit_blas_threads():
     global _blas_limited_pid
     if _blas_limited_pid != os.getpid():
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
+        one_blas_thread()
         _blas_limited_pid = os.getpid()
 
 
@@ -368,6 +405,26 @@ def default_workers():
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover
         return max(1, os.cpu_count() or 1)
+
+
+#: Meshes of at most this many vertices (about three default patches) solve
+#: their patches in this process when no worker count is given: in a profile of
+#: a 1,002-vertex encode, starting the pool took about 0.1 s, as long as solving
+#: both of its patches (bench/RESULTS.md, issue 13).
+IN_PROCESS_VERTICES = 2000
+
+
+def workers_for(n_vertices, workers=None):
+    """The ``workers`` for :func:`run_patches` on a mesh of ``n_vertices``: 1 for a small mesh, else as given.
+
+    Examples
+    --------
+    >>> workers_for(1000), workers_for(1000, 2), workers_for(50000)
+    (1, 2, None)
+    """
+    if workers is None and n_vertices <= IN_PROCESS_VERTICES:
+        return 1
+    return workers
 
 
 def run_patches(func, jobs, workers=None, progress=None):
@@ -389,8 +446,6 @@ def run_patches(func, jobs, workers=None, progress=None):
     progress : callable, optional
         Called as ``progress(done, total)`` after each finished job.
     """
-    from threadpoolctl import threadpool_limits
-
     jobs = list(jobs)
     workers = default_workers() if workers is None else max(1, int(workers))
     results = []
@@ -403,7 +458,7 @@ def run_patches(func, jobs, workers=None, progress=None):
                 progress(len(results))
         return results
     if workers == 1 or len(jobs) < 2:
-        with threadpool_limits(1):
+        with one_blas_thread():
             for job in jobs:
                 results.append(func(*job))
                 if progress:

@@ -8,7 +8,7 @@ import time
 
 import click
 
-from .. import attributes, codec
+from .. import attributes, codec, transform
 from ..errors import ParameterError
 from ..attribute_metrics import attribute_error
 from ..metrics import surface_error
@@ -75,7 +75,8 @@ def _parse_keep(text):
               "(bigger: smaller files, slower; dense eigenproblems cost the cube of it).")
 @click.option("--laplacian", type=click.Choice(codec.LAPLACIANS), default="kirchhoff", show_default=True)
 @click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="Processes for the eigendecompositions [all CPUs].")
+              help="Processes for the eigendecompositions [all CPUs; this process alone for meshes of at most "
+                   f"{transform.IN_PROCESS_VERTICES} vertices].")
 @click.option("--max-error", type=float, help="Rate control: smallest file whose surface error is at most this "
               "(fraction of the bbox diagonal).")
 @click.option("--max-error-kind", type=click.Choice(codec.ERROR_KINDS), default="rms", show_default=True,
@@ -158,7 +159,8 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
     t_read = time.perf_counter() - t0
     with common.progress_bar(progress, f"{os.path.basename(path)}: eigenbases") as bar:
         status = (lambda text: bar.set_postfix_str(text)) if bar else None
-        result = attributes.encode_mesh(mesh, settings, progress=bar, status=status)
+        with transform.one_blas_thread():  # the decoder limits itself; see transform.with_one_blas_thread
+            result = attributes.encode_mesh(mesh, settings, progress=bar, status=status)
     if not quiet:
         for line in result.notes:
             common.note(f"{path}: {line}")
