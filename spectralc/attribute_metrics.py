@@ -28,7 +28,6 @@ their own module; the slot is ``"colors"``.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .attributes.normals import vertex_normals
 from .metrics import face_sample_coordinates
@@ -108,6 +107,8 @@ def closest_points(V, F, points, diagonal=None):
     >>> int(f[0, 0]), np.round(b[0, 0], 6).tolist()
     (0, [0.5, 0.25, 0.25])
     """
+    from scipy.spatial import cKDTree  # not at import: encode --help loads no scipy
+
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     points = np.asarray(points, dtype=np.float64)
