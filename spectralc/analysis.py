@@ -44,6 +44,7 @@ class Analysis:
     members: list
     patches: list  # of transform.PatchAnalysis
     timings: dict = field(default_factory=dict)
+    order: np.ndarray | None = None  # input vertex of each decoder-order vertex
 
     @property
     def n_vertices(self):
@@ -68,6 +69,7 @@ class Ordered:
     diagonal: float
     patch_size: int
     laplacian: str
+    order: np.ndarray | None = None  # input vertex of each decoder-order vertex
 
     @property
     def n_vertices(self):
@@ -126,7 +128,7 @@ def decoder_order(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kir
     inverse[order] = np.arange(len(order))
     V, F = V[order], inverse[F]
     lo, hi = V.min(axis=0), V.max(axis=0)
-    return Ordered(V, F, conn, (lo + hi) / 2.0, step_unit(V), patch_size, laplacian)
+    return Ordered(V, F, conn, (lo + hi) / 2.0, step_unit(V), patch_size, laplacian, order)
 
 
 def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff", workers=None,
@@ -179,7 +181,8 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     jobs = [(laplacian, e, X[idx], R[idx], dt) for idx, e, dt in zip(members, local_edges, storage)]
     patches = transform.run_patches(transform.analyse_patch, jobs, transform.workers_for(len(V), workers), progress)
     timings["transform"] = time.perf_counter() - t
-    return Analysis(V, F, conn, origin, ordered.diagonal, patch_size, laplacian, members, patches, timings)
+    return Analysis(V, F, conn, origin, ordered.diagonal, patch_size, laplacian, members, patches, timings,
+                    ordered.order)
 
 
 def kept_counts(analysis, keep):

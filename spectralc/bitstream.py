@@ -42,7 +42,12 @@ SECTION_TAGS[3] = SECTION_TAGS[2]
 #: with no optional section is written as version 2, byte for byte as before.
 #: They are written after the required sections in this dict's order; a
 #: reader refuses a tag it does not know rather than silently drop data.
-OPTIONAL_TAGS = {"PRED": "spectralc.predictive", "PNTS": "spectralc.predictive", "SOLV": "spectralc.eigenbasis"}
+OPTIONAL_TAGS = {"PRED": "spectralc.predictive", "PNTS": "spectralc.predictive",
+                 "SOLV": "spectralc.eigenbasis",
+                 "UVSM": "spectralc.attributes.uv", "UVCO": "spectralc.attributes.uv",
+                 "NRML": "spectralc.attributes.normals", "MATL": "spectralc.attributes.materials"}
+#: Owners under this prefix are attributes (``describe`` splits their bytes out of the geometry's).
+ATTRIBUTE_OWNER = "spectralc.attributes."
 #: Sections a version-2 (or 3) prefix must hold whole before any geometry decodes.
 PREFIX_TAGS = ("PARM", "CONN", "KEEP", "SEED", "BAND")
 
@@ -346,8 +351,11 @@ def read_params(data, partial=False):
 def describe(data):
     """Header, parameters and section sizes of a container, as a JSON-ready dict.
 
-    ``geometry_bytes`` counts everything but the connectivity section
-    (container header, parameters, patch table, coefficients, checksum);
+    ``geometry_bytes`` counts everything but the connectivity section and
+    the attribute sections (container header, parameters, patch table,
+    coefficients, checksum); ``attribute_bytes`` maps each attribute (``uv``,
+    ``normals``, ``materials``: its owner in :data:`OPTIONAL_TAGS` under
+    :data:`ATTRIBUTE_OWNER`) to the bytes of its sections.
     ``geometry_mode`` is "predictive" for a file with a PRED section, else "spectral".
     Vertices no face uses (the PNTS section, ``unreferenced_bytes``) are not
     surface: the bits per vertex are the rest of the file over PARM's
@@ -360,16 +368,24 @@ def describe(data):
     conn = sizes.get("CONN", 0)
     points = sizes.get("PNTS", 0)
     surface = len(data) - points
+    attribute_bytes = {}
+    for tag, size in sizes.items():
+        if OPTIONAL_TAGS.get(tag, "").startswith(ATTRIBUTE_OWNER):
+            name = OPTIONAL_TAGS[tag][len(ATTRIBUTE_OWNER):]
+            attribute_bytes[name] = attribute_bytes.get(name, 0) + size
+    geometry = surface - conn - sum(attribute_bytes.values())
     info = {
         "format_version": container.version(data),
         "bytes": len(data),
         "sections": sizes,
         "connectivity_bytes": conn,
-        "geometry_bytes": surface - conn,
+        "geometry_bytes": geometry,
+        "attribute_bytes": attribute_bytes,
         "unreferenced_bytes": points,
         "bpv": 8 * surface / n,
-        "geometry_bpv": 8 * (surface - conn) / n,
+        "geometry_bpv": 8 * geometry / n,
         "connectivity_bpv": 8 * conn / n,
+        "attribute_bpv": {name: 8 * size / n for name, size in attribute_bytes.items()},
         "connectivity": connectivity.describe(sections["CONN"]) if "CONN" in sections else None,
         "geometry_mode": "predictive" if "PRED" in sections else "spectral",
     }

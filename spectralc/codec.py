@@ -42,6 +42,15 @@ SPEED_PATCH_SIZES = {"fast": 300, "default": DEFAULT_PATCH_SIZE, "small": 1000}
 # With no step given, rate control finds the coarsest step whose measured
 # relative surface RMS error is at most this (Draco's default file is ~7e-5).
 DEFAULT_MAX_ERROR = 1.9e-4
+#: Default UV bound: every decoded texture coordinate within this fraction of
+#: the UV range (the larger side of the UV bounding box) of the input's; the
+#: grid is then as fine as a 12-bit one.
+DEFAULT_UV_ERROR = 1.0 / 4096
+#: What ``normals`` may ask: recompute them from the decoded geometry (nothing
+#: stored but the fact), or keep the input's within ``normal_error`` degrees.
+NORMALS_MODES = ("recompute", "keep")
+#: Default angle bound of kept normals, in degrees.
+DEFAULT_NORMAL_ERROR = 1.0
 #: The Laplacians a file can be written with (the format's code table).
 LAPLACIANS = tuple(bitstream.LAPLACIAN_CODES)
 ERROR_KINDS = rate_control.ERROR_KINDS
@@ -51,7 +60,8 @@ ERROR_KINDS = rate_control.ERROR_KINDS
 MODES = ("auto", "spectral", "predictive")
 
 __all__ = ["Settings", "EncodeResult", "encode", "encode_bytes", "decode", "describe", "read_params",
-           "DEFAULT_KEEP", "DEFAULT_MAX_ERROR", "DEFAULT_PATCH_SIZE", "LAPLACIANS", "ERROR_KINDS", "MODES"]
+           "DEFAULT_KEEP", "DEFAULT_MAX_ERROR", "DEFAULT_UV_ERROR", "DEFAULT_NORMAL_ERROR", "NORMALS_MODES",
+           "DEFAULT_PATCH_SIZE", "LAPLACIANS", "ERROR_KINDS", "MODES"]
 
 describe = bitstream.describe
 read_params = bitstream.read_params
@@ -102,7 +112,19 @@ class Settings:
         Decode with the input's vertex order (costs the permutation's bits).
     progressive : bool
         Write format version 2, band-ordered, whose every prefix decodes
-        (:mod:`spectralc.progressive`); False writes the single-payload version 1.
+        (:mod:`spectralc.progressive`); False writes the single-payload version 1
+        (which has no attribute sections: attributes are then not kept).
+    uv_error : float
+        UV bound (:mod:`spectralc.attributes.uv`): every decoded texture
+        coordinate is within this fraction of the UV range of the input's.
+    uv_predictor : {"parallelogram", "projection"}, optional
+        How new UVs are predicted (:data:`spectralc.attributes.uv.PREDICTORS`);
+        by default the encoder tries both and keeps the smaller (bench/RESULTS.md).
+    normals : {"recompute", "keep"}
+        Input normals: recomputed by the decoder from the decoded geometry
+        (nothing stored), or coded within ``normal_error`` degrees.
+    normal_error : float
+        Angle bound of kept normals, in degrees.
     mode : {"auto", "spectral", "predictive"}
         Geometry coder (:data:`MODES`). "auto" tries the predictive mode
         only for a ``max_error`` bound (the default too) on a progressive
@@ -131,6 +153,10 @@ class Settings:
     preserve_order: bool = False
     progressive: bool = True
     mode: str = "auto"
+    uv_error: float = DEFAULT_UV_ERROR
+    uv_predictor: str | None = None
+    normals: str = "recompute"
+    normal_error: float = DEFAULT_NORMAL_ERROR
 
     def __post_init__(self):
         modes = {"step": self.step, "bits": self.bits, "max_error": self.max_error,
@@ -156,6 +182,12 @@ class Settings:
         if self.workers is not None and (int(self.workers) != self.workers or self.workers < 1):
             raise ParameterError(f"workers must be a whole number of at least 1, got {self.workers}")
         bitstream.check_laplacian(self.laplacian)
+        if not (np.isfinite(self.uv_error) and 0 < self.uv_error < 0.5):
+            raise ParameterError(f"uv-error must be a fraction of the UV range in (0, 0.5), got {self.uv_error}")
+        if self.normals not in NORMALS_MODES:
+            raise ParameterError(f"unknown normals mode {self.normals!r} (use {', '.join(NORMALS_MODES)})")
+        if not (np.isfinite(self.normal_error) and 0 < self.normal_error < 90):
+            raise ParameterError(f"normal-error must be an angle in degrees in (0, 90), got {self.normal_error}")
         if self.mode not in MODES:
             raise ParameterError(f"unknown geometry mode {self.mode!r} (use {', '.join(MODES)})")
         if self.mode == "predictive" and (self.target_bpv is not None or self.target_size is not None):
@@ -204,6 +236,12 @@ class EncodeResult:
     mode_sizes : dict
         Bytes of the file each mode tried wrote (``mode="auto"`` under an
         error bound tries both; a predictive try that gave up early is absent).
+    notes : list of str
+        What the attribute coders want said (e.g. that normals are recomputed).
+    ordered : analysis.Analysis or analysis.Ordered
+        The mesh in decoder order the file codes (with its patches, in the
+        spectral mode): what :mod:`spectralc.attributes` works from. None
+        when vertices no face uses were added as a point cloud.
     """
 
     blob: bytes
@@ -215,6 +253,8 @@ class EncodeResult:
     rate_control: object = None
     mode: str = "spectral"
     mode_sizes: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+    ordered: object = None
 
 
 def encode(vertices, faces, settings=None, progress=None, status=None):
@@ -230,10 +270,14 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
         Called as ``progress(done, total)`` after each patch analysed.
     status : callable, optional
         Called with a short text after each rate-control measurement.
-
     Returns
     -------
     EncodeResult
+
+    See Also
+    --------
+    spectralc.attributes.encode_mesh : the same for a :class:`~spectralc.formats.base.Mesh`, with its
+        UVs, normals and materials.
     """
     settings = Settings() if settings is None else settings
     surface, surface_faces, unreferenced = split_unreferenced(vertices, faces)
@@ -243,6 +287,7 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
         points = np.asarray(vertices, dtype=np.float64)[unreferenced]
         result.blob, result.vertices, result.faces = attach_points(result.blob, result.vertices, result.faces,
                                                                    points, indices)
+        result.ordered = None  # the surface's numbering is no longer the file's
         return result
     if settings.mode == "predictive":
         return _encode_predictive(vertices, faces, settings, status)
@@ -272,7 +317,7 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
             blob = encode_analysis(analysis, keep, step, progressive_layout=False)
     timings = {**analysis.timings, ("rate control" if rate else "quantize+entropy"): time.perf_counter() - t}
     result = EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched,
-                          mode_sizes={"spectral": len(blob)})
+                          mode_sizes={"spectral": len(blob)}, ordered=analysis)
     if settings.mode == "auto" and rate is not None and rate[0] == "error" and settings.progressive:
         t = time.perf_counter()
         other = rate_control.encode_predictive_for_error(analysis, rate[1], settings.error_kind, status,
@@ -300,7 +345,7 @@ def _encode_predictive(vertices, faces, settings, status):
         blob, step = searched.blob, searched.step
     timings["predictive"] = time.perf_counter() - t
     return EncodeResult(blob, None, step, mesh.vertices, mesh.faces, timings, searched, "predictive",
-                        {"predictive": len(blob)})
+                        {"predictive": len(blob)}, ordered=mesh)
 
 
 def encode_bytes(vertices, faces, **options):

@@ -20,7 +20,8 @@ from .errors import ContainerError, ParameterError
 
 
 @transform.with_one_blas_thread
-def decode(data, workers=None, timings=None, progress=None, partial=False, bands=None, report=None):
+def decode(data, workers=None, timings=None, progress=None, partial=False, bands=None, report=None,
+           attributes=None):
     """Decompress ``.spc`` container bytes into ``(vertices, faces)``.
 
     The triangles are the input's, each with its orientation, in the
@@ -53,6 +54,11 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
         relative to the bbox diagonal, that Parseval predicts from the band
         table (before outlier corrections; exact for Kirchhoff, in the
         degree-weighted norm for Tutte).
+    attributes : spectralc.attributes.Decoding, optional
+        The attribute stage's collector: given one, the attributes the file
+        carries are decoded too (from a complete file only) and end up in its
+        ``fields`` (:func:`spectralc.attributes.decode_mesh` does this).
+        Without it they are not decoded.
 
     Returns
     -------
@@ -89,7 +95,7 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     if n_conn != n or len(faces) != m:
         raise ContainerError("connectivity does not match the header's vertex/face counts")
     if "PRED" in sections or params.n_patches == 0:
-        return _decode_predictive(sections, params, faces, complete, bands, report, timings)
+        return _decode_predictive(sections, params, faces, complete, bands, report, timings, attributes)
     # Every unreferenced vertex is a patch of its own, and every patch has a
     # byte in KEEP: this bounds the vertex count by the file's content before
     # the partitioner allocates for it.
@@ -120,11 +126,18 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     timings["entropy"] = time.perf_counter() - t
 
     t = time.perf_counter()
+    wanted = attributes is not None and complete and any(tag in sections for tag in bitstream.OPTIONAL_TAGS)
+    extra = attributes.columns(sections, faces, n, members, local_edges, params.laplacian, seeds,
+                               counts) if wanted else None
     levels = rows if shown is None else np.hstack([rows, shown])
     splits = np.cumsum(counts)[:-1]
     coeffs = [params.quantizer.dequantize(q) for q in np.split(levels, splits)]
+    width = levels.shape[1]
+    if extra is not None:
+        coeffs = [np.hstack([c, e]) for c, e in zip(coeffs, extra)]
     X = transform.synthesise(params.laplacian, members, local_edges, coeffs, seeds, workers, progress,
                              sections.get("SOLV"))
+    X, signals = X[:, :width], X[:, width:]
     timings["transform"] = time.perf_counter() - t
 
     if version == 1:
@@ -145,10 +158,14 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
         fix_idx, fix_levels = outliers.unpack(sections["OUTL"], n)
         outliers.apply(X, fix_idx, fix_levels, params.quantizer)
     report["complete"] = whole
+    if wanted and whole:
+        t = time.perf_counter()
+        attributes.finish(X + params.origin, signals)
+        timings["attributes"] = time.perf_counter() - t
     return _with_points(X + params.origin, faces, sections, params)
 
 
-def _decode_predictive(sections, params, faces, complete, bands, report, timings):
+def _decode_predictive(sections, params, faces, complete, bands, report, timings, attributes=None):
     """A predictive-mode file (:mod:`spectralc.predictive`): positions from PRED, no bands, no prefixes."""
     if "PRED" not in sections or not complete:
         raise ContainerError("file is truncated before the end of its predictive geometry (PRED), "
@@ -159,6 +176,11 @@ def _decode_predictive(sections, params, faces, complete, bands, report, timings
     V = predictive.decode(sections, params, faces)
     timings["geometry"] = time.perf_counter() - t
     report["complete"] = True
+    if attributes is not None and any(tag in sections for tag in bitstream.OPTIONAL_TAGS):
+        t = time.perf_counter()  # no patch bases in this mode: only coders that need none
+        attributes.columns(sections, faces, params.n_vertices, None, None, params.laplacian, None, None)
+        attributes.finish(V, None)
+        timings["attributes"] = time.perf_counter() - t
     return _with_points(V, faces, sections, params)
 
 

@@ -8,8 +8,9 @@ import time
 
 import click
 
-from .. import codec, transform
+from .. import attributes, codec, transform
 from ..errors import ParameterError
+from ..attribute_metrics import attribute_error
 from ..metrics import surface_error
 from . import batch, common, curve_cmds, schema
 
@@ -90,6 +91,13 @@ def _parse_keep(text):
 @click.option("--mode", "mode", type=click.Choice(codec.MODES), default="auto", show_default=True,
               help="Geometry coder: auto keeps the smaller of spectral and predictive (parallelograms on a "
                    "grid) under --max-error; predictive also takes --step/--bits as its grid.")
+@click.option("--uv-error", type=float, default=codec.DEFAULT_UV_ERROR, show_default=True,
+              help="Texture coordinates: every decoded UV within this fraction of the UV range of the input's.")
+@click.option("--normals", "normals_mode", type=click.Choice(codec.NORMALS_MODES), default="recompute",
+              show_default=True, help="Input normals: recomputed from the decoded geometry (nothing stored), or "
+              "kept (coded within --normal-error).")
+@click.option("--normal-error", type=float, default=codec.DEFAULT_NORMAL_ERROR, show_default=True,
+              help="Angle bound of kept normals, in degrees.")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
               help="Files encoded at once (several inputs).")
 @curve_cmds.open_option
@@ -103,7 +111,8 @@ def _parse_keep(text):
 @common.verbose_option
 @common.guarded
 def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, laplacian, workers, max_error,
-            max_error_kind, target_bpv, target_size, preserve_order, progressive, mode, jobs, open_curve, metrics,
+            max_error_kind, target_bpv, target_size, preserve_order, progressive, mode, uv_error, normals_mode,
+            normal_error, jobs, open_curve, metrics,
             keep_unreferenced, scheduler, input_format, force, as_json, quiet, verbose):
     if as_json and output == "-":
         raise ParameterError("--json and -o - would both write to stdout; write the .spc to a file")
@@ -111,7 +120,8 @@ def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, lap
     settings = codec.Settings(keep=_parse_keep(keep), step=step, bits=bits, max_error=max_error,
                               error_kind=max_error_kind, target_bpv=target_bpv, target_size=target_size,
                               speed=speed, patch_size=patch_size, laplacian=laplacian, workers=workers,
-                              preserve_order=preserve_order, progressive=progressive, mode=mode)
+                              preserve_order=preserve_order, progressive=progressive, mode=mode, uv_error=uv_error,
+                              normals=normals_mode, normal_error=normal_error)
     options = dict(settings=settings, workers=workers, metrics=metrics, input_format=input_format, force=force,
                    quiet=quiet, progress=not quiet and common.stderr_is_terminal(), open_curve=open_curve,
                    keep_unreferenced=keep_unreferenced)
@@ -143,13 +153,17 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
     """Encode one file with :class:`codec.Settings`; return the report dict (also what ``--json`` prints)."""
     t0 = time.perf_counter()
     mesh = common.read_mesh(path, input_format, keep_unreferenced=keep_unreferenced)
+    dropped = attributes.dropped(mesh, settings)
     if not quiet:
-        common.report_dropped(mesh, path)
+        common.report_dropped(mesh, path, dropped)
     t_read = time.perf_counter() - t0
     with common.progress_bar(progress, f"{os.path.basename(path)}: eigenbases") as bar:
         status = (lambda text: bar.set_postfix_str(text)) if bar else None
         with transform.one_blas_thread():  # the decoder limits itself; see transform.with_one_blas_thread
-            result = codec.encode(mesh.vertices, mesh.faces, settings, progress=bar, status=status)
+            result = attributes.encode_mesh(mesh, settings, progress=bar, status=status)
+    if not quiet:
+        for line in result.notes:
+            common.note(f"{path}: {line}")
     stages = {"read": t_read, **result.timings}
     common.write_atomic(target, result.blob, force=force)
     info = codec.describe(result.blob)
@@ -162,18 +176,23 @@ def encode_file(path, target, settings, metrics=False, input_format=None, force=
         report["error"] = schema.surface_error(rc.error)
     report.update({
         "input": path, "output": target, "vertices": len(mesh.vertices), "faces": len(mesh.faces),
-        "merged_vertices": mesh.merged, "unreferenced_vertices": mesh.unreferenced, "dropped": mesh.dropped, "bytes": info["bytes"],
+        "merged_vertices": mesh.merged, "unreferenced_vertices": mesh.unreferenced, "dropped": dropped, "bytes": info["bytes"],
         "bpv": info["bpv"], "geometry_bpv": info["geometry_bpv"], "connectivity_bpv": info["connectivity_bpv"],
+        "attribute_bpv": info["attribute_bpv"], "attribute_error": None,
         "geometry_mode": result.mode, "unreferenced_bytes": info["unreferenced_bytes"], "keep": result.keep, "step": result.step, "patch_size": settings.patch_size, "patches": info["n_patches"],
         "laplacian": settings.laplacian, "preserve_order": settings.preserve_order,
         "connectivity": info.get("connectivity"),
         "seconds": time.perf_counter() - t0, "stages": stages,
     })
-    if metrics and report["error"] is None:
+    carried = info["attribute_bytes"]
+    if metrics and (report["error"] is None or carried):
         t = time.perf_counter()
-        V, F = codec.decode(result.blob, workers=settings.workers)
-        err = surface_error(result.vertices, result.faces, V, F)
-        report["error"] = schema.surface_error(err)
+        decoded = attributes.decode_mesh(result.blob, workers=settings.workers)
+        if report["error"] is None:
+            err = surface_error(result.vertices, result.faces, decoded.vertices, decoded.faces)
+            report["error"] = schema.surface_error(err)
+        if carried:
+            report["attribute_error"] = attribute_error(mesh, decoded)
         stages["metrics"] = time.perf_counter() - t
     report["stages"] = schema.stages(stages)
     return schema.record("encode", report)
@@ -191,10 +210,17 @@ def _report_line(r):
         return curve_cmds.report_line(r)
     line = (f"{r['input']}: {r['vertices']} V {r['faces']} F -> {r['output']} {r['bytes']} bytes, "
             f"{r['bpv']:.2f} bpv (geometry {r['geometry_bpv']:.2f}, connectivity {r['connectivity_bpv']:.2f}"
-            f"{_connectivity_note(r.get('connectivity'))}), {r['seconds']:.2f} s")
+            f"{_connectivity_note(r.get('connectivity'))}"
+            + "".join(f", {k} {v:.2f}" for k, v in (r.get("attribute_bpv") or {}).items())
+            + f"), {r['seconds']:.2f} s")
     if r["error"]:
         e = r["error"]
         line += f"; surface error rms {e['rms_rel']:.3g} max {e['max_rel']:.3g} (of bbox diagonal)"
+    a = r.get("attribute_error") or {}
+    if a.get("uv"):
+        line += f"; uv error rms {a['uv']['rms_rel']:.3g} max {a['uv']['max_rel']:.3g} (of the UV range)"
+    if a.get("normals"):
+        line += f"; normal error rms {a['normals']['rms_deg']:.3g} max {a['normals']['max_deg']:.3g} degrees"
     if r["rate_control"]:
         rc = r["rate_control"]
         chose = (f"keep {r['keep']:g}, step" if r["geometry_mode"] == "spectral"
