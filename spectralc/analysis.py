@@ -14,6 +14,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from . import bitstream, connectivity, outliers, transform
 from .eigenbasis import cluster_aligned_count, parse_count, resolve_count
@@ -316,14 +317,52 @@ def spectral_positions(analysis, counts, levels, quantizer, workers=None):
         if p.basis is not None:
             X[idx] = p.synthesise(centred[idx], c)
     unsolved = [i for i, p in enumerate(analysis.patches) if p.basis is None]
-    if not unsolved:
-        return X
+    if unsolved:
+        _synthesise_unsolved(analysis, unsolved, coeffs, X, workers)
+    return X
+
+
+def _local_edges(analysis):
+    """Every patch's inner edges in local indices (:func:`transform.patch_edges`)."""
     ids = np.empty(analysis.n_vertices, dtype=np.int64)
     for p, idx in enumerate(analysis.members):
         ids[idx] = p
-    local_edges = transform.patch_edges(analysis.faces, ids, analysis.members)
+    return transform.patch_edges(analysis.faces, ids, analysis.members)
+
+
+def _synthesise_unsolved(analysis, patches, coeffs, X, workers):
+    """Fill ``X`` on ``patches`` from their coefficients by rebuilding each basis as the decoder does."""
+    local_edges = _local_edges(analysis)
     jobs = [(analysis.laplacian, local_edges[i], len(analysis.members[i]), coeffs[i], analysis.patches[i].seeds)
-            for i in unsolved]
-    for i, (Xp, _) in zip(unsolved, transform.run_patches(transform.synthesise_patch, jobs, workers)):
+            for i in patches]
+    for i, (Xp, _) in zip(patches, transform.run_patches(transform.synthesise_patch, jobs, workers)):
         X[analysis.members[i]] = Xp
-    return X
+
+
+def synthesise_signal(analysis, counts, coefficients, workers=None):
+    """A per-vertex signal rebuilt from each patch's lowest ``counts[p]`` coefficients, as the decoder does.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    counts : (P,) int array
+        Cluster-aligned (:func:`trim_trailing_zeros`).
+    coefficients : list of (counts[p], d) float arrays
+    workers : int, optional
+
+    Returns
+    -------
+    (n, d) float array, in the analysis's vertex order
+    """
+    d = coefficients[0].shape[1] if coefficients else 1
+    S = np.empty((analysis.n_vertices, d))
+    unsolved = []
+    with threadpool_limits(1):  # many small products: threads only contend
+        for i, (idx, p, k, c) in enumerate(zip(analysis.members, analysis.patches, counts, coefficients)):
+            if p.basis is not None and p.basis.dtype == np.float64:
+                S[idx] = p.basis[:, :k] @ c
+            else:
+                unsolved.append(i)
+    if unsolved:
+        _synthesise_unsolved(analysis, unsolved, coefficients, S, workers)
+    return S

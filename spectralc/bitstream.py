@@ -44,7 +44,8 @@ SECTION_TAGS[3] = SECTION_TAGS[2]
 #: reader refuses a tag it does not know rather than silently drop data.
 OPTIONAL_TAGS = {"PRED": "spectralc.predictive", "PNTS": "spectralc.predictive",
                  "UVSM": "spectralc.attributes.uv", "UVCO": "spectralc.attributes.uv",
-                 "NRML": "spectralc.attributes.normals", "MATL": "spectralc.attributes.materials"}
+                 "NRML": "spectralc.attributes.normals", "MATL": "spectralc.attributes.materials",
+                 "COLR": "spectralc.attributes.color"}
 #: Owners under this prefix are attributes (``describe`` splits their bytes out of the geometry's).
 ATTRIBUTE_OWNER = "spectralc.attributes."
 #: Sections a version-2 (or 3) prefix must hold whole before any geometry decodes.

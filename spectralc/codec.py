@@ -51,6 +51,9 @@ DEFAULT_UV_ERROR = 1.0 / 4096
 NORMALS_MODES = ("recompute", "keep")
 #: Default angle bound of kept normals, in degrees.
 DEFAULT_NORMAL_ERROR = 1.0
+#: Default colour bound: RMS error of the decoded per-vertex colours at most
+#: one level of an 8-bit channel, as a fraction of the colour range.
+DEFAULT_COLOR_ERROR = 1.0 / 255
 #: The Laplacians a file can be written with (the format's code table).
 LAPLACIANS = tuple(bitstream.LAPLACIAN_CODES)
 ERROR_KINDS = rate_control.ERROR_KINDS
@@ -60,7 +63,8 @@ ERROR_KINDS = rate_control.ERROR_KINDS
 MODES = ("auto", "spectral", "predictive")
 
 __all__ = ["Settings", "EncodeResult", "encode", "encode_bytes", "decode", "describe", "read_params",
-           "DEFAULT_KEEP", "DEFAULT_MAX_ERROR", "DEFAULT_UV_ERROR", "DEFAULT_NORMAL_ERROR", "NORMALS_MODES",
+           "DEFAULT_KEEP", "DEFAULT_MAX_ERROR", "DEFAULT_UV_ERROR", "DEFAULT_NORMAL_ERROR", "DEFAULT_COLOR_ERROR",
+           "NORMALS_MODES",
            "DEFAULT_PATCH_SIZE", "LAPLACIANS", "ERROR_KINDS", "MODES"]
 
 describe = bitstream.describe
@@ -130,6 +134,10 @@ class Settings:
         only for a ``max_error`` bound (the default too) on a progressive
         file, and keeps it when its file is smaller; "predictive" takes
         ``max_error``, ``step`` (the grid step) or ``bits`` (Draco's grid).
+    color_error : float
+        Colour bound (:mod:`spectralc.attributes.color`): the RMS over
+        vertices and channels of the decoded colours' error, as a fraction
+        of the colour range (255 for 8-bit colours, 1 for floats).
 
     Examples
     --------
@@ -157,6 +165,7 @@ class Settings:
     uv_predictor: str | None = None
     normals: str = "recompute"
     normal_error: float = DEFAULT_NORMAL_ERROR
+    color_error: float = DEFAULT_COLOR_ERROR
 
     def __post_init__(self):
         modes = {"step": self.step, "bits": self.bits, "max_error": self.max_error,
@@ -194,6 +203,9 @@ class Settings:
             raise ParameterError("the predictive mode takes max-error, step or bits, not a size target")
         if self.mode == "predictive" and not self.progressive:
             raise ParameterError("the predictive mode needs the progressive container (format version 3)")
+        if not (np.isfinite(self.color_error) and 0 < self.color_error < 0.5):
+            raise ParameterError(f"color-error must be a fraction of the colour range in (0, 0.5), "
+                                 f"got {self.color_error}")
         if self.speed not in SPEED_PATCH_SIZES:
             raise ParameterError(f"unknown speed preset {self.speed!r} (use {', '.join(SPEED_PATCH_SIZES)})")
         patch_size = SPEED_PATCH_SIZES[self.speed] if self.patch_size is None else self.patch_size

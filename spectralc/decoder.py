@@ -133,8 +133,8 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     splits = np.cumsum(counts)[:-1]
     coeffs = [params.quantizer.dequantize(q) for q in np.split(levels, splits)]
     width = levels.shape[1]
-    if extra is not None:
-        coeffs = [np.hstack([c, e]) for c, e in zip(coeffs, extra)]
+    if extra is not None:  # an attribute may keep more basis vectors than the geometry: pad it with zeros
+        coeffs = [np.hstack([np.vstack([c, np.zeros((len(e) - len(c), width))]), e]) for c, e in zip(coeffs, extra)]
     X = transform.synthesise(params.laplacian, members, local_edges, coeffs, seeds, workers, progress)
     X, signals = X[:, :width], X[:, width:]
     timings["transform"] = time.perf_counter() - t

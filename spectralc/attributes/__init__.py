@@ -33,12 +33,15 @@ Coders
     signal the decoder should synthesise on the patch bases together with
     the geometry (``transform.synthesise`` with extra columns: each basis is
     rebuilt once). Row ``j`` of patch ``p`` multiplies basis vector ``j``;
-    at most ``context.counts[p]`` rows (the geometry's kept count), fewer
-    are padded with zeros. The synthesised signal is then
+    ``k_p`` is the geometry's kept count ``context.counts[p]`` (fewer rows
+    are padded with zeros) or more, up to the patch size, if the count is
+    a cluster boundary (the patch size always is): the decoder then
+    rebuilds that many vectors. The synthesised signal is then
     ``context.signals[name]`` ((n, d), decoded vertex order) in ``decode``.
 
 A spectral coder projects on the encoder side with
-:meth:`Context.project`, which uses the bases the analysis kept.
+:meth:`Context.project`, which uses the bases the analysis kept, and
+rebuilds what the decoder will with ``Context.synthesise_on``.
 
 Indexing
 --------
@@ -69,11 +72,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import bitstream, codec, connectivity, transform
+from ..analysis import synthesise_signal
 from ..formats.base import Mesh
-from . import materials, normals, uv
+from . import color, materials, normals, uv
 
 #: name -> coder, in the order their sections are written. ``color`` adds ``"colors"``.
-CODERS = {"uv": uv, "normals": normals, "materials": materials}
+CODERS = {"uv": uv, "normals": normals, "materials": materials, "colors": color}
 
 __all__ = ["CODERS", "Context", "Decoding", "attach", "encode_mesh", "decode_mesh", "encode", "columns", "decode", "carried",
            "dropped", "section_owner", "corner_map"]
@@ -115,6 +119,10 @@ class Context:
     project_on : callable or None
         Encoder side: ``project_on(signal)`` -> per-patch coefficients on the
         whole basis (``(n_p, d)`` each); see :meth:`project`.
+    synthesise_on : callable or None
+        Encoder side: ``synthesise_on(counts, coefficients)`` -> the (n, d)
+        signal the decoder rebuilds from each patch's lowest ``counts[p]``
+        coefficients (to verify a bound after the decoder's rounding).
     """
 
     faces: np.ndarray
@@ -129,6 +137,7 @@ class Context:
     order: np.ndarray | None = None
     corners: np.ndarray | None = None
     project_on: object = None
+    synthesise_on: object = None
     signals: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     _positions: np.ndarray | None = field(default=None, repr=False)
@@ -201,9 +210,11 @@ def columns(sections, context):
     -------
     names : list of (name, width)
         Which coder owns which extra columns, in order.
-    coefficients : list of (counts[p], w) float arrays or None
-        Per patch, all the extra columns (zero-padded to ``counts[p]`` rows);
-        None when no coder has any.
+    coefficients : list of (k_p, w) float arrays or None
+        Per patch, all the extra columns, zero-padded to ``k_p`` rows: the
+        geometry's ``counts[p]``, or a coder's own count if larger (the
+        decoder then rebuilds that many basis vectors and pads the
+        geometry's coefficients with zeros); None when no coder has any.
     """
     names, parts = [], []
     for name, coder in CODERS.items():
@@ -214,17 +225,16 @@ def columns(sections, context):
         per_patch = get(own, context)
         if per_patch is None:
             continue
-        padded = []
-        for k, c in zip(context.counts, per_patch):
-            c = np.asarray(c, dtype=np.float64).reshape(len(c), -1)
-            out = np.zeros((int(k), c.shape[1]))
-            out[: min(len(c), int(k))] = c[: int(k)]
-            padded.append(out)
-        names.append((name, padded[0].shape[1] if padded else 0))
-        parts.append(padded)
+        per_patch = [np.asarray(c, dtype=np.float64).reshape(len(c), -1) for c in per_patch]
+        names.append((name, per_patch[0].shape[1] if per_patch else 0))
+        parts.append(per_patch)
     if not parts:
         return [], None
-    return names, [np.hstack(row) for row in zip(*parts)]
+    # Rows past a coder's own count, or past the geometry's, are zeros; the
+    # longest is a cluster boundary, as every coder's and the geometry's count is.
+    rows = [max(int(k), *(len(c) for c in row)) for k, row in zip(context.counts, zip(*parts))]
+    return names, [np.hstack([np.vstack([c, np.zeros((r - len(c), c.shape[1]))]) for c in row])
+                   for r, row in zip(rows, zip(*parts))]
 
 
 def decode(sections, context, synthesised=None, names=()):
@@ -310,7 +320,9 @@ def encoder_context(blob, ordered, settings, positions_of):
     local_edges = transform.patch_edges(ordered.faces, ids, ordered.members)
     return Context(members=ordered.members, local_edges=local_edges, seeds=[p.seeds for p in ordered.patches],
                    counts=bitstream.unpack_keep(sections["KEEP"], sizes, keep),
-                   project_on=lambda X: _project(ordered, local_edges, X), **common)
+                   project_on=lambda X: _project(ordered, local_edges, X),
+                   synthesise_on=lambda counts, coefficients: synthesise_signal(ordered, counts, coefficients),
+                   **common)
 
 
 def _project(analysis, local_edges, X):

@@ -98,6 +98,8 @@ def _parse_keep(text):
               "kept (coded within --normal-error).")
 @click.option("--normal-error", type=float, default=codec.DEFAULT_NORMAL_ERROR, show_default=True,
               help="Angle bound of kept normals, in degrees.")
+@click.option("--color-error", type=float, default=codec.DEFAULT_COLOR_ERROR, show_default="1/255",
+              help="Per-vertex colours: RMS error of the decoded colours at most this fraction of the colour range.")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
               help="Files encoded at once (several inputs).")
 @curve_cmds.open_option
@@ -112,7 +114,7 @@ def _parse_keep(text):
 @common.guarded
 def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, laplacian, workers, max_error,
             max_error_kind, target_bpv, target_size, preserve_order, progressive, mode, uv_error, normals_mode,
-            normal_error, jobs, open_curve, metrics,
+            normal_error, color_error, jobs, open_curve, metrics,
             keep_unreferenced, scheduler, input_format, force, as_json, quiet, verbose):
     if as_json and output == "-":
         raise ParameterError("--json and -o - would both write to stdout; write the .spc to a file")
@@ -121,7 +123,7 @@ def command(inputs, output, output_dir, keep, bits, step, speed, patch_size, lap
                               error_kind=max_error_kind, target_bpv=target_bpv, target_size=target_size,
                               speed=speed, patch_size=patch_size, laplacian=laplacian, workers=workers,
                               preserve_order=preserve_order, progressive=progressive, mode=mode, uv_error=uv_error,
-                              normals=normals_mode, normal_error=normal_error)
+                              normals=normals_mode, normal_error=normal_error, color_error=color_error)
     options = dict(settings=settings, workers=workers, metrics=metrics, input_format=input_format, force=force,
                    quiet=quiet, progress=not quiet and common.stderr_is_terminal(), open_curve=open_curve,
                    keep_unreferenced=keep_unreferenced)

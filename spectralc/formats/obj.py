@@ -20,7 +20,10 @@ from .base import FULL_DIGITS, Mesh, fan_corners, parse_numbers, text_format
 #: The keywords whose lines are parsed; every other line is skipped.
 PARSED = (b"v", b"vt", b"vn", b"f", b"l", b"usemtl", b"mtllib")
 #: The :class:`~spectralc.formats.base.Mesh` fields :func:`write` can write.
-ATTRIBUTES = ("uv", "uv_indices", "normals", "normal_indices", "mtllib", "material_names", "face_materials")
+ATTRIBUTES = ("uv", "uv_indices", "normals", "normal_indices", "mtllib", "material_names", "face_materials",
+              "colors")
+#: Significant digits of colours in ``v x y z r g b``: float32's precision, far below any colour step.
+COLOR_DIGITS = 9
 
 
 def looks_binary(data: bytes) -> bool:
@@ -237,7 +240,7 @@ def _materials(usemtl, face_lines, counts):
 
 
 def write(vertices, faces, digits: int = FULL_DIGITS, uv=None, uv_indices=None, normals=None, normal_indices=None,
-          mtllib=(), material_names=(), face_materials=None, uv_digits: int = FULL_DIGITS) -> bytes:
+          mtllib=(), material_names=(), face_materials=None, uv_digits: int = FULL_DIGITS, colors=None) -> bytes:
     """OBJ text with ``digits`` significant digits per coordinate (1-based ``f`` lines).
 
     With UVs (``uv`` and per-corner ``uv_indices``) and normals the faces are
@@ -245,11 +248,16 @@ def write(vertices, faces, digits: int = FULL_DIGITS, uv=None, uv_indices=None, 
     neither of that attribute); with materials, ``mtllib`` lines come first
     and the faces are grouped by material (stable), each group after its
     ``usemtl`` line. ``uv_digits`` are the significant digits of ``vt`` values.
+    Per-vertex ``colors`` ((n, 3) or (n, 4); integer types as fractions of
+    their range) are written as the common ``v x y z r g b`` extension, in 0..1.
 
     Examples
     --------
     >>> write(np.array([[0.5, 1 / 3, 2.0]]), np.array([[0, 0, 0]]), digits=4)
     b'# written by spectralc\\nv 0.5 0.3333 2\\nf 1 1 1\\n'
+    >>> write(np.array([[0.5, 1 / 3, 2.0]]), np.array([[0, 0, 0]]), digits=4,
+    ...       colors=np.array([[255, 0, 51]], np.uint8)).splitlines()[1]
+    b'v 0.5 0.3333 2 1 0 0.2'
     >>> print(write(np.eye(3), [[0, 1, 2]], uv=[[0, 0], [1, 0], [0, 1]], uv_indices=[[0, 1, 2]],
     ...             mtllib=["m.mtl"], material_names=["skin"], face_materials=[0]).decode(), end="")
     # written by spectralc
@@ -267,7 +275,13 @@ def write(vertices, faces, digits: int = FULL_DIGITS, uv=None, uv_indices=None, 
     out.write("# written by spectralc\n")
     for library in mtllib:
         out.write(f"mtllib {library}\n")
-    np.savetxt(out, vertices, fmt=text_format(digits, 3, "v "))
+    if colors is not None:
+        colors = np.asarray(colors)
+        scale = float(np.iinfo(colors.dtype).max) if colors.dtype.kind == "u" else 1.0
+        fmt = text_format(digits, 3, "v ") + " " + " ".join([f"%.{COLOR_DIGITS}g"] * colors.shape[1])
+        np.savetxt(out, np.hstack([np.asarray(vertices, np.float64), colors / scale]), fmt=fmt)
+    else:
+        np.savetxt(out, vertices, fmt=text_format(digits, 3, "v "))
     F = np.asarray(faces, dtype=np.int64) + 1
     columns = [F]
     if uv is not None and uv_indices is not None:

@@ -286,7 +286,8 @@ def read(data: bytes) -> Mesh:
         normals = np.stack([vertex.pop(c) for c in NORMAL_NAMES], axis=1)
     for spelling in COLOR_NAMES:
         if all(c in vertex for c in spelling[:3]):
-            colors = np.stack([vertex.pop(c) for c in spelling if c in vertex], axis=1)
+            names = [c for c in spelling if c in vertex]
+            colors = _declared_type(np.stack([vertex.pop(c) for c in names], axis=1), names, data)
             break
     for spelling in UV_NAMES:
         if all(c in vertex for c in spelling):
@@ -347,23 +348,70 @@ def read(data: bytes) -> Mesh:
                 colors=colors, properties=properties, elements=others)
 
 
-def write(vertices, faces, dtype: str = "f8") -> bytes:
+def _declared_type(colors, names, data):
+    """Colours in the type the header declares them (ascii values are parsed as int64 or float).
+
+    An ascii value that does not fit its declared integer type is an error,
+    rather than wrapped around.
+    """
+    declared = {p.name: p.dtype for e in parse_header(data)[1] if e.name == "vertex" for p in e.properties}
+    dtype = np.dtype(declared[names[0]])
+    if colors.dtype == dtype or dtype.kind != "u" or any(declared[c] != declared[names[0]] for c in names):
+        return colors
+    bad = (colors < 0) | (colors > np.iinfo(dtype).max)
+    if bad.any():
+        v, c = np.argwhere(bad)[0]
+        raise MeshError(f"vertex {v} (0-based): {names[c]} {colors[v, c]} does not fit its type "
+                        f"{PLY_NAMES[dtype.str[1:]]} (0..{np.iinfo(dtype).max})")
+    return colors.astype(dtype)
+
+
+#: numpy codes -> the PLY type name the writer uses.
+PLY_NAMES = {"u1": "uchar", "u2": "ushort", "f4": "float", "f8": "double", "i1": "char", "i2": "short",
+             "i4": "int", "u4": "uint"}
+#: Colour property names the writer uses, in order (alpha only for RGBA).
+COLOR_PROPERTIES = COLOR_NAMES[0]
+#: The :class:`~spectralc.formats.base.Mesh` fields :func:`write` can write.
+ATTRIBUTES = ("colors",)
+
+
+def write(vertices, faces, dtype: str = "f8", colors=None) -> bytes:
     """Binary little-endian PLY with ``float`` (``dtype="f4"``) or ``double`` (``"f8"``) positions.
+
+    ``colors``, an (n, 3) or (n, 4) array, become ``red green blue [alpha]``
+    properties of their own type (uint8 colours are ``uchar``).
 
     Examples
     --------
     >>> V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1 / 3, 0]])
     >>> bool(read(write(V, [[0, 1, 2]], dtype="f4")).vertices[2, 1] == np.float32(1 / 3))
     True
+    >>> read(write(V, [[0, 1, 2]], colors=np.full((3, 3), 7, np.uint8))).colors.dtype
+    dtype('uint8')
     """
-    ply_type = {"f4": "float", "f8": "double"}[np.dtype(dtype).str[1:]]
+    code = np.dtype(dtype).str[1:]
+    ply_type = {"f4": "float", "f8": "double"}[code]
+    fields = [(c, "<" + code) for c in "xyz"]
+    properties = "".join(f"property {ply_type} {c}\n" for c in "xyz")
+    if colors is not None:
+        colors = np.asarray(colors)
+        color_code = colors.dtype.str[1:]
+        names = COLOR_PROPERTIES[: colors.shape[1]]
+        fields += [(c, "<" + color_code) for c in names]
+        properties += "".join(f"property {PLY_NAMES[color_code]} {c}\n" for c in names)
     header = (
         "ply\nformat binary_little_endian 1.0\ncomment written by spectralc\n"
-        f"element vertex {len(vertices)}\nproperty {ply_type} x\nproperty {ply_type} y\nproperty {ply_type} z\n"
+        f"element vertex {len(vertices)}\n{properties}"
         f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
     ).encode("ascii")
     face_rec = np.zeros(len(faces), dtype=[("n", "u1"), ("idx", "<i4", (3,))])
     face_rec["n"] = 3
     face_rec["idx"] = faces
-    positions = np.ascontiguousarray(vertices, dtype="<" + np.dtype(dtype).str[1:])
-    return header + positions.tobytes() + face_rec.tobytes()
+    if colors is None:  # one contiguous block, as before colours were carried
+        return header + np.ascontiguousarray(vertices, dtype="<" + code).tobytes() + face_rec.tobytes()
+    vertex_rec = np.zeros(len(vertices), dtype=fields)
+    for a, c in enumerate("xyz"):
+        vertex_rec[c] = np.asarray(vertices)[:, a]
+    for a, c in enumerate(names):
+        vertex_rec[c] = colors[:, a]
+    return header + vertex_rec.tobytes() + face_rec.tobytes()
