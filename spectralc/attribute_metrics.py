@@ -21,8 +21,8 @@ it, so among the candidates no farther than the closest plus
 :data:`SEAM_TOLERANCE` for round-off) the one with the nearest UV is used;
 on identical meshes that is the closest triangle alone.
 
-Colours (issue 11 item 2) get their entry in :func:`attribute_error` from
-their own module; the slot is ``"colors"``.
+Colours are interpolated linearly at both ends of a match and compared as
+fractions of their type's range (:func:`spectralc.attributes.color.sample_error`).
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .attributes import color
 from .attributes.normals import vertex_normals
 from .metrics import face_sample_coordinates
 
@@ -55,7 +56,8 @@ def attribute_error(reference, test, samplenum=None):
     dict
         ``uv``: :func:`uv_error` or None when either mesh has no UVs;
         ``normals``: :func:`normal_error` or None when neither has normals;
-        ``colors``: None (measured by the colour module when present).
+        ``colors``: :func:`spectralc.attributes.color.sample_error` when
+        both meshes have per-vertex colours, else None.
     """
     samples = _samples(reference, samplenum)
     match = closest_points(test.vertices, test.faces, samples[1], _diagonal(reference.vertices))
@@ -64,6 +66,8 @@ def attribute_error(reference, test, samplenum=None):
         out["uv"] = uv_error(reference, test, samples, match)
     if _has(reference, "normals") or _has(test, "normals"):
         out["normals"] = normal_error(reference, test, samples, match)
+    if reference.colors is not None and test.colors is not None:
+        out["colors"] = color.sample_error(reference, test, samples, match)
     return out
 
 

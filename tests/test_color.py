@@ -185,3 +185,28 @@ def test_cli_round_trip_keeps_uchar_and_bad_colours_are_one_line_errors(tmp_path
     assert result.exit_code == 2 and "Traceback" not in result.output
     assert result.stderr.strip().count("\n") == 0 and str(bad) in result.stderr and "NaN" in result.stderr
     assert not (tmp_path / "bad.spc").exists()
+
+
+# --- the colour error ----------------------------------------------------------------------
+
+
+def test_compare_reports_the_colour_error_at_matched_samples(tmp_path):
+    V, F = meshgen.sphere(3)
+    C = smooth_colors(V)
+    shifted = np.minimum(C.astype(int) + 3, 255).astype(np.uint8)
+    a, b, plain = tmp_path / "a.ply", tmp_path / "b.ply", tmp_path / "c.ply"
+    a.write_bytes(ply.write(V, F, colors=C))
+    b.write_bytes(ply.write(V, F, colors=shifted))
+    plain.write_bytes(ply.write(V, F))
+    runner = CliRunner()
+    result = runner.invoke(main, ["compare", str(a), str(b), "--json"])
+    assert result.exit_code == 0, result.output
+    err = json.loads(result.stdout)["attribute_error"]["colors"]
+    # Both meshes are one surface, so every sample matches itself: the error is the colour change, interpolated.
+    assert err["range"] == 255 and err["max_rel"] == pytest.approx(3 / 255)
+    assert 0.9 * 3 / 255 < err["rms_rel"] <= 3 / 255
+    assert "color rms" in runner.invoke(main, ["compare", str(a), str(b)]).stdout
+    same = json.loads(runner.invoke(main, ["compare", str(a), str(a), "--json"]).stdout)["attribute_error"]["colors"]
+    assert same["rms_rel"] < 1e-12
+    none = json.loads(runner.invoke(main, ["compare", str(a), str(plain), "--json"]).stdout)["attribute_error"]
+    assert none is None or none["colors"] is None

@@ -109,8 +109,8 @@ def command(mesh_a, mesh_b, samples, input_format, open_curve, as_json, quiet, v
 
 
 def has_attributes(mesh) -> bool:
-    """Whether ``mesh`` has UVs or normals (what :func:`attribute_metrics.attribute_error` measures)."""
-    return mesh.uv is not None or mesh.normals is not None
+    """Whether ``mesh`` has UVs, normals or colours (what :func:`attribute_metrics.attribute_error` measures)."""
+    return mesh.uv is not None or mesh.normals is not None or mesh.colors is not None
 
 
 def format_attribute_table(error: dict) -> str:
@@ -131,6 +131,10 @@ def format_attribute_table(error: dict) -> str:
         n = error["normals"]
         lines += [f"{'normal rms':<12}{n['rms_deg']:>12.4g}  degrees (A: {n['a_normals']}, B: {n['b_normals']})",
                   f"{'normal max':<12}{n['max_deg']:>12.4g}  degrees"]
+    if error.get("colors"):
+        c = error["colors"]
+        lines += [f"{'color rms':<12}{c['rms_rel']:>12.4e}  (of A's colour range; {c['rms_rel'] * c['range']:.3g} "
+                  f"of {c['range']:g})", f"{'color max':<12}{c['max_rel']:>12.4e}"]
     return "\n".join(lines)
 
 
