@@ -20,16 +20,18 @@ which is what we do (b = 7..4 bits, each value moved to the middle of its
 bin). Its colour cost is the file with colours minus the same file without.
 spectralc's is the ``COLR`` section (with its 12-byte section header).
 Both colour errors are measured the same way, with ``compare``'s metric
-(:func:`spectralc.attributes.color.surface_error`: samples matched by
-closest point), and Draco's colour bytes are interpolated (linearly in
+(:func:`spectralc.attribute_metrics.attribute_error`: samples on the input
+matched by closest point on the decoded mesh), and Draco's colour bytes are interpolated (linearly in
 error, between its two nearest bit depths) at spectralc's colour error.
-Whole files are compared at equal geometry RMS: Draco with the fewest
-position bits whose surface RMS is at most spectralc's.
+Whole files are compared at equal geometry RMS: Draco's mesh without
+colours interpolated (log size against log RMS) at spectralc's surface RMS,
+plus its colour bytes.
 
 Usage::
 
     python bench/bench_color.py                      # bunny, noise 0 and 2 levels
-    python bench/bench_color.py --write bunny_colored.ply --noise 2   # also write the coloured mesh
+    python bench/bench_color.py --write bunny_colored.ply --noise 2   # only write the coloured mesh (float positions)
+    python bench/bench_color.py --mesh spot.obj --noise 0 --write sample_meshes/spot_colors.ply
 """
 
 from __future__ import annotations
@@ -111,8 +113,12 @@ def interpolate(errors, sizes, at):
 
 def run(mesh_name, noise, samples):
     from spectralc import attributes, codec, mesh_io
-    from spectralc.attributes import color
+    from spectralc.attribute_metrics import attribute_error
+    from spectralc.formats.base import Mesh
     from spectralc.metrics import surface_error
+
+    def color_rms(Vd, Fd, Cd):
+        return attribute_error(m, Mesh(Vd, Fd, colors=Cd), samplenum=samples)["colors"]["rms_rel"]
 
     m = mesh_io.read(MESH_DIR / mesh_name)
     V, F = m.vertices, m.faces
@@ -121,33 +127,37 @@ def run(mesh_name, noise, samples):
     plain = codec.encode(V, F, codec.Settings(), mesh=None)
     Vp, Fp = codec.decode(plain.blob)
     geo_rms = surface_error(V, F, Vp, Fp)["rms"]
-    # Draco: the fewest position bits at or under spectralc's geometry RMS.
-    draco_bits = None
+    # Draco: the fewest position bits at or under spectralc's geometry RMS for
+    # its colours; its geometry bytes at that RMS, interpolated (log-log)
+    # between the bit depths around it, for the whole-file comparison.
+    sweep = []
     for bits in DRACO_POSITION_BITS:
         size, Vd, Fd, _ = draco(V, F, bits)
-        rms = surface_error(V, F, Vd, Fd)["rms"]
-        if rms <= geo_rms:
-            draco_bits, draco_plain, draco_rms = bits, size, rms
+        sweep.append((bits, size, surface_error(V, F, Vd, Fd)["rms"]))
+        if sweep[-1][2] <= geo_rms:
             break
+    draco_bits, draco_size, draco_rms = sweep[-1]
+    draco_plain = float(np.exp(np.interp(np.log(geo_rms), np.log([r for _, _, r in sweep[::-1]]),
+                                         np.log([s for _, s, _ in sweep[::-1]]))))
     draco_rows = []
     for b in DRACO_COLOR_BITS:
         Cb = fewer_bits(m.colors, b)
         size, Vd, Fd, Cd = draco(V, F, draco_bits, Cb)
-        err = color.surface_error(V, F, m.colors, Vd, Fd, Cd, samplenum=samples)["rms"]
-        draco_rows.append((b, size, size - draco_plain, err))
+        err = color_rms(Vd, Fd, Cd)
+        draco_rows.append((b, size, size - draco_size, err))
     for e in COLOR_ERRORS:
         t = time.perf_counter()
         result = codec.encode(V, F, codec.Settings(color_error=e / 255), mesh=m)
         seconds = time.perf_counter() - t
         out = attributes.decode_mesh(result.blob)
-        err = color.surface_error(V, F, m.colors, out.vertices, out.faces, out.colors, samplenum=samples)["rms"]
+        err = color_rms(out.vertices, out.faces, out.colors)
         colr = codec.describe(result.blob)["sections"]["COLR"]
         d_color = interpolate([r[3] for r in draco_rows], [r[2] for r in draco_rows], err)
         d_whole = draco_plain + d_color
         rows.append((e, colr, err, d_color, len(result.blob), d_whole, seconds))
     return {"mesh": mesh_name, "noise": noise, "n": len(V), "geo_rms": geo_rms, "plain_bytes": len(plain.blob),
-            "plain_seconds": sum(plain.timings.values()), "draco_bits": draco_bits, "draco_rms": draco_rms,
-            "draco_plain": draco_plain, "draco_rows": draco_rows, "rows": rows}
+            "plain_seconds": sum(plain.timings.values()), "sweep": sweep, "draco_plain": draco_plain,
+            "draco_rows": draco_rows, "rows": rows}
 
 
 def markdown(results, command):
@@ -156,8 +166,10 @@ def markdown(results, command):
     for r in results:
         n = r["n"]
         lines += [f"## {r['mesh']} coloured by `scan_colors` (sensor noise {r['noise']:g} levels), {n} vertices", "",
-                  f"Geometry: spectralc default {r['plain_bytes']} bytes (surface RMS {r['geo_rms']:.3g}); "
-                  f"Draco {r['draco_bits']} bits {r['draco_plain']} bytes (RMS {r['draco_rms']:.3g}).", "",
+                  f"Geometry: spectralc default {r['plain_bytes']} bytes (surface RMS {r['geo_rms']:.3g}); Draco "
+                  + ", ".join(f"{b} bits {s} bytes (RMS {e:.3g})" for b, s, e in r["sweep"])
+                  + f", so {r['draco_plain']:.0f} bytes at spectralc's RMS (log-log interpolation). Draco's colours "
+                  f"below are coded with {r['sweep'][-1][0]}-bit positions.", "",
                   "Draco colours (pre-quantized to b bits): " + ", ".join(
                       f"{b} bits {c} B ({8 * c / n:.2f} bpv) at RMS {e * 255:.3f}/255" for b, _, c, e in r["draco_rows"]),
                   "", "| `--color-error` | COLR bytes (bpv) | colour RMS (levels) | Draco colour bytes at that RMS "
@@ -182,8 +194,8 @@ def main():
         from spectralc.formats import ply
 
         m = mesh_io.read(MESH_DIR / args.mesh)
-        Path(args.write).write_bytes(ply.write(m.vertices, m.faces, colors=scan_colors(m.vertices, m.faces,
-                                                                                        args.noise[0])))
+        colors = scan_colors(m.vertices, m.faces, args.noise[0])
+        Path(args.write).write_bytes(ply.write(m.vertices, m.faces, dtype="f4", colors=colors))
         return
     results = [run(args.mesh, noise, args.samples) for noise in args.noise]
     text = markdown(results, "python bench/bench_color.py " + " ".join(

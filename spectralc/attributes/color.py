@@ -32,9 +32,12 @@ Error
 ``max_error`` bounds the RMS over vertices and channels of decoded minus
 input colour, as a fraction of the colour type's range (255 for uint8, 65535
 for uint16, 1 for floats), *after* the decoder's rounding to the input's
-type. :func:`encode` finds the step in coefficient space and then verifies
-it on the decoder's reconstruction (rounding included), shrinking it until
-the bound holds.
+type. :func:`code_colors` finds the step in coefficient space (exact for
+the orthonormal Kirchhoff basis, less the rounding's expected share), then
+verifies it on the decoder's reconstruction, rounding included, and moves it
+until the bound holds with little to spare. The decoder rebuilds as many
+basis vectors as the geometry keeps in each patch, or all of them where the
+colours need more (:func:`kept_counts`).
 
 Payload (``COLR``)
 ------------------
