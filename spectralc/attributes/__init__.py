@@ -13,7 +13,7 @@ fields (``uv_error``, ``uv_predictor``, ``normals``, ``normal_error``).
 
 Coders
 ------
-:data:`CODERS` maps a name to a *coder*: a module (or any object) with
+:data:`CODERS` (in :mod:`spectralc.attributes.coders`) maps a name to a *coder*: a module (or any object) with
 
 ``TAGS``
     The optional section tags it writes (each listed in
@@ -74,10 +74,7 @@ import numpy as np
 from .. import bitstream, codec, connectivity, transform
 from ..analysis import synthesise_signal
 from ..formats.base import Mesh
-from . import color, materials, normals, uv
-
-#: name -> coder, in the order their sections are written. ``color`` adds ``"colors"``.
-CODERS = {"uv": uv, "normals": normals, "materials": materials, "colors": color}
+from .coders import CODERS
 
 __all__ = ["CODERS", "Context", "Decoding", "attach", "encode_mesh", "decode_mesh", "encode", "columns", "decode", "carried",
            "dropped", "section_owner", "corner_map"]
