@@ -124,7 +124,7 @@ def run(mesh_name, noise, samples):
     V, F = m.vertices, m.faces
     m.colors = scan_colors(V, F, noise)
     rows = []
-    plain = codec.encode(V, F, codec.Settings(), mesh=None)
+    plain = codec.encode(V, F, codec.Settings())
     Vp, Fp = codec.decode(plain.blob)
     geo_rms = surface_error(V, F, Vp, Fp)["rms"]
     # Draco: the fewest position bits at or under spectralc's geometry RMS for
@@ -147,7 +147,7 @@ def run(mesh_name, noise, samples):
         draco_rows.append((b, size, size - draco_size, err))
     for e in COLOR_ERRORS:
         t = time.perf_counter()
-        result = codec.encode(V, F, codec.Settings(color_error=e / 255), mesh=m)
+        result = attributes.encode_mesh(m, codec.Settings(color_error=e / 255))
         seconds = time.perf_counter() - t
         out = attributes.decode_mesh(result.blob)
         err = color_rms(out.vertices, out.faces, out.colors)

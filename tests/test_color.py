@@ -132,7 +132,7 @@ def _decoded_colors(mesh, blob):
 @pytest.mark.parametrize("bound", [codec.DEFAULT_COLOR_ERROR, 0.3 / 255])
 def test_colours_round_trip_within_the_bound(bound):
     mesh = _colored_spot()
-    blob = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3, color_error=bound, preserve_order=True), mesh=mesh).blob
+    blob = attributes.encode_mesh(mesh, codec.Settings(step=1e-3, color_error=bound, preserve_order=True)).blob
     out, C = _decoded_colors(mesh, blob)
     assert out.colors.dtype == np.uint8 and out.colors.shape == mesh.colors.shape
     assert color.rms_error(mesh.colors, C) <= bound
@@ -140,7 +140,7 @@ def test_colours_round_trip_within_the_bound(bound):
 
 def test_rgba_float_colours_round_trip_as_floats():
     mesh = _colored_spot(np.float32, channels=4)
-    blob = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3, color_error=2e-3, preserve_order=True), mesh=mesh).blob
+    blob = attributes.encode_mesh(mesh, codec.Settings(step=1e-3, color_error=2e-3, preserve_order=True)).blob
     out, C = _decoded_colors(mesh, blob)
     assert out.colors.dtype == np.float32 and out.colors.shape[1] == 4
     assert color.rms_error(mesh.colors, C) <= 2e-3
@@ -149,7 +149,7 @@ def test_rgba_float_colours_round_trip_as_floats():
 def test_colour_coefficients_past_a_coarse_geometrys_count_are_kept():
     """A coarse geometry keeps few coefficients; detailed colours then keep whole patches."""
     mesh = _colored_spot()
-    result = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=2e-2, preserve_order=True), mesh=mesh)
+    result = attributes.encode_mesh(mesh, codec.Settings(step=2e-2, preserve_order=True))
     out, C = _decoded_colors(mesh, result.blob)
     assert color.rms_error(mesh.colors, C) <= codec.DEFAULT_COLOR_ERROR
     assert codec.describe(result.blob)["sections"]["COLR"] > 0
@@ -157,7 +157,7 @@ def test_colour_coefficients_past_a_coarse_geometrys_count_are_kept():
 
 def test_files_without_colours_have_no_colour_section():
     mesh = mesh_io.read("sample_meshes/fandisk.obj")
-    with_mesh = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3), mesh=mesh).blob
+    with_mesh = attributes.encode_mesh(mesh, codec.Settings(step=1e-3)).blob
     plain = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3)).blob
     assert with_mesh == plain and "COLR" not in codec.describe(plain)["sections"]
 
