@@ -72,7 +72,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import bitstream, codec, connectivity, transform
-from ..analysis import synthesise_signal
 from ..formats.base import Mesh
 from .coders import CODERS
 
@@ -302,6 +301,8 @@ def encoder_context(blob, ordered, settings, positions_of):
     file (``PRED``) has no patches: ``members``, ``counts``... are then None
     and :meth:`Context.project` is not available.
     """
+    from ..analysis import synthesise_signal  # here: the CLI's light commands import this package
+
     faces = connectivity.decode(ordered.connectivity)[0]
     common = dict(faces=faces, n_vertices=ordered.n_vertices, laplacian=ordered.laplacian,
                   positions_of=positions_of, settings=settings, order=ordered.order,

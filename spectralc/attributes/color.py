@@ -59,7 +59,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import entropy
 from ..errors import ContainerError, MeshError, ParameterError
 from ..quantization import ROUNDING_OFFSET, dequantize, quantize
 
@@ -350,6 +349,8 @@ def code_colors(coefficients, geometry_counts, colors, max_error, synthesise):
 
 def pack(counts, geometry_counts, sizes, levels, step, dtype):
     """The ``COLR`` payload (layout in the module docstring)."""
+    from .. import entropy  # constriction loads scipy: not on the CLI's light paths (info, --help)
+
     channels = levels[0].shape[1] if levels else 3
     counts = np.asarray(counts, dtype=np.int64)
     whole = counts != np.asarray(geometry_counts, dtype=np.int64)
@@ -380,6 +381,8 @@ class ColorLevels:
 
 def unpack(payload, sizes, geometry_counts):
     """Inverse of :func:`pack` for patches of ``sizes`` vertices; :class:`ContainerError` on anything else."""
+    from .. import entropy
+
     sizes = np.asarray(sizes, dtype=np.int64)
     n_flag_bytes = (len(sizes) + 7) // 8
     if len(payload) < HEADER.size + n_flag_bytes:
