@@ -42,7 +42,8 @@ SECTION_TAGS[3] = SECTION_TAGS[2]
 #: with no optional section is written as version 2, byte for byte as before.
 #: They are written after the required sections in this dict's order; a
 #: reader refuses a tag it does not know rather than silently drop data.
-OPTIONAL_TAGS = {"PRED": "spectralc.predictive", "PNTS": "spectralc.predictive", "SOLV": "spectralc.eigenbasis"}
+OPTIONAL_TAGS = {"PRED": "spectralc.predictive", "PNTS": "spectralc.predictive", "SOLV": "spectralc.eigenbasis",
+                 "DETL": "spectralc.detail"}
 #: Sections a version-2 (or 3) prefix must hold whole before any geometry decodes.
 PREFIX_TAGS = ("PARM", "CONN", "KEEP", "SEED", "BAND")
 

@@ -39,9 +39,10 @@ DEFAULT_KEEP = 1.0
 #: ``--speed`` presets, the patch size each encodes with (a patch costs its
 #: size cubed to solve): their measured table is in bench/RESULTS.md.
 SPEED_PATCH_SIZES = {"fast": 300, "default": DEFAULT_PATCH_SIZE, "small": 1000}
-# With no step given, rate control finds the coarsest step whose measured
-# relative surface RMS error is at most this (Draco's default file is ~7e-5).
-DEFAULT_MAX_ERROR = 1.9e-4
+# With no step given, rate control finds the smallest file whose measured
+# relative surface RMS error is at most this: Draco's default file (11 bits)
+# sits at 6-7e-5 (bench/RESULTS.md, "Detail layer").
+DEFAULT_MAX_ERROR = 7e-5
 #: The Laplacians a file can be written with (the format's code table).
 LAPLACIANS = tuple(bitstream.LAPLACIAN_CODES)
 ERROR_KINDS = rate_control.ERROR_KINDS
@@ -112,7 +113,7 @@ class Settings:
     Examples
     --------
     >>> Settings().rate
-    ('error', 0.00019)
+    ('error', 7e-05)
     >>> Settings(target_bpv=3).keep is None, Settings(step=1e-3).keep
     (True, 1.0)
     """
@@ -262,7 +263,7 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
         kind, value = rate
         if kind == "error":
             searched = rate_control.encode_for_error(analysis, value, settings.error_kind, settings.keep,
-                                                     progress=status)
+                                                     progress=status, layers=settings.progressive)
         else:
             max_bytes = int(value * analysis.n_vertices / 8) if kind == "bpv" else int(value)
             searched = rate_control.encode_for_size(analysis, max_bytes, settings.keep, progress=status,

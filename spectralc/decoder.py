@@ -4,7 +4,8 @@ Read the sections (:mod:`spectralc.bitstream`), decode the connectivity,
 recompute the encoder's patches from it, decode the coefficients (one payload
 in version 1; the band-ordered chunks of :mod:`spectralc.progressive` in
 version 2, as many as arrived or were asked for), rebuild each patch basis,
-verify the checksum and add the outlier corrections (to a complete decode
+verify the checksum, compose the detail layer (section DETL, :mod:`spectralc.detail`)
+when the file has one, and add the outlier corrections (to a complete decode
 only). Nothing is trusted before it is checked against what the file itself
 backs.
 """
@@ -15,7 +16,7 @@ import time
 
 import numpy as np
 
-from . import bitstream, connectivity, entropy, outliers, predictive, progressive, transform
+from . import bitstream, connectivity, detail, entropy, predictive, progressive, transform
 from .errors import ContainerError, ParameterError
 
 
@@ -123,6 +124,11 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     levels = rows if shown is None else np.hstack([rows, shown])
     splits = np.cumsum(counts)[:-1]
     coeffs = [params.quantizer.dequantize(q) for q in np.split(levels, splits)]
+    # The detail layer needs the whole file; a prefix or a level of detail decodes the base.
+    layer = None
+    if "DETL" in sections and complete and bands is None:
+        layer = detail.read(sections["DETL"], sizes, faces, n, params.quantizer, params.keep)
+        coeffs = layer.stack(coeffs)
     X = transform.synthesise(params.laplacian, members, local_edges, coeffs, seeds, workers, progress,
                              sections.get("SOLV"))
     timings["transform"] = time.perf_counter() - t
@@ -141,9 +147,7 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
         report.update(facts, predicted_rms=progressive.predicted_rms(energy, mass, params.quantizer.diagonal))
     if shown is not None:
         X = X[:, 3:]
-    if whole:
-        fix_idx, fix_levels = outliers.unpack(sections["OUTL"], n)
-        outliers.apply(X, fix_idx, fix_levels, params.quantizer)
+    X = detail.finish(X, faces, layer, sections["OUTL"] if whole else None, params.quantizer)
     report["complete"] = whole
     return _with_points(X + params.origin, faces, sections, params)
 

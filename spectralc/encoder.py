@@ -41,7 +41,35 @@ def encode_analysis(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR
     keep = parse_count(keep)
     quantizer = analysis.quantizer(step)
     counts, levels = quantize_analysis(analysis, keep, step)
-    fix_idx, fix_levels = outlier_corrections(analysis, counts, levels, quantizer, outlier_factor)
+    fixes = outlier_corrections(analysis, counts, levels, quantizer, outlier_factor)
+    return encode_levels(analysis, keep, quantizer, counts, levels, fixes, progressive_layout)
+
+
+def encode_levels(analysis, keep, quantizer, counts, levels, fixes, progressive_layout=True, extra=None,
+                  synthesis_counts=None):
+    """Container bytes of quantized levels: the sections of :func:`encode_analysis` from its quantization on.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    keep : float or int
+        The KEEP table's target (PARM's keep code).
+    quantizer : quantization.Quantizer
+    counts, levels : from :func:`analysis.quantize_analysis`
+    fixes : (indices, levels)
+        The outlier corrections (:mod:`spectralc.outliers`).
+    progressive_layout : bool
+    extra : dict {tag: payload}, optional
+        Optional sections (:data:`bitstream.OPTIONAL_TAGS`; they need the progressive layout).
+    synthesis_counts : (P,) int array, optional
+        Basis vectors the decoder rebuilds per patch, when more than ``counts``
+        (a detail layer's); they decide the solver section (``SOLV``).
+
+    Returns
+    -------
+    bytes
+    """
+    fix_idx, fix_levels = fixes
     sizes = np.array([len(m) for m in analysis.members], dtype=np.int64)
     contexts, n_contexts = entropy.band_contexts(sizes, counts)
     rows = np.concatenate(levels) if levels else np.zeros((0, 3), np.int64)
@@ -55,6 +83,8 @@ def encode_analysis(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR
         "OUTL": outliers.pack(fix_idx, fix_levels),
     }
     if not progressive_layout:
+        if extra:
+            raise ValueError("optional sections need the progressive layout (format version 3)")
         sections["GEOM"] = entropy.encode_integers(rows.ravel(), contexts, n_contexts)
         sections["CHCK"] = bitstream.pack_checksum(probe_sums(analysis, counts, levels, quantizer))
         return bitstream.assemble(sections, version=1)
@@ -70,10 +100,10 @@ def encode_analysis(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR
     table = progressive.ChunkTable(last_ranks, np.array([len(b) for b in payloads]), total, remaining, sums)
     sections["BAND"] = progressive.pack_table(table)
     sections["GEOM"] = b"".join(payloads)
-    solver = solver_section(analysis.laplacian, counts, sizes)
+    solver = solver_section(analysis.laplacian, counts if synthesis_counts is None else synthesis_counts, sizes)
     if solver is not None:
         sections[SOLVER_TAG] = solver
-    return bitstream.assemble(sections, version=2)
+    return bitstream.assemble({**sections, **(extra or {})}, version=2)
 
 
 def encode_predictive(mesh, step=None, bits=None):

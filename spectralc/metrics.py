@@ -219,6 +219,50 @@ def displacement_error(V_ref, V_test, faces):
             "mean_sq": mean_sq, "cv2": cv2, "diag": diag}
 
 
+def vertex_rms(V_ref, V_test):
+    """RMS per-vertex displacement ``sqrt(mean |V_test − V_ref|²)``, relative to ``V_ref``'s bbox diagonal.
+
+    The error of users whose vertices carry meaning (UVs, skinning, ids):
+    motion along the surface counts as much as motion off it.
+
+    Examples
+    --------
+    >>> V = np.array([[0., 0, 0], [3, 4, 0]])
+    >>> float(vertex_rms(V, V + [0.5, 0, 0]))
+    0.1
+    """
+    V_ref = np.asarray(V_ref, dtype=np.float64)
+    d = np.asarray(V_test, dtype=np.float64) - V_ref
+    diag = bbox_diagonal(V_ref) or 1.0
+    return float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d)))) / diag if len(d) else 0.0
+
+
+def flipped_fraction(V_ref, V_test, faces, angle=np.pi / 2):
+    """Fraction of the non-degenerate faces whose normal turns by more than ``angle`` (default 90°).
+
+    A flipped triangle is the visible failure of a reconstruction that
+    moves vertices along the surface (:mod:`spectralc.detail`).
+
+    Examples
+    --------
+    >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+    >>> flipped_fraction(V, V * [1, -1, 1], np.array([[0, 1, 2]]))
+    1.0
+    """
+    F = np.asarray(faces, dtype=np.int64)
+    normals = []
+    for V in (V_ref, V_test):
+        T = np.asarray(V, dtype=np.float64)[F]
+        normals.append(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]))
+    a, b = normals
+    la, lb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+    valid = la > 0
+    if not valid.any():
+        return 0.0
+    cos = np.einsum("ij,ij->i", a[valid], b[valid]) / np.maximum(la[valid] * lb[valid], np.finfo(float).tiny)
+    return float(np.count_nonzero(cos < np.cos(angle))) / int(valid.sum())
+
+
 def rms_relative_se(estimate, samples):
     """Relative standard error of a measured RMS with ``samples`` face samples per direction.
 

@@ -30,13 +30,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import predictive, transform
+from . import detail, predictive, transform
 from .analysis import kept_counts, reconstruct
 from .encoder import encode_analysis
 from .errors import ParameterError
 from .quantization import Quantizer
 
-ERROR_KINDS = ("rms", "hausdorff")
+#: "vertex" bounds the RMS per-vertex displacement (:func:`metrics.vertex_rms`):
+#: vertices stay put, so no detail layer trades tangential accuracy.
+ERROR_KINDS = ("rms", "hausdorff", "vertex")
+#: Candidates whose estimated reconstruction flips more than this fraction of
+#: the faces (normal turned by more than 90°) are not chosen.
+MAX_FLIPPED = 1e-3
+#: Under an RMS bound, a candidate whose measured maximum surface error exceeds
+#: this many times its RMS is set aside (a plain file's is usually 4-8 times,
+#: Draco's about 4; truncated spectra and coarse layers reach 14); it is
+#: chosen only when no candidate keeps within it.
+MAX_TO_RMS = 10.0
+#: Up to this many vertices rate control searches every candidate side by
+#: side; above, plain x/y/z files are searched only when no layer qualifies.
+ALL_CANDIDATES_VERTICES = 20000
 #: The metric samples the surfaces, so a re-measurement (other face order,
 #: other sample positions) can differ by about half a percent: the search
 #: holds its own measurements to this fraction of the bound at least.
@@ -76,7 +89,7 @@ STEP_RANGE = (1e-7, 0.5)
 #: First guess of the ratio measured surface error / Parseval error, per error
 #: kind, which places the first estimate (surface RMS runs below the
 #: per-vertex RMS displacement, the maximum far above it).
-INITIAL_RATIO = {"rms": 0.4, "hausdorff": 2.5}
+INITIAL_RATIO = {"rms": 0.4, "hausdorff": 2.5, "vertex": 1.0}
 #: Keeps a ratio finite when an error is zero (lossless steps).
 MIN_PROXY = 1e-300
 #: The finest step searched is where quantization adds this factor to the truncation error.
@@ -112,6 +125,8 @@ class RateControlResult:
         samples per direction and the measured RMS's relative standard error.
     estimates : int
         Closed-form estimates evaluated (one reconstruction each).
+    layer : detail.Layer or None
+        The detail layer of the chosen file (None: plain x/y/z coefficients).
     """
 
     blob: bytes
@@ -121,6 +136,7 @@ class RateControlResult:
     predicted: float
     trials: list = field(default_factory=list)
     estimates: int = 0
+    layer: object = None
 
 
 class ParsevalError:
@@ -154,21 +170,35 @@ class ParsevalError:
         return float(np.sqrt((err @ err + self.dropped_sq) / self.n)) / self.diagonal
 
 
-class _Estimate:
-    """Closed-form surface error (:func:`metrics.displacement_error`) of one ``keep``'s steps, memoised."""
+def _reconstruct(analysis, candidate, step):
+    """Decoded positions of a candidate ``(keep, layer)`` at ``step``."""
+    keep, layer = candidate
+    return reconstruct(analysis, keep, step) if layer is None else detail.reconstruct(analysis, layer, step)
 
-    def __init__(self, analysis, keep, kind):
-        self.analysis, self.keep, self.kind = analysis, keep, kind
+
+class _Estimate:
+    """Closed-form surface error (:func:`metrics.displacement_error`) of one candidate's steps, memoised.
+
+    A candidate is ``(keep, layer)``: a kept fraction of plain x/y/z
+    coefficients (``layer`` None) or a :class:`detail.Layer`. A layer whose
+    reconstruction flips more than :data:`MAX_FLIPPED` of the faces counts as
+    infinitely wrong, so the search moves to finer steps.
+    """
+
+    def __init__(self, analysis, candidate, kind):
+        self.analysis, self.candidate, self.kind = analysis, candidate, kind
         self.evaluations = {}
         self.last = None  # (step, positions): the verification usually measures the last one
 
     def __call__(self, step):
         if step not in self.evaluations:
-            from .metrics import displacement_error
+            from .metrics import displacement_error, flipped_fraction, vertex_rms
 
             a = self.analysis
-            X = reconstruct(a, self.keep, step)
-            self.evaluations[step] = displacement_error(a.vertices, X, a.faces)
+            X = _reconstruct(a, self.candidate, step)
+            self.evaluations[step] = {**displacement_error(a.vertices, X, a.faces),
+                                      "vertex_rms": vertex_rms(a.vertices, X),
+                                      "flipped": flipped_fraction(a.vertices, X, a.faces)}
             self.last = (step, X)
         return self.evaluations[step]
 
@@ -176,10 +206,13 @@ class _Estimate:
         """The reconstruction of ``step`` (kept from the last estimate when it is that step)."""
         if self.last is not None and self.last[0] == step:
             return self.last[1]
-        return reconstruct(self.analysis, self.keep, step)
+        return _reconstruct(self.analysis, self.candidate, step)
 
     def value(self, step):
-        return _metric_value(self(step), self.kind)
+        estimate = self(step)
+        if self.candidate[1] is not None and estimate["flipped"] > MAX_FLIPPED:
+            return np.inf
+        return _metric_value(estimate, self.kind)
 
 
 def verification_samples(analysis, estimate):
@@ -197,18 +230,36 @@ def verification_samples(analysis, estimate):
     return samples, rms_relative_se(estimate, samples)
 
 
-def _measure(analysis, keep, step, samplenum, positions=None):
-    from .metrics import surface_error
+def _measure(analysis, candidate, step, samplenum, positions=None):
+    from .metrics import flipped_fraction, surface_error, vertex_rms
 
-    V = reconstruct(analysis, keep, step) if positions is None else positions
+    V = _reconstruct(analysis, candidate, step) if positions is None else positions
     # Vertex and edge samples too, so the reported max is ``compare``'s.
     engine = "exact" if analysis.n_vertices <= FAST_METRIC_VERTICES else "pymeshlab"
-    return surface_error(analysis.vertices, analysis.faces, V, analysis.faces, samplenum=samplenum,
-                         with_max=True, engine=engine)
+    err = surface_error(analysis.vertices, analysis.faces, V, analysis.faces, samplenum=samplenum,
+                        with_max=True, engine=engine)
+    return {**err, "vertex_rms": vertex_rms(analysis.vertices, V),
+            "flipped": flipped_fraction(analysis.vertices, V, analysis.faces)}
 
 
 def _metric_value(err, kind):
-    return err["rms"] if kind == "rms" else err["max"]
+    return {"rms": err["rms"], "hausdorff": err["max"], "vertex": err["vertex_rms"]}[kind]
+
+
+def candidates(analysis, kind, keep=None, layers=True):
+    """What :func:`encode_for_error` tries: ``(keep, layer)`` pairs.
+
+    Plain x/y/z coefficients for each kept fraction (``keep``, or each of
+    :data:`KEEP_CANDIDATES`), and each of :data:`detail.CANDIDATES` as a
+    layer (whose detail keeps every coefficient), unless ``layers`` is False,
+    ``keep`` truncates the spectrum, the kind is "vertex" (a layer trades
+    exactly the accuracy it bounds) or the analysis cannot hold one
+    (:func:`detail.available`).
+    """
+    plain = [(k, None) for k in (KEEP_CANDIDATES if keep is None else (keep,))]
+    if not layers or keep not in (None, 1.0) or kind == "vertex" or not detail.available(analysis):
+        return plain
+    return plain + [(1.0, detail.Layer(f, a)) for f, a in detail.CANDIDATES]
 
 
 def _step_for_proxy(proxy, target_proxy, lo=STEP_RANGE[0], hi=STEP_RANGE[1]):
@@ -229,7 +280,7 @@ def _step_for_proxy(proxy, target_proxy, lo=STEP_RANGE[0], hi=STEP_RANGE[1]):
 
 
 @transform.with_one_blas_thread
-def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
+def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, layers=True):
     """Smallest container whose measured surface error is at most ``max_error``.
 
     Parameters
@@ -238,14 +289,18 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
         Made with ``keep_bases=True`` (otherwise each reconstruction re-solves the patches).
     max_error : float
         Bound on the relative surface error (fraction of the bbox diagonal).
-    kind : {"rms", "hausdorff"}
-        Which figure of :func:`metrics.surface_error` is bounded: ``rms`` or ``max``.
+    kind : {"rms", "hausdorff", "vertex"}
+        Which figure is bounded: :func:`metrics.surface_error`'s ``rms`` or
+        ``max``, or the RMS per-vertex displacement (:func:`metrics.vertex_rms`).
     keep : float or int, optional
-        Fix the kept coefficients; by default each of :data:`KEEP_CANDIDATES`
-        is tried (truncating the spectrum beats the dead zone alone near 1e-4
-        on smooth meshes) and the smallest file wins.
+        Fix the kept coefficients (and code no detail layer); by default each
+        of :data:`KEEP_CANDIDATES` is tried (truncating the spectrum beats the
+        dead zone alone near 1e-4 on smooth meshes), and the detail layers of
+        :func:`candidates`, and the smallest file wins.
     progress : callable, optional
         Called with a short status string after each measurement.
+    layers : bool
+        Try detail layers (:mod:`spectralc.detail`; they need format version 3).
 
     Returns
     -------
@@ -264,40 +319,59 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
         raise ParameterError(f"unknown error kind {kind!r} (use {', '.join(ERROR_KINDS)})")
     if not (np.isfinite(max_error) and 0 < max_error < 1):
         raise ParameterError(f"--max-error must be in (0, 1) (a fraction of the bbox diagonal), got {max_error}")
-    keeps = KEEP_CANDIDATES if keep is None else (keep,)
-    estimates = {k: _Estimate(analysis, k, kind) for k in keeps}
-    proxies = {k: ParsevalError(analysis, k) for k in keeps}
-    ratio = {k: 1.0 for k in keeps}  # measured / estimated, learnt per kept fraction
+    keeps = candidates(analysis, kind, keep, layers)
+    estimates = {c: _Estimate(analysis, c, kind) for c in keeps}
+    # A layer's Parseval proxy is the plain file's: it only places the first step.
+    proxies = {c: ParsevalError(analysis, c[0]) for c in keeps}
+    ratio = {c: 1.0 for c in keeps}  # measured / estimated, learnt per candidate
     margin = 1.0 - SAFETY
     # ``under``: measured under the bound but inside the margin; better than failing.
     best, under, trials = None, None, []
+    tried = set()  # (candidate, step) measured
+    blobs = {}  # (candidate, step) -> container, as the search revisits steps
+    rejected = set()  # candidates whose measurement flipped faces or broke MAX_TO_RMS
+    spare = None  # the smallest of those within the bound, if nothing else is
     # More measurements only while none has met the bound (a mis-estimated maximum).
     while len(trials) < MAX_MEASUREMENTS or (best is None and len(trials) < 2 * MAX_MEASUREMENTS):
         aim = (1.0 - margin - ESTIMATE_SLACK) * max_error
-        chosen = _smallest_candidate(analysis, keeps, estimates, proxies, ratio, aim, kind)
-        if chosen is None or any(t["keep"] == chosen[0] and t["step"] == chosen[1] for t in trials):
+        chosen = _smallest_candidate(analysis, _active(analysis, keeps, rejected), estimates, proxies,
+                                     ratio, aim, kind, blobs)
+        if chosen is None or chosen[:2] in tried:
             break
-        k, step, blob = chosen
-        estimate = estimates[k](step)
+        tried.add(chosen[:2])
+        c, step, blob = chosen
+        estimate = estimates[c](step)
         samples, rse = verification_samples(analysis, estimate)
         if kind == "rms":
             margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
-        err = _measure(analysis, k, step, samples, estimates[k].positions(step))
+        err = _measure(analysis, c, step, samples, estimates[c].positions(step))
         measured = _metric_value(err, kind)
-        predicted = ratio[k] * _metric_value(estimate, kind)
-        trials.append({"keep": k, "step": step, "bytes": len(blob), "estimate": _metric_value(estimate, kind),
-                       "predicted": predicted, "measured": measured, "samples": samples, "relative_se": rse})
+        flipped = c[1] is not None and err["flipped"] > MAX_FLIPPED
+        spiky = kind == "rms" and err["max"] > MAX_TO_RMS * err["rms"]
+        if flipped or spiky:
+            if spiky and not flipped and measured <= max_error and (spare is None or len(blob) < len(spare.blob)):
+                spare = RateControlResult(blob, step, c[0], err, ratio[c] * _metric_value(estimate, kind),
+                                          layer=c[1])
+            rejected.add(c)
+        predicted = ratio[c] * _metric_value(estimate, kind)
+        k, layer = c
+        trials.append({"keep": k, "layer": None if layer is None else vars(layer), "step": step, "bytes": len(blob),
+                       "estimate": _metric_value(estimate, kind), "predicted": predicted, "measured": measured,
+                       "samples": samples, "relative_se": rse, "flipped": err["flipped"],
+                       "set_aside": c in rejected})
         if progress:
-            progress(f"keep {k:g} step {step:.3g}: predicted {predicted:.3g}, measured {measured:.3g}")
-        if measured <= (1.0 - margin) * max_error and (best is None or len(blob) < len(best.blob)):
-            best = RateControlResult(blob, step, k, err, predicted)
-        elif measured <= max_error and (under is None or len(blob) < len(under.blob)):
-            under = RateControlResult(blob, step, k, err, predicted)
-        if ACCEPT_BELOW * max_error <= measured <= (1.0 - margin) * max_error:
+            what = f"keep {k:g}" if layer is None else f"detail alpha {layer.alpha:g}"
+            progress(f"{what} step {step:.3g}: predicted {predicted:.3g}, measured {measured:.3g}")
+        accepted = c not in rejected
+        if accepted and measured <= (1.0 - margin) * max_error and (best is None or len(blob) < len(best.blob)):
+            best = RateControlResult(blob, step, k, err, predicted, layer=layer)
+        elif accepted and measured <= max_error and (under is None or len(blob) < len(under.blob)):
+            under = RateControlResult(blob, step, k, err, predicted, layer=layer)
+        if accepted and ACCEPT_BELOW * max_error <= measured <= (1.0 - margin) * max_error:
             break
         if np.isfinite(measured) and measured > 0:
-            ratio[k] = measured / max(_metric_value(estimate, kind), MIN_PROXY)
-    best = best or under
+            ratio[c] = measured / max(_metric_value(estimate, kind), MIN_PROXY)
+    best = best or under or spare
     if best is None:
         measured = [t["measured"] for t in trials]
         raise ParameterError(f"could not reach a {kind} error of {max_error:g}"
@@ -307,13 +381,32 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None):
     return best
 
 
-def _smallest_candidate(analysis, keeps, estimates, proxies, ratio, aim, kind):
-    """``(keep, step, blob)`` of the smallest file whose calibrated estimate is at most ``aim``, or None."""
+def _active(analysis, keeps, rejected):
+    """The candidates worth a search now: one layer at a time, plain ones beside it only on small meshes.
+
+    Layers are tried in :data:`detail.CANDIDATES` order, the next only once
+    the previous was rejected. Above :data:`ALL_CANDIDATES_VERTICES` the
+    plain candidates wait until every layer is rejected: each search costs
+    reconstructions, and on the shared meshes above that size a layer was
+    the smaller file at 3e-4 and below (bench/RESULTS.md, "Detail layer").
+    """
+    layers = [c for c in keeps if c[1] is not None and c not in rejected][:1]
+    plain = [c for c in keeps if c[1] is None and c not in rejected]
+    if layers and analysis.n_vertices > ALL_CANDIDATES_VERTICES:
+        return layers
+    return plain + layers
+
+
+def _smallest_candidate(analysis, keeps, estimates, proxies, ratio, aim, kind, blobs):
+    """``((keep, layer), step, blob)`` of the smallest file whose calibrated estimate is at most ``aim``, or None."""
     found = []
-    for k in keeps:
-        step = _search_estimate(estimates[k], proxies[k], aim / ratio[k], kind)
+    for c in keeps:
+        step = _search_estimate(estimates[c], proxies[c], aim / ratio[c], kind)
         if step is not None:
-            found.append((k, step, encode_analysis(analysis, k, step)))
+            if (c, step) not in blobs:
+                blobs[c, step] = (encode_analysis(analysis, c[0], step) if c[1] is None
+                                  else detail.encode(analysis, c[1], step))
+            found.append((c, step, blobs[c, step]))
     return min(found, key=lambda c: len(c[2]), default=None)
 
 
@@ -439,8 +532,8 @@ def _fit_size(analysis, max_bytes, keep, progress, kind):
         step = float(np.exp(guess))
     hi, blob_hi = fits
     predicted = INITIAL_RATIO[kind] * ParsevalError(analysis, keep)(hi)
-    samples, rse = verification_samples(analysis, _Estimate(analysis, keep, kind)(hi))
-    err = _measure(analysis, keep, hi, samples)
+    samples, rse = verification_samples(analysis, _Estimate(analysis, (keep, None), kind)(hi))
+    err = _measure(analysis, (keep, None), hi, samples)
     trial = {"keep": keep, "step": hi, "bytes": len(blob_hi), "measured": _metric_value(err, kind),
              "predicted": predicted, "samples": samples, "relative_se": rse}
     return RateControlResult(blob_hi, hi, keep, err, predicted, [trial])

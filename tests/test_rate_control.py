@@ -86,8 +86,8 @@ def test_cli_max_error_and_target_bpv(tmp_path):
 
 def test_searching_the_kept_fraction_never_loses_to_keeping_everything(analysis):
     bound = 1e-3
-    joint = rate_control.encode_for_error(analysis, bound)
-    full = rate_control.encode_for_error(analysis, bound, keep=1.0)
+    joint = rate_control.encode_for_error(analysis, bound, layers=False)
+    full = rate_control.encode_for_error(analysis, bound, keep=1.0, layers=False)
     assert joint.keep != 1.0  # a truncated spectrum won: the others were searched too
     assert len(joint.blob) <= len(full.blob)
     V, F = codec.decode(joint.blob)
@@ -95,7 +95,9 @@ def test_searching_the_kept_fraction_never_loses_to_keeping_everything(analysis)
 
 
 def test_default_bound_is_verified_by_one_measurement_with_its_confidence(analysis):
-    r = rate_control.encode_for_error(analysis, codec.DEFAULT_MAX_ERROR, keep=1.0)
+    # Plain files: a detail layer's tangential slack is second order for the
+    # closed-form estimate, which then needs a second, calibrated measurement.
+    r = rate_control.encode_for_error(analysis, codec.DEFAULT_MAX_ERROR, keep=1.0, layers=False)
     assert len(r.trials) == 1  # the estimate found the step; the metric only verified it
     trial = r.trials[0]
     assert trial["samples"] == rate_control.VERIFY_SAMPLES

@@ -18,8 +18,9 @@ HELP = f"""Compress triangle meshes (OBJ, PLY, OFF, STL) into .spc files.
 \b
 With no --step/--bits/--max-error/--target-*, the default is
 --max-error {codec.DEFAULT_MAX_ERROR:g}: the smallest file whose measured surface RMS error is
-at most {codec.DEFAULT_MAX_ERROR:g} of the bounding-box diagonal (below 2e-4), which on the
-test meshes is smaller than Draco's default 11-bit file.
+at most {codec.DEFAULT_MAX_ERROR:g} of the bounding-box diagonal, Draco's default fidelity
+(smaller than Draco's default 11-bit file on most test meshes, not on CAD parts
+such as fandisk). --max-error 1e-3 is the quick low-rate file.
 
 \b
 Example:
@@ -79,7 +80,8 @@ def _parse_keep(text):
 @click.option("--max-error", type=float, help="Rate control: smallest file whose surface error is at most this "
               "(fraction of the bbox diagonal).")
 @click.option("--max-error-kind", type=click.Choice(codec.ERROR_KINDS), default="rms", show_default=True,
-              help="Which error --max-error bounds.")
+              help="Which error --max-error bounds: surface RMS, surface max (hausdorff), or the RMS "
+              "per-vertex displacement (vertex: vertices stay put, no detail layer).")
 @click.option("--target-bpv", type=float, help="Rate control: least error in at most this many bits per vertex.")
 @click.option("--target-size", type=int, help="Rate control: least error in at most this many bytes.")
 @click.option("--preserve-order", is_flag=True, help="Keep the input's vertex order (4-13 bpv more); see below for "

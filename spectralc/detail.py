@@ -1,0 +1,370 @@
+"""Detail stage: a low-frequency base in x/y/z and the rest in local frames (section ``DETL``).
+
+The surface metric barely sees motion along the surface, and at high rates
+tangential accuracy is most of a spectral file's bits. So the geometry is
+coded in two layers on the same patch bases:
+
+* the **base**: the lowest coefficients of each patch in x/y/z, coded by the
+  ordinary sections (KEEP holds its counts, GEOM its levels, at step ``s``);
+* the **detail**: position minus base, split at every vertex into one normal
+  and two tangential scalar fields of a frame computed from the decoded base
+  (:func:`vertex_frames`), projected on the patch basis; the normal
+  coefficients take step ``s`` and the tangential ones ``alpha · s``.
+
+Open boundaries keep their in-plane accuracy: each boundary vertex gets its
+tangential residual quantized at ``s`` (boundary vertices are derived from
+the connectivity, so only the levels are stored). The decoder rebuilds base
+and detail with one basis rebuild per patch (width-6 coefficients in
+:func:`transform.synthesise`).
+
+Measured at equal surface RMS (geometry bits, P = 600; the prototype in
+``../shared/experiments/normal_detail.py``): bunny at 1e-4 8.54 → 5.60 bpv,
+horse 7.22 → 3.97 with ``alpha = 4`` and a base of 1/8. The price is
+maximum error and vertex drift along the surface, so rate control
+(:mod:`spectralc.rate_control`) chooses the layer, and none for the
+``vertex`` error kind.
+
+Examples
+--------
+>>> import trimesh
+>>> s = trimesh.creation.icosphere(3)
+>>> N, T1, T2 = vertex_frames(s.vertices, s.faces)
+>>> bool(np.allclose(np.einsum("ij,ij->i", N, T1), 0) and np.allclose(np.linalg.norm(T2, axis=1), 1))
+True
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import entropy, outliers, varint
+from .analysis import quantize_analysis, spectral_positions, trim_trailing_zeros
+from .encoder import encode_levels
+from .errors import ContainerError, ParameterError
+
+#: DETL's fixed part: alpha (f64), base fraction (f64), byte lengths (u32) of
+#: the detail-count table and of the detail levels' payload; those two and the
+#: boundary levels' payload follow.
+DETL_HEADER = struct.Struct("<ddII")
+#: A vertex normal shorter than this (relative to the squared mean edge
+#: length, the scale of a face cross product) is degenerate: the frame falls back to +z.
+DEGENERATE_NORMAL = 1e-12
+#: The tangent's reference axis is x unless the normal is within this cosine of ±x, then y.
+AXIS_SWITCH_COSINE = 0.9
+#: Layers rate control tries (base fraction, alpha), in this order, the next
+#: only once the previous was set aside (flips, or max > 10x RMS). Measured on
+#: the shared meshes at 7e-5: alpha 8 and a base of 1/16 were within ±2 % of
+#: these, a base of 1/4 was 2-5 % larger.
+CANDIDATES = ((0.125, 4.0), (0.125, 2.0))
+#: Tangential step factors a file may hold (alpha = 1 is plain x/y/z accuracy).
+ALPHA_RANGE = (1.0, 64.0)
+
+
+@dataclass(frozen=True)
+class Layer:
+    """How a detail layer splits the geometry.
+
+    Attributes
+    ----------
+    base_fraction : float in (0, 1]
+        The base keeps ``ceil(base_fraction · n_p)`` coefficients of each patch
+        (rounded up to whole eigenvalue clusters; the KEEP table's target).
+    alpha : float
+        Tangential coefficients are quantized with ``alpha`` times the step.
+    """
+
+    base_fraction: float = 0.125
+    alpha: float = 4.0
+
+    def __post_init__(self):
+        if not 0 < self.base_fraction <= 1:
+            raise ParameterError(f"base fraction must be in (0, 1], got {self.base_fraction}")
+        if not ALPHA_RANGE[0] <= self.alpha <= ALPHA_RANGE[1]:
+            raise ParameterError(f"alpha must be in [{ALPHA_RANGE[0]:g}, {ALPHA_RANGE[1]:g}], got {self.alpha}")
+
+
+@dataclass
+class CodedLayer:
+    """What the encoder writes for one layer, and what the decoder will return.
+
+    Attributes
+    ----------
+    base_counts, detail_counts : (P,) int arrays
+    base_levels, detail_levels : lists of (k_p, 3) int arrays
+        Base in x/y/z; detail as (normal, t1, t2) levels.
+    boundary_levels : (b, 2) int array
+        Tangential corrections of the boundary vertices, at the step.
+    positions : (n, 3) float array
+        The decoded (centred) positions, before outlier corrections.
+    """
+
+    base_counts: np.ndarray
+    base_levels: list
+    detail_counts: np.ndarray
+    detail_levels: list
+    boundary_levels: np.ndarray
+    positions: np.ndarray
+
+
+def available(analysis):
+    """Whether a layer can be coded for this analysis: Kirchhoff bases, all kept in float64."""
+    return analysis.laplacian == "kirchhoff" and all(
+        p.basis is not None and p.basis.dtype == np.float64 for p in analysis.patches)
+
+
+def vertex_frames(vertices, faces):
+    """Unit normal and two unit tangents at every vertex, identical in encoder and decoder.
+
+    The normal is the area-weighted mean of the incident faces' normals; a
+    vertex with no faces, or whose normals cancel, gets +z. The first tangent
+    is the reference axis (x, or y where the normal is close to ±x) made
+    orthogonal to the normal; the second is ``N × T1``.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float array
+    faces : (m, 3) int array
+
+    Returns
+    -------
+    N, T1, T2 : (n, 3) float arrays
+        Orthonormal at each vertex.
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    n = len(V)
+    cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    N = np.zeros((n, 3))
+    for corner in range(3):
+        for axis in range(3):
+            N[:, axis] += np.bincount(F[:, corner], cross[:, axis], minlength=n)
+    length = np.linalg.norm(N, axis=1)
+    scale = float(np.mean(np.linalg.norm(V[F[:, 1]] - V[F[:, 0]], axis=1)) ** 2) if len(F) else 1.0
+    bad = ~np.isfinite(length) | (length <= DEGENERATE_NORMAL * max(scale, np.finfo(float).tiny))
+    N[bad] = (0.0, 0.0, 1.0)
+    N[~bad] /= length[~bad, None]
+    reference = np.zeros((n, 3))
+    near_x = np.abs(N[:, 0]) >= AXIS_SWITCH_COSINE
+    reference[~near_x, 0] = 1.0
+    reference[near_x, 1] = 1.0
+    T1 = reference - np.einsum("ij,ij->i", reference, N)[:, None] * N
+    T1 /= np.linalg.norm(T1, axis=1, keepdims=True)
+    return N, T1, np.cross(N, T1)
+
+
+def boundary_vertices(faces, n_vertices):
+    """Mask of the vertices whose tangential residual is corrected: :func:`smoothing.boundary_vertices`."""
+    # Imported here: smoothing loads scipy.sparse.linalg, which `encode --help` must not pay for.
+    from .smoothing import boundary_vertices as mask
+
+    return mask(faces, n_vertices)
+
+
+def _scales(alpha):
+    return np.array([1.0, alpha, alpha])
+
+
+def compose(base, fields, frames):
+    """Positions ``base + f_n N + f_1 T1 + f_2 T2`` from the detail fields ``(n, 3)`` in ``frames``."""
+    N, T1, T2 = frames
+    return base + fields[:, :1] * N + fields[:, 1:2] * T1 + fields[:, 2:3] * T2
+
+
+def code_layer(analysis, layer, step):
+    """Quantize an analysis as base + detail for ``layer`` at ``step`` (encoder side).
+
+    Parameters
+    ----------
+    analysis : analysis.Analysis
+        With float64 bases kept (:func:`available`).
+    layer : Layer
+    step : float
+        Relative quantization step of the base and the normal field.
+
+    Returns
+    -------
+    CodedLayer
+    """
+    if not available(analysis):
+        raise ParameterError("a detail layer needs the Kirchhoff Laplacian and every patch basis kept")
+    quantizer = analysis.quantizer(step)
+    base_counts, base_levels = quantize_analysis(analysis, layer.base_fraction, step)
+    base = spectral_positions(analysis, base_counts, base_levels, quantizer)
+    frames = vertex_frames(base, analysis.faces)
+    residual = analysis.vertices - analysis.origin - base
+    fields = np.stack([np.einsum("ij,ij->i", residual, T) for T in frames], axis=1)
+    scales = _scales(layer.alpha)
+    levels = [quantizer.quantize((p.basis.T @ fields[idx]) / scales)
+              for idx, p in zip(analysis.members, analysis.patches)]
+    detail_counts, detail_levels = trim_trailing_zeros(analysis, levels)
+    decoded = np.empty_like(fields)
+    for idx, p, k, q in zip(analysis.members, analysis.patches, detail_counts, detail_levels):
+        decoded[idx] = p.basis[:, :k] @ (quantizer.dequantize(q) * scales)
+    X = compose(base, decoded, frames)
+    boundary = boundary_vertices(analysis.faces, analysis.n_vertices)
+    boundary_levels = _boundary_levels(analysis.vertices - analysis.origin - X, frames, boundary, quantizer)
+    X = _apply_boundary(X, frames, boundary, boundary_levels, quantizer)
+    return CodedLayer(base_counts, base_levels, detail_counts, detail_levels, boundary_levels, X)
+
+
+def outlier_corrections(analysis, coded, quantizer, factor):
+    """:mod:`spectralc.outliers` corrections of a coded layer's positions (none for ``factor <= 0``)."""
+    if factor <= 0:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int64)
+    return outliers.corrections(analysis.vertices - analysis.origin, coded.positions, quantizer, factor)
+
+
+def encode(analysis, layer, step, outlier_factor=outliers.DEFAULT_FACTOR):
+    """Container bytes of an analysis coded as base + detail (format version 3, section DETL).
+
+    The required sections hold the base (keep code ``layer.base_fraction``),
+    written by :func:`encoder.encode_levels`; DETL holds the rest.
+    """
+    quantizer = analysis.quantizer(step)
+    coded = code_layer(analysis, layer, step)
+    sizes = np.array([len(m) for m in analysis.members], dtype=np.int64)
+    fixes = outlier_corrections(analysis, coded, quantizer, outlier_factor)
+    return encode_levels(analysis, layer.base_fraction, quantizer, coded.base_counts, coded.base_levels, fixes,
+                         extra={"DETL": pack(coded, layer, sizes)},
+                         synthesis_counts=np.maximum(coded.base_counts, coded.detail_counts))
+
+
+def reconstruct(analysis, layer, step, outlier_factor=outliers.DEFAULT_FACTOR):
+    """The positions the decoder returns for a layer at ``step``, without a container (as :func:`analysis.reconstruct`)."""
+    quantizer = analysis.quantizer(step)
+    coded = code_layer(analysis, layer, step)
+    X = coded.positions.copy()
+    idx, fix = outlier_corrections(analysis, coded, quantizer, outlier_factor)
+    outliers.apply(X, idx, fix, quantizer)
+    return X + analysis.origin
+
+
+def _boundary_levels(residual, frames, boundary, quantizer):
+    """Tangential residual of the boundary vertices, quantized at the step: ``(b, 2)`` levels."""
+    _, T1, T2 = frames
+    r = residual[boundary]
+    return quantizer.quantize(np.stack([np.einsum("ij,ij->i", r, T[boundary]) for T in (T1, T2)], axis=1))
+
+
+def _apply_boundary(X, frames, boundary, levels, quantizer):
+    _, T1, T2 = frames
+    t = quantizer.dequantize(levels)
+    X = X.copy()
+    X[boundary] += t[:, :1] * T1[boundary] + t[:, 1:] * T2[boundary]
+    return X
+
+
+def pack(coded, layer, sizes):
+    """DETL payload: :data:`DETL_HEADER`, the detail counts, the detail levels, the boundary levels.
+
+    The detail counts are KEEP-style zigzag varints relative to the whole
+    patch; both level streams are entropy-coded (:mod:`spectralc.entropy`),
+    the detail with band contexts of its own (normal and tangential fields
+    are separate axes), the boundary with one context per tangent.
+    """
+    sizes = np.asarray(sizes, dtype=np.int64)
+    counts = varint.pack(varint.zigzag(sizes - np.asarray(coded.detail_counts, dtype=np.int64)))
+    contexts, n_contexts = entropy.band_contexts(sizes, coded.detail_counts)
+    rows = np.concatenate(coded.detail_levels) if coded.detail_levels else np.zeros((0, 3), np.int64)
+    detail_payload = entropy.encode_integers(rows.ravel(), contexts, n_contexts)
+    boundary_payload = entropy.encode_integers(coded.boundary_levels.ravel(), *_tangent_contexts(len(coded.boundary_levels)))
+    header = DETL_HEADER.pack(layer.alpha, layer.base_fraction, len(counts), len(detail_payload))
+    return header + counts + detail_payload + boundary_payload
+
+
+def unpack(payload, sizes, n_boundary):
+    """Inverse of :func:`pack`: ``(layer, detail_counts, detail_levels (N, 3), boundary_levels (b, 2))``."""
+    if len(payload) < DETL_HEADER.size:
+        raise ContainerError("detail section is truncated")
+    alpha, base_fraction, counts_len, detail_len = DETL_HEADER.unpack_from(payload)
+    try:
+        layer = Layer(base_fraction, alpha)
+    except ParameterError as exc:
+        raise ContainerError(f"detail section is corrupted ({exc})") from None
+    sizes = np.asarray(sizes, dtype=np.int64)
+    rest = payload[DETL_HEADER.size :]
+    used = counts_len
+    if counts_len + detail_len > len(rest):
+        raise ContainerError("detail section is corrupted")
+    counts = sizes - varint.unzigzag(varint.unpack(rest[:counts_len], len(sizes), "detail-count table"))
+    if np.any(counts < 1) or np.any(counts > sizes):
+        raise ContainerError("detail section is corrupted")
+    contexts, n_contexts = entropy.band_contexts(sizes, counts)
+    detail = entropy.decode_integers(rest[used : used + detail_len], contexts, n_contexts)
+    if len(detail) != 3 * int(counts.sum()):
+        raise ContainerError("detail section has the wrong number of coefficients")
+    boundary = entropy.decode_integers(rest[used + detail_len :], *_tangent_contexts(n_boundary))
+    return layer, counts, detail.reshape(-1, 3), boundary.reshape(n_boundary, 2)
+
+
+def _tangent_contexts(count):
+    return np.tile(np.arange(2, dtype=np.int64), count), 2
+
+
+@dataclass
+class StoredLayer:
+    """A DETL section as the decoder uses it (:func:`read`)."""
+
+    layer: Layer
+    counts: np.ndarray
+    levels: np.ndarray  # (Σ counts, 3): normal, t1, t2
+    boundary_levels: np.ndarray
+    quantizer: object
+
+    def stack(self, base_coefficients):
+        """Per patch, base (x/y/z) and detail (as lengths) side by side, zero-padded to one count.
+
+        The width-6 arrays let :func:`transform.synthesise` rebuild both
+        layers on one basis rebuild; the larger of the two counts is
+        cluster-aligned since both are.
+        """
+        scales = _scales(self.layer.alpha)
+        details = np.split(self.quantizer.dequantize(self.levels) * scales, np.cumsum(self.counts)[:-1])
+        stacked = []
+        for b, d in zip(base_coefficients, details):
+            c = np.zeros((max(len(b), len(d)), 6))
+            c[: len(b), :3] = b
+            c[: len(d), 3:] = d
+            stacked.append(c)
+        return stacked
+
+    def positions(self, synthesised, faces):
+        """Centred positions from the width-6 synthesis (base, detail fields) and the boundary corrections."""
+        base = synthesised[:, :3]
+        frames = vertex_frames(base, faces)
+        X = compose(base, synthesised[:, 3:], frames)
+        boundary = boundary_vertices(faces, len(base))
+        return _apply_boundary(X, frames, boundary, self.boundary_levels, self.quantizer)
+
+
+def finish(synthesised, faces, layer, corrections, quantizer):
+    """Decoded centred positions: the layer composed (when the file has one), then the OUTL corrections.
+
+    Parameters
+    ----------
+    synthesised : (n, 3) or (n, 6) float array
+        The patch synthesis: positions, or base and detail fields side by side (:meth:`StoredLayer.stack`).
+    faces : (m, 3) int array
+    layer : StoredLayer or None
+    corrections : bytes or None
+        The OUTL payload, for a complete decode (its residuals are against the composed positions).
+    quantizer : quantization.Quantizer
+    """
+    X = synthesised if layer is None else layer.positions(synthesised, faces)
+    if corrections is not None:
+        fix_idx, fix_levels = outliers.unpack(corrections, len(X))
+        outliers.apply(X, fix_idx, fix_levels, quantizer)
+    return X
+
+
+def read(payload, sizes, faces, n_vertices, quantizer, keep):
+    """The DETL section of a file, checked against its patches, boundary and PARM's keep code (decoder side)."""
+    n_boundary = int(np.count_nonzero(boundary_vertices(faces, n_vertices)))
+    stored = StoredLayer(*unpack(payload, sizes, n_boundary), quantizer)
+    if stored.layer.base_fraction != keep:
+        raise ContainerError("detail section does not match the parameters' base fraction (corrupted?)")
+    return stored
+
