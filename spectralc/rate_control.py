@@ -561,7 +561,7 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     mesh : analysis.Analysis or analysis.Ordered
     max_error : float
         Bound on the relative surface error.
-    kind : {"rms", "hausdorff"}
+    kind : {"rms", "hausdorff", "vertex"}
     progress : callable, optional
         Called with a short status text after each measurement.
     beat : int, optional
@@ -575,21 +575,25 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     RateControlResult or None
         With ``keep`` None (no coefficients) and ``step`` the grid step.
     """
-    from .metrics import displacement_error, surface_error
+    from .metrics import displacement_error, surface_error, vertex_rms
 
     if kind not in ERROR_KINDS:
         raise ParameterError(f"unknown error kind {kind!r} (use {', '.join(ERROR_KINDS)})")
-    metric = "rms" if kind == "rms" else "max"
+    metric = {"rms": "rms", "hausdorff": "max", "vertex": "vertex_rms"}[kind]
     plan = predictive.prediction_plan(mesh.faces, mesh.n_vertices)
     estimates = {}
 
     def estimate(step):
         if step not in estimates:
-            estimates[step] = displacement_error(mesh.vertices, predictive.positions(mesh, step), mesh.faces)
+            X = predictive.positions(mesh, step)
+            estimates[step] = {**displacement_error(mesh.vertices, X, mesh.faces),
+                               "vertex_rms": vertex_rms(mesh.vertices, X)}
         return estimates[step]
 
     ratio, margin = 1.0, 1.0 - SAFETY
-    step = (1.0 - margin - ESTIMATE_SLACK) * (max_error / predictive.RMS_PER_STEP if kind == "rms" else max_error)
+    # A grid rounded to nearest moves a vertex by step/2 in RMS (three axes of step/√12).
+    first = {"rms": max_error / predictive.RMS_PER_STEP, "hausdorff": max_error, "vertex": 2.0 * max_error}[kind]
+    step = (1.0 - margin - ESTIMATE_SLACK) * first
     if beat is not None and len(predictive.encode(mesh, step=step, plan=plan)) >= beat:
         return None
     best, under, trials = None, None, []
@@ -603,8 +607,9 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
         if kind == "rms":
             margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
         engine = "exact" if mesh.n_vertices <= FAST_METRIC_VERTICES else "pymeshlab"
-        err = surface_error(mesh.vertices, mesh.faces, predictive.positions(mesh, step), mesh.faces, samplenum=samples,
-                            with_max=True, engine=engine)
+        X = predictive.positions(mesh, step)
+        err = {**surface_error(mesh.vertices, mesh.faces, X, mesh.faces, samplenum=samples, with_max=True,
+                               engine=engine), "vertex_rms": vertex_rms(mesh.vertices, X)}
         measured, predicted = err[metric], ratio * estimate(step)[metric]
         trials.append({"keep": None, "step": step, "bytes": len(blob), "estimate": estimate(step)[metric],
                        "predicted": predicted, "measured": measured, "samples": samples, "relative_se": rse})
