@@ -39,9 +39,10 @@ DEFAULT_KEEP = 1.0
 #: ``--speed`` presets, the patch size each encodes with (a patch costs its
 #: size cubed to solve): their measured table is in bench/RESULTS.md.
 SPEED_PATCH_SIZES = {"fast": 300, "default": DEFAULT_PATCH_SIZE, "small": 1000}
-# With no step given, rate control finds the coarsest step whose measured
-# relative surface RMS error is at most this (Draco's default file is ~7e-5).
-DEFAULT_MAX_ERROR = 1.9e-4
+# With no step given, rate control finds the smallest file whose measured
+# relative surface RMS error is at most this: Draco's default file (11 bits)
+# sits at 6-7e-5 (bench/RESULTS.md, "Detail layer").
+DEFAULT_MAX_ERROR = 7e-5
 #: Default UV bound: every decoded texture coordinate within this fraction of
 #: the UV range (the larger side of the UV bounding box) of the input's; the
 #: grid is then as fine as a 12-bit one.
@@ -118,6 +119,10 @@ class Settings:
         Write format version 2, band-ordered, whose every prefix decodes
         (:mod:`spectralc.progressive`); False writes the single-payload version 1
         (which has no attribute sections: attributes are then not kept).
+    detail_layers : bool
+        Let rate control try the detail layer (:mod:`spectralc.detail`), which
+        trades accuracy along the surface for bits. The attribute stage turns
+        it off for a mesh with UVs, whose texture would slide with the vertices.
     uv_error : float
         UV bound (:mod:`spectralc.attributes.uv`): every decoded texture
         coordinate is within this fraction of the UV range of the input's.
@@ -142,7 +147,7 @@ class Settings:
     Examples
     --------
     >>> Settings().rate
-    ('error', 0.00019)
+    ('error', 7e-05)
     >>> Settings(target_bpv=3).keep is None, Settings(step=1e-3).keep
     (True, 1.0)
     """
@@ -160,6 +165,7 @@ class Settings:
     workers: int | None = None
     preserve_order: bool = False
     progressive: bool = True
+    detail_layers: bool = True
     mode: str = "auto"
     uv_error: float = DEFAULT_UV_ERROR
     uv_predictor: str | None = None
@@ -319,7 +325,8 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
         kind, value = rate
         if kind == "error":
             searched = rate_control.encode_for_error(analysis, value, settings.error_kind, settings.keep,
-                                                     progress=status)
+                                                     progress=status,
+                                                     layers=settings.progressive and settings.detail_layers)
         else:
             max_bytes = int(value * analysis.n_vertices / 8) if kind == "bpv" else int(value)
             searched = rate_control.encode_for_size(analysis, max_bytes, settings.keep, progress=status,

@@ -66,8 +66,9 @@ Examples
 
 from __future__ import annotations
 
+
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -352,8 +353,14 @@ def encode_mesh(mesh, settings=None, progress=None, status=None):
         With ``notes`` from the coders; ``timings["attributes"]``.
     """
     settings = codec.Settings() if settings is None else settings
+    kept = carried(mesh, settings)
+    if "uv" in kept and settings.detail_layers:
+        # Issue 11 item 4: a detail layer moves vertices along the surface by
+        # more than the UV bound allows (its tangential step is a multiple of
+        # the normal one), so a textured mesh keeps isotropic x/y/z coding.
+        settings = replace(settings, detail_layers=False)
     result = codec.encode(mesh.vertices, mesh.faces, settings, progress=progress, status=status)
-    if not carried(mesh, settings):
+    if not kept:
         return result
     if result.ordered is None:
         result.notes.append("attributes are not carried together with unreferenced vertices "
