@@ -295,3 +295,12 @@ def test_ply_properties_that_are_not_carried_are_named(tmp_path):
     result = run("encode", tmp_path / "q.ply", "-o", tmp_path / "q.spc", "--step", "1e-3")
     assert result.exit_code == 0
     assert any("dropped vertex.quality" in line for line in result.stderr.splitlines())
+
+
+def test_a_textured_mesh_gets_no_detail_layer_though_its_geometry_alone_would(spot):
+    # Issue 11 item 4: a detail layer slides vertices along the surface by a
+    # multiple of the normal step, and the texture with them.
+    plain = codec.encode(spot.vertices, spot.faces, codec.Settings(max_error=3e-4)).blob
+    textured = attributes.encode_mesh(spot, codec.Settings(max_error=3e-4)).blob
+    assert "DETL" in container.unpack(plain)
+    assert "DETL" not in container.unpack(textured) and "UVCO" in container.unpack(textured)
