@@ -7,10 +7,10 @@ import pytest
 from click.testing import CliRunner
 
 import meshgen
-from spectralc import attributes, codec, mesh_io
+from spectralc import attributes, codec, container, mesh_io
 from spectralc.attributes import color
 from spectralc.cli import main
-from spectralc.errors import MeshError
+from spectralc.errors import MeshError, ParameterError
 from spectralc.formats import obj, ply
 
 
@@ -210,3 +210,14 @@ def test_compare_reports_the_colour_error_at_matched_samples(tmp_path):
     assert same["rms_rel"] < 1e-12
     none = json.loads(runner.invoke(main, ["compare", str(a), str(plain), "--json"]).stdout)["attribute_error"]
     assert none is None or none["colors"] is None
+
+
+def test_a_coloured_mesh_stays_spectral_where_its_geometry_alone_goes_predictive():
+    # Textured spot at 1e-4 picks the predictive mode, which has no patch
+    # bases to code colours on: encoding its coloured copy used to fail with an internal error.
+    mesh = _colored_spot()
+    blob = attributes.encode_mesh(mesh, codec.Settings(max_error=1e-4, preserve_order=True)).blob
+    assert "COLR" in container.unpack(blob) and "PRED" not in container.unpack(blob)
+    assert color.rms_error(mesh.colors, _decoded_colors(mesh, blob)[1]) <= codec.DEFAULT_COLOR_ERROR
+    with pytest.raises(ParameterError, match="predictive mode cannot carry them"):
+        attributes.encode_mesh(mesh, codec.Settings(max_error=1e-4, mode="predictive"))

@@ -73,6 +73,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .. import bitstream, codec, connectivity, transform
+from ..errors import ParameterError
 from ..formats.base import Mesh
 from .coders import CODERS
 
@@ -359,6 +360,15 @@ def encode_mesh(mesh, settings=None, progress=None, status=None):
         # more than the UV bound allows (its tangential step is a multiple of
         # the normal one), so a textured mesh keeps isotropic x/y/z coding.
         settings = replace(settings, detail_layers=False)
+    on_bases = [name for coder in CODERS.values() if getattr(coder, "NEEDS_PATCH_BASES", False)
+                for name in coder.carries(mesh, settings)]
+    if on_bases and settings.mode != "spectral":
+        # Such attributes are coded on the geometry's patch bases, which a
+        # predictive-mode file does not have.
+        if settings.mode == "predictive":
+            raise ParameterError(f"{', '.join(on_bases)} are coded on the spectral patch bases: "
+                                 "the predictive mode cannot carry them (use --mode spectral or auto)")
+        settings = replace(settings, mode="spectral")
     result = codec.encode(mesh.vertices, mesh.faces, settings, progress=progress, status=status)
     if not kept:
         return result

@@ -409,6 +409,11 @@ TAGS = ("COLR",)
 NAME = "colors"
 
 
+#: Colours are coded on the geometry's patch bases (:meth:`Context.project`),
+#: so a coloured mesh is coded in the spectral mode.
+NEEDS_PATCH_BASES = True
+
+
 def carries(source, settings):
     """``["colors"]`` when ``source`` (a :class:`~spectralc.formats.base.Mesh`) has per-vertex colours."""
     return [NAME] if getattr(source, "colors", None) is not None else []
