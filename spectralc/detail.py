@@ -44,6 +44,7 @@ from . import entropy, outliers, varint
 from .analysis import quantize_analysis, spectral_positions, trim_trailing_zeros
 from .encoder import encode_levels
 from .errors import ContainerError, ParameterError
+from .surface import area_weighted_normals
 
 #: DETL's fixed part: alpha (f64), base fraction (f64), byte lengths (u32) of
 #: the detail-count table and of the detail levels' payload; those two and the
@@ -136,11 +137,7 @@ def vertex_frames(vertices, faces):
     V = np.asarray(vertices, dtype=np.float64)
     F = np.asarray(faces, dtype=np.int64)
     n = len(V)
-    cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    N = np.zeros((n, 3))
-    for corner in range(3):
-        for axis in range(3):
-            N[:, axis] += np.bincount(F[:, corner], cross[:, axis], minlength=n)
+    N = area_weighted_normals(V, F)
     length = np.linalg.norm(N, axis=1)
     scale = float(np.mean(np.linalg.norm(V[F[:, 1]] - V[F[:, 0]], axis=1)) ** 2) if len(F) else 1.0
     bad = ~np.isfinite(length) | (length <= DEGENERATE_NORMAL * max(scale, np.finfo(float).tiny))

@@ -27,6 +27,7 @@ import numpy as np
 
 from .. import entropy
 from ..errors import ContainerError, ParameterError
+from ..surface import area_weighted_normals
 from . import seams
 
 TAGS = ("NRML",)
@@ -54,13 +55,7 @@ def vertex_normals(vertices, faces):
     >>> vertex_normals(V, np.array([[0, 1, 2]])).tolist()
     [[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]
     """
-    V = np.asarray(vertices, dtype=np.float64)
-    F = np.asarray(faces, dtype=np.int64)
-    face_normal = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # length: twice the area
-    N = np.zeros_like(V)
-    for j in range(3):
-        np.add.at(N, F[:, j], face_normal)
-    return _unit(N)
+    return _unit(area_weighted_normals(vertices, faces))
 
 
 def _unit(N):
