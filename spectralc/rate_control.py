@@ -268,13 +268,21 @@ def _step_for_proxy(proxy, target_proxy, lo=STEP_RANGE[0], hi=STEP_RANGE[1]):
         return lo
     if proxy(hi) <= target_proxy:
         return hi
-    for _ in range(PROXY_BISECTIONS):
+    return _log_bisect(lambda step: proxy(step) <= target_proxy, lo, hi, PROXY_BISECTIONS, PROXY_STEP_RTOL)
+
+
+def _log_bisect(passes, lo, hi, iterations, rtol=None):
+    """The last ``lo`` of a bisection in log scale of ``[lo, hi]``, where ``passes(lo)`` holds and ``passes(hi)`` not.
+
+    Stops after ``iterations`` halvings, or once ``hi / lo < rtol``.
+    """
+    for _ in range(iterations):
         mid = np.sqrt(lo * hi)
-        if proxy(mid) <= target_proxy:
+        if passes(mid):
             lo = mid
         else:
             hi = mid
-        if hi / lo < PROXY_STEP_RTOL:
+        if rtol is not None and hi / lo < rtol:
             break
     return lo
 
@@ -644,10 +652,4 @@ def _grid_step(error_of, aim, step, finest):
         lo = max(lo / 4, finest)
     if error_of(hi) <= aim:
         return float(hi)
-    for _ in range(GRID_BISECTIONS):
-        mid = np.sqrt(lo * hi)
-        if error_of(mid) <= aim:
-            lo = mid
-        else:
-            hi = mid
-    return float(lo)
+    return float(_log_bisect(lambda step: error_of(step) <= aim, lo, hi, GRID_BISECTIONS))
