@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import functools
-import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -479,20 +478,9 @@ def run_patches(func, jobs, workers=None, progress=None):
                 if progress:
                     progress(len(results), len(jobs))
         return results
-    before = set(multiprocessing.active_children())
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_limit_blas_threads) as pool:
-        try:
-            for result in pool.map(func, *zip(*jobs), chunksize=1):
-                results.append(result)
-                if progress:
-                    progress(len(results), len(jobs))
-        except BaseException:
-            # Ctrl-C reaches the workers too. On Python 3.11 the pool's manager
-            # thread can then die (InvalidStateError on a cancelled future in
-            # terminate_broken) and leave a worker blocked on its result pipe,
-            # which the interpreter's exit joins forever: stop the pool's own workers.
-            pool.shutdown(wait=False, cancel_futures=True)
-            for child in set(multiprocessing.active_children()) - before:
-                child.terminate()
-            raise
+        for result in pool.map(func, *zip(*jobs), chunksize=1):
+            results.append(result)
+            if progress:
+                progress(len(results), len(jobs))
     return results
