@@ -6,9 +6,10 @@ must rebuild it), a dense eigendecomposition and the canonical basis of
 whole basis once (rate control reuses it for any truncation and step);
 synthesis rebuilds positions from the kept coefficients.
 
-Patches are independent, so both run in a process pool (LAPACK holds the GIL
-in scipy's wrappers, threads do not help), or on any other executor given by
-:func:`patches_on` (a dask cluster, see :mod:`spectralc.cluster`).
+Patches are independent, so both run in worker processes
+(:mod:`spectralc.process_pool`; LAPACK holds the GIL in scipy's wrappers,
+threads do not help), or on any other executor given by :func:`patches_on`
+(a dask cluster, see :mod:`spectralc.cluster`).
 """
 
 from __future__ import annotations
@@ -17,12 +18,11 @@ import contextlib
 import contextvars
 import functools
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import eigenbasis, partition
+from . import eigenbasis, partition, process_pool
 from .errors import ContainerError
 from .laplacian import edges, graph_operator_pair
 
@@ -442,7 +442,7 @@ def workers_for(n_vertices, workers=None):
 
 
 def run_patches(func, jobs, workers=None, progress=None):
-    """Apply ``func(*job)`` to every job, in a process pool when there is enough work.
+    """Apply ``func(*job)`` to every job, in worker processes when there is enough work.
 
     Inside :func:`patches_on`, the jobs run on that executor instead, and
     ``workers`` is not used.
@@ -478,9 +478,5 @@ def run_patches(func, jobs, workers=None, progress=None):
                 if progress:
                     progress(len(results), len(jobs))
         return results
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_limit_blas_threads) as pool:
-        for result in pool.map(func, *zip(*jobs), chunksize=1):
-            results.append(result)
-            if progress:
-                progress(len(results), len(jobs))
-    return results
+    on_result = None if progress is None else (lambda done: progress(done, len(jobs)))
+    return process_pool.ordered_map(func, jobs, workers, initializer=_limit_blas_threads, on_result=on_result)

@@ -83,6 +83,58 @@ def test_ctrl_c_during_a_long_encode_leaves_nothing(tmp_path):
     assert not target.exists() and leftovers(tmp_path) == []
 
 
+def test_a_ctrl_c_held_during_a_compile_is_raised_when_it_ends():
+    from spectralc.cli import common
+
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with common.interrupts_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+            done.append("the block ran to its end")
+    assert done and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_ctrl_c_during_the_first_kernel_compile_is_an_interrupt_not_a_bug(tmp_path):
+    """Before: "this is a bug in spectralc" (exit 3), or the Ctrl-C was lost and the file written."""
+    source = tmp_path / "tetra.obj"
+    spectralc.write(source, *meshgen.sphere(1))
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))  # an empty cache: a fresh install
+    proc = subprocess.Popen([sys.executable, "-m", "spectralc", "encode", str(source), "-o", str(tmp_path / "t.spc")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, start_new_session=True)
+    note = proc.stderr.readline()
+    assert b"compiling the connectivity kernels" in note
+    time.sleep(2.0)  # inside the compile, which takes 10-20 s
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert_one_line_error(stderr, proc.returncode, expected=130)
+    assert stdout == b"" and not (tmp_path / "t.spc").exists()
+
+
+def test_ctrl_c_during_a_batch_of_jobs_leaves_nothing_and_no_worker(tmp_path):
+    """``--jobs 2``: the files' workers are stopped and unwind (their partial outputs go), no hang."""
+    V, F = meshgen.grid(330, 330, noise=0.01)  # 108,900 vertices each
+    sources = [tmp_path / f"grid{i}.ply" for i in range(2)]
+    for source in sources:
+        spectralc.write(source, V, F)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "spectralc", "encode", *map(str, sources), "-d", str(out),
+                             "--jobs", "2", "--patch-size", "1000", *FAST], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True)
+    time.sleep(4.0)
+    assert proc.poll() is None, "the batch finished before it could be interrupted"
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert_one_line_error(stderr, proc.returncode, expected=proc.returncode)
+    assert proc.returncode != 0 and stdout == b""
+    assert not out.exists() or list(out.iterdir()) == []
+    try:
+        os.killpg(proc.pid, 0)  # any process left in the group (a worker) would answer
+        pytest.fail("a worker process outlived the interrupted batch")
+    except ProcessLookupError:
+        pass
+
+
 # --- (b) stdout carries only data --------------------------------------------
 
 

@@ -120,19 +120,28 @@ def map_inputs(func, items, settings, jobs, scheduler=None):
                 result = _call(func, item, settings)
             yield item, result
         return
-    from concurrent.futures import ProcessPoolExecutor
+    from .. import process_pool
 
-    with ProcessPoolExecutor(max_workers=min(jobs, len(items))) as pool:
-        yield from _map_on(pool, func, items, settings)
+    calls = [(func, item, _worker_settings(settings)) for item in items]
+    with contextlib.closing(process_pool.ordered_results(_call, calls, jobs)) as results:
+        yield from _report_progress(items, results, settings)
+
+
+def _worker_settings(settings):
+    """The settings of a file run in a worker: no bar of its own, one eigensolver process unless told."""
+    return dict(settings, progress=False, workers=settings.get("workers") or 1)
 
 
 def _map_on(executor, func, items, settings):
-    """``map_inputs`` on an executor, with a bar counting the files done."""
-    worker_settings = dict(settings, progress=False, workers=settings.get("workers") or 1)
-    futures = [executor.submit(_call, func, item, worker_settings) for item in items]
+    """``map_inputs`` on an executor (a dask cluster's)."""
+    futures = [executor.submit(_call, func, item, _worker_settings(settings)) for item in items]
+    yield from _report_progress(items, (future.result() for future in futures), settings)
+
+
+def _report_progress(items, results, settings):
+    """Yield ``(item, result)`` in order, with a bar counting the files done."""
     with common.progress_bar(settings.get("progress"), "files", unit="file") as bar:
-        for done, (item, future) in enumerate(zip(items, futures), 1):
-            result = future.result()
+        for done, (item, result) in enumerate(zip(items, results), 1):
             if bar:
                 bar(done, len(items))
             with bar.paused() if bar else contextlib.nullcontext():

@@ -14,8 +14,10 @@ import contextlib
 import functools
 import json
 import os
+import signal
 import sys
 import tempfile
+import threading
 import traceback
 
 import click
@@ -268,7 +270,31 @@ def ensure_kernels(quiet: bool) -> None:
         return
     if not quiet:
         note("compiling the connectivity kernels (once per installation, 10-20 s)...")
-    connectivity.compile_kernels()
+    with interrupts_deferred():
+        connectivity.compile_kernels()
+
+
+@contextlib.contextmanager
+def interrupts_deferred():
+    """Hold Ctrl-C until the block ends, then raise it.
+
+    numba does not let a KeyboardInterrupt through its compiler: raised in a
+    compile, it came out as a typing error of the kernel being compiled
+    (reported as a bug of ours) or was swallowed in an LLVM callback and the
+    encode carried on, depending on the moment. A compile takes seconds and
+    happens once per installation, so it finishes first.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if received:
+        raise KeyboardInterrupt
 
 
 format_option = click.option(
