@@ -1,10 +1,10 @@
 """Whole files against Draco's whole files with the detail layer: equal RMS, equal max, the default.
 
 For every shared mesh (``../shared/meshes``): Draco's sweep (levels 7 and 10,
-quantization 6..16 bits, DracoPy, whole files), then spectralc's rate control
-at each RMS bound (one analysis per mesh, as ``encode --max-error B``), the
-default (``encode`` with no options) and ``--max-error 1e-3
---max-error-kind hausdorff``. Every file is decoded and measured with the
+quantization 6..16 bits, DracoPy, whole files), then spectralc's whole encoder
+(:func:`spectralc.codec.encode`, every mode rate control may choose) at each
+RMS bound (as ``encode --max-error B``), the default (``encode`` with no
+options) and ``--max-error 1e-3 --max-error-kind hausdorff``. Every file is decoded and measured with the
 project's metric (:func:`spectralc.metrics.surface_error`, ``compare``'s
 samples). Draco's bytes are interpolated (log-log, best of the two levels)
 at the RMS, and at the max, that spectralc's file reached.
@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from draco_baseline import MESH_DIR, RESULTS_DIR, draco_round_trip, interpolate_loglog  # noqa: E402
 
 import spectralc  # noqa: E402
-from spectralc import analysis, codec, metrics, rate_control  # noqa: E402
+from spectralc import codec, metrics  # noqa: E402
 
 TARGETS = (1e-3, 3e-4, 1e-4, 5e-5)
 BITS = tuple(range(6, 17))
@@ -65,11 +65,13 @@ def draco_bytes_at(points, key, value):
     return best
 
 
-def measure(a, blob):
-    V, F = spectralc.decode(blob)
-    err = metrics.surface_error(a.vertices, a.faces, V, F)
-    return {"bytes": len(blob), "rms": err["rms"], "max": err["max"],
-            "vertex_rms": metrics.vertex_rms(a.vertices, V), "flipped": metrics.flipped_fraction(a.vertices, V, F)}
+def measure(result):
+    """Bytes, errors and flips of an encode's file against its input in the decoder's order."""
+    V, F = spectralc.decode(result.blob)
+    err = metrics.surface_error(result.vertices, result.faces, V, F)
+    return {"bytes": len(result.blob), "rms": err["rms"], "max": err["max"],
+            "vertex_rms": metrics.vertex_rms(result.vertices, V),
+            "flipped": metrics.flipped_fraction(result.vertices, V, F)}
 
 
 def run_mesh(path):
@@ -77,20 +79,20 @@ def run_mesh(path):
     t = time.perf_counter()
     draco = draco_sweep(m.vertices, m.faces)
     default_draco = next(p for p in draco if p["level"] == 7 and p["bits"] == 11)
-    a = analysis.analyse(m.vertices, m.faces, keep_bases=True)
     rows = []
-    runs = [("rms", b, None) for b in TARGETS] + [("default", codec.DEFAULT_MAX_ERROR, codec.DEFAULT_KEEP),
-                                                   ("hausdorff", 1e-3, None)]
-    for kind, bound, keep in runs:
-        r = rate_control.encode_for_error(a, bound, "rms" if kind == "default" else kind, keep)
-        row = {"kind": kind, "bound": bound, "layer": None if r.layer is None else vars(r.layer),
-               "step": r.step, **measure(a, r.blob)}
+    runs = [("rms", codec.Settings(max_error=b)) for b in TARGETS] + [
+        ("default", codec.Settings()), ("hausdorff", codec.Settings(max_error=1e-3, error_kind="hausdorff"))]
+    for kind, settings in runs:
+        r = codec.encode(m.vertices, m.faces, settings)
+        layer = getattr(r.rate_control, "layer", None)
+        row = {"kind": kind, "bound": settings.max_error or codec.DEFAULT_MAX_ERROR, "mode": r.mode,
+               "layer": None if layer is None else vars(layer), "step": r.step, **measure(r)}
         row["draco_at_rms"] = draco_bytes_at(draco, "rms", row["rms"])
         row["draco_at_max"] = draco_bytes_at(draco, "max", row["max"])
         rows.append(row)
-        print(path.name, kind, bound, {k: row[k] for k in ("bytes", "rms", "max", "draco_at_rms", "draco_at_max")},
+        print(path.name, kind, row["bound"], r.mode, {k: row[k] for k in ("bytes", "rms", "max", "draco_at_rms", "draco_at_max")},
               flush=True)
-    return {"vertices": a.n_vertices, "draco": draco, "draco_default": default_draco, "rows": rows,
+    return {"vertices": len(m.vertices), "draco": draco, "draco_default": default_draco, "rows": rows,
             "seconds": time.perf_counter() - t}
 
 
@@ -99,13 +101,13 @@ def _ratio(a, b):
 
 
 def markdown(results):
-    lines = ["| mesh | run | bytes | rms | max | max/rms | flipped | layer (α) | × Draco at equal rms | × Draco at equal max |",
+    lines = ["| mesh | run | bytes | rms | max | max/rms | flipped | mode | × Draco at equal rms | × Draco at equal max |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for name, res in results.items():
         for r in res["rows"]:
             what = {"rms": f"--max-error {r['bound']:g}", "default": "default",
                     "hausdorff": f"--max-error {r['bound']:g} --max-error-kind hausdorff"}[r["kind"]]
-            layer = "–" if r["layer"] is None else f"{r['layer']['alpha']:g}"
+            layer = r.get("mode", "spectral") if r["layer"] is None else f"layer, α {r['layer']['alpha']:g}"
             lines.append(f"| {name} | {what} | {r['bytes']} | {r['rms']:.3g} | {r['max']:.3g} | "
                          f"{r['max'] / r['rms']:.1f} | {r['flipped']:.1e} | {layer} | "
                          f"{_ratio(r['bytes'], r['draco_at_rms'])} | {_ratio(r['bytes'], r['draco_at_max'])} |")
