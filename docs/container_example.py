@@ -1,10 +1,11 @@
 """The worked example of ``docs/container.md``: a tiny container, every field read back from the spec alone.
 
 The reader here is written from ``docs/container.md`` only (it imports
-nothing of spectralc's format code): framing, CRCs, PARM, the varint tables,
-SEED, CHCK, the outer layout of CONN, GEOM and OUTL, and the probe hash of
-the checksum, and the progressive layout of version 2 (BAND and the chunked
-GEOM). ``tests/test_container_doc.py`` checks its results against the
+nothing of spectralc's format code): both framings (versions 1-3, and the
+compact one of version 4 with its checkpoints and implied sections), CRCs,
+both forms of PARM, the varint tables, SEED, CHCK, the outer layout of CONN,
+GEOM and OUTL, and the probe hash of the checksum, and the progressive layout
+of version 2 (BAND and the chunked GEOM). ``tests/test_container_doc.py`` checks its results against the
 codec's own reader and the doc's example block against this script's output.
 
     python docs/container_example.py            # print the example block
@@ -100,16 +101,20 @@ def read(blob):
     """Parse a container as the doc says; returns ``(rows, fields)``.
 
     ``rows`` are ``(offset, bytes, field, value)`` for the example table;
-    ``fields`` the values a decoder needs (PARM, kept counts, seeds, checksum...).
+    ``fields`` the values a decoder needs (PARM, kept counts, seeds, checksum...),
+    with ``fields["sections"]`` every section's payload, implied ones included.
     """
     head = Cursor(blob)
     head.take(8, "magic", "\\x89SPC\\r\\n\\x1a\\n")
+    assert blob[:8] == b"\x89SPC\r\n\x1a\n"
+    if blob[8] == 4:
+        return read_compact(blob, head)
     version = head.unpack("<H", "version")
     head.unpack("<H", "flags")
     n_sections = head.unpack("<H", "n_sections")
     head.unpack("<H", "reserved")
     crc = head.unpack("<I", "header CRC32", lambda v: f"0x{v:08X}")
-    assert crc == zlib.crc32(blob[:16]) and version in (1, 2)
+    assert crc == zlib.crc32(blob[:16]) and version in (1, 2, 3)
     rows, fields, pos = head.rows, {"sections": {}, "version": version}, 20
     for _ in range(n_sections):
         frame = Cursor(blob[pos : pos + 12], pos)
@@ -120,17 +125,75 @@ def read(blob):
         payload = blob[pos + 12 : pos + 12 + length]
         assert zlib.crc32(payload) == crc
         rows += frame.rows
-        body = Cursor(payload, pos + 12)
-        READERS[tag](body, fields)
-        assert body.pos == len(payload), tag
-        rows += body.rows
-        fields["sections"][tag] = payload
+        rows += read_section(tag, Cursor(payload, pos + 12), fields)
         pos += 12 + length
     assert pos == len(blob)
     return rows, fields
 
 
+def read_compact(blob, head):
+    """Version 4: one-byte tag codes, varint lengths, a CRC32 at each checkpoint over all bytes since the last."""
+    version = head.unpack("<B", "version")
+    n_sections = head.varint("n_sections")
+    rows, fields, pos = head.rows, {"sections": {}, "version": version}, head.pos
+    covered_from = 0
+    for i in range(n_sections):
+        frame = Cursor(blob[pos : pos + 6], pos)
+        code = frame.unpack("<B", "section code")
+        tag = SECTION_NAMES[code & 0x7F]
+        frame.rows[-1] = frame.rows[-1][:3] + (f"{tag}" + (", checkpoint follows" if code & 0x80 else ""),)
+        length = frame.varint("payload length")
+        rows += frame.rows
+        start = pos + frame.pos
+        payload = blob[start : start + length]
+        assert len(payload) == length
+        if i == n_sections - 1:
+            assert code & 0x80, "the last section is a checkpoint"
+        rows += read_section(tag, Cursor(payload, start), fields)
+        pos = start + length
+        if code & 0x80:
+            crc = Cursor(blob[pos : pos + 4], pos)
+            value = crc.unpack("<I", "checkpoint CRC32 (of every byte since the last checkpoint)", lambda v: f"0x{v:08X}")
+            assert value == zlib.crc32(blob[covered_from:pos])
+            rows += crc.rows
+            pos += 4
+            covered_from = pos
+    assert pos == len(blob)
+    fill_implied(fields)
+    return rows, fields
+
+
+def fill_implied(fields):
+    """Version 4: the required sections the writer omitted, as the doc's table of implied payloads says."""
+    sections, n_patches = fields["sections"], fields["params"]["n_patches"]
+    for tag in ("KEEP", "SEED", "BAND", "GEOM", "OUTL"):
+        if tag in sections:
+            continue
+        if "PRED" in sections:  # the geometry is elsewhere: every spectral section is empty
+            sections[tag] = b""
+        elif tag == "KEEP":
+            sections[tag] = bytes(n_patches)
+            fields["keep_deltas"] = [0] * n_patches
+        elif tag == "SEED":
+            sections[tag] = bytes(4)
+            fields["seeds"] = []
+        elif tag == "OUTL":
+            sections[tag] = NO_OUTLIERS
+            fields["outliers"] = 0
+        else:
+            raise AssertionError(f"missing section {tag}")
+
+
+def read_section(tag, body, fields):
+    READERS.get(tag, read_other)(body, fields)
+    assert body.pos == len(body.data), tag
+    fields["sections"][tag] = body.data
+    return body.rows
+
+
 def read_parm(c, fields):
+    if fields["version"] == 4:
+        return read_compact_parm(c, fields)
     names = ("n_vertices", "n_faces", "n_patches", "patch_size")
     p = {name: c.unpack("<I", name) for name in names}
     p["laplacian"] = c.unpack("<B", "Laplacian code", lambda v: f"{v} ({LAPLACIAN_NAMES[v]})")
@@ -144,6 +207,27 @@ def read_parm(c, fields):
     length = c.unpack("<B", "length L of the METIS version")
     p["metis"] = c.take(length, "pymetis version").decode("ascii")
     c.rows[-1] = c.rows[-1][:3] + (p["metis"],)
+    fields["params"] = p
+
+
+def read_compact_parm(c, fields):
+    p = {name: c.varint(name) for name in ("n_vertices", "n_faces", "n_patches", "patch_size")}
+    form = c.unpack("<B", "form", lambda v: f"0x{v:02X}")
+    assert not form & 0x80
+    p["laplacian"] = form & 0x03
+    c.rows[-1] = c.rows[-1][:3] + (f"0x{form:02X}: {LAPLACIAN_NAMES[form & 3]}"
+                                   + "".join(f", origin {a}" for a, bit in zip("xyz", (4, 8, 16)) if form & bit)
+                                   + (", keep" if form & 0x20 else "") + (", METIS" if form & 0x40 else ""),)
+    p["step"] = c.unpack("<d", "step (of the diagonal)", repr)
+    p["diagonal"] = c.unpack("<d", "diagonal", repr)
+    p["origin"] = [c.unpack("<d", f"origin {a}", repr) if form & bit else 0.0 for a, bit in zip("xyz", (4, 8, 16))]
+    code = c.unpack("<d", "keep code", repr) if form & 0x20 else 1.0
+    p["keep"] = code if code > 0 else int(-code)
+    p["metis"] = ""
+    if form & 0x40:
+        length = c.unpack("<B", "length L of the METIS version")
+        p["metis"] = c.take(length, "pymetis version").decode("ascii")
+        c.rows[-1] = c.rows[-1][:3] + (p["metis"],)
     fields["params"] = p
 
 
@@ -207,6 +291,11 @@ def read_chck(c, fields):
     fields["checksum"] = [c.unpack("<d", f"checksum sum {j}", repr) for j in range(CHECKSUM_PROBES)]
 
 
+def read_other(c, fields):
+    """A section this example does not parse (PRED, DETL, the attributes...): its payload as a whole."""
+    c.take(len(c.data), "payload (not parsed by this example)")
+
+
 def read_outl(c, fields):
     count = c.unpack("<I", "outlier count m")
     gaps = c.unpack("<I", "length of the index-gap payload")
@@ -218,6 +307,11 @@ def read_outl(c, fields):
 
 
 LAPLACIAN_NAMES = {0: "kirchhoff", 1: "tutte"}
+SECTION_NAMES = {1: "PARM", 2: "CONN", 3: "KEEP", 4: "SEED", 5: "BAND", 6: "GEOM", 7: "OUTL", 8: "CHCK",
+                 9: "PRED", 10: "PNTS", 11: "SOLV", 12: "UVSM", 13: "UVCO", 14: "NRML", 15: "MATL",
+                 16: "COLR", 17: "DETL", 18: "CRVH", 19: "CRVG"}
+#: OUTL with no correction: count 0, the 5-byte gap payload, the 5-byte level payload (the empty stream).
+NO_OUTLIERS = bytes.fromhex("00000000" "05000000" "0169df2265" "0169df2265")
 CHECKSUM_PROBES = 2
 READERS = {"PARM": read_parm, "CONN": read_conn, "KEEP": read_keep, "SEED": read_seed, "GEOM": read_geom,
            "CHCK": read_chck, "OUTL": read_outl, "BAND": read_band}
@@ -255,7 +349,8 @@ def block(blob):
     return "\n".join([
         BEGIN,
         "",
-        f"`spectralc.encode(octahedron, step=0.05, keep=1.0, patch_size=6)`: {len(blob)} bytes.",
+        f"`spectralc.encode(octahedron, step=0.05, keep=1.0, patch_size=6)`: {len(blob)} bytes "
+        f"(version {blob[8]}).",
         "",
         table(blob),
         "",

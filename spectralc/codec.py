@@ -116,8 +116,8 @@ class Settings:
     preserve_order : bool
         Decode with the input's vertex order (costs the permutation's bits).
     progressive : bool
-        Write format version 2, band-ordered, whose every prefix decodes
-        (:mod:`spectralc.progressive`); False writes the single-payload version 1
+        Write the band-ordered layout, whose every prefix decodes
+        (:mod:`spectralc.progressive`), in format version 4; False writes the single-payload version 1
         (which has no attribute sections: attributes are then not kept).
     detail_layers : bool
         Let rate control try the detail layer (:mod:`spectralc.detail`), which
@@ -208,7 +208,7 @@ class Settings:
         if self.mode == "predictive" and (self.target_bpv is not None or self.target_size is not None):
             raise ParameterError("the predictive mode takes max-error, step or bits, not a size target")
         if self.mode == "predictive" and not self.progressive:
-            raise ParameterError("the predictive mode needs the progressive container (format version 3)")
+            raise ParameterError("the predictive mode needs the progressive container (format version 3 or 4)")
         if not (np.isfinite(self.color_error) and 0 < self.color_error < 0.5):
             raise ParameterError(f"color-error must be a fraction of the colour range in (0, 0.5), "
                                  f"got {self.color_error}")
@@ -332,7 +332,7 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
             searched = rate_control.encode_for_size(analysis, max_bytes, settings.keep, progress=status,
                                                     kind=settings.error_kind)
         blob, step, keep = searched.blob, searched.step, searched.keep
-        if not settings.progressive:  # the search wrote version 2; same levels, one payload
+        if not settings.progressive:  # the search wrote version 4; same levels, one payload
             blob = encode_analysis(analysis, keep, step, progressive_layout=False)
     timings = {**analysis.timings, ("rate control" if rate else "quantize+entropy"): time.perf_counter() - t}
     result = EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched,

@@ -244,10 +244,10 @@ def describe(data):
     head = read_header(sections.get(HEADER_TAG, b""))
     n = max(int(head["sizes"].sum()), 1)
     return {
-        "format_version": container.FORMAT_VERSION,
+        "format_version": container.version(data),
         "kind": "curves",
         "bytes": len(data),
-        "sections": {tag: len(p) + container.SECTION_HEADER_SIZE for tag, p in sections.items()},
+        "sections": {tag: framed for tag, (_, _, framed) in container.layout(data).items()},
         "curves": len(head["sizes"]),
         "points": int(head["sizes"].sum()),
         "closed": head["closed"].tolist(),

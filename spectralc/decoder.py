@@ -89,7 +89,7 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     report = {} if report is None else report
     t = time.perf_counter()
     version, sections, complete = bitstream.read_sections(data, partial=partial)
-    params = bitstream.unpack_params(sections["PARM"])
+    params = bitstream.unpack_params(sections["PARM"], version)
     n, m = params.n_vertices, params.n_faces
     workers = transform.workers_for(n, workers)
     faces, n_conn = connectivity.decode(sections["CONN"])

@@ -87,6 +87,7 @@ def encode_levels(analysis, keep, quantizer, counts, levels, fixes, progressive_
             raise ValueError("optional sections need the progressive layout (format version 3)")
         sections["GEOM"] = entropy.encode_integers(rows.ravel(), contexts, n_contexts)
         sections["CHCK"] = bitstream.pack_checksum(probe_sums(analysis, counts, levels, quantizer))
+        sections["PARM"] = bitstream.pack_params(params, version=1)
         return bitstream.assemble(sections, version=1)
     ranks = progressive.band_ranks(contexts, n_contexts)
     order = np.argsort(ranks, kind="stable")
@@ -103,7 +104,7 @@ def encode_levels(analysis, keep, quantizer, counts, levels, fixes, progressive_
     solver = solver_section(analysis.laplacian, counts if synthesis_counts is None else synthesis_counts, sizes)
     if solver is not None:
         sections[SOLVER_TAG] = solver
-    return bitstream.assemble({**sections, **(extra or {})}, version=2)
+    return bitstream.assemble({**sections, **(extra or {})})
 
 
 def encode_predictive(mesh, step=None, bits=None):
@@ -129,7 +130,7 @@ def attach_points(blob, vertices, faces, points, indices=None):
     Parameters
     ----------
     blob : bytes
-        A version-2 or 3 container of the surface.
+        A version-2, 3 or 4 container of the surface.
     vertices, faces : arrays
         The surface in its decoded order (what the decoder returns for ``blob``).
     points : (p, 3) float array
@@ -143,7 +144,8 @@ def attach_points(blob, vertices, faces, points, indices=None):
     vertices, faces : arrays
         The whole mesh in the order the decoder returns it.
     """
-    params = bitstream.unpack_params(bitstream.read_sections(blob)[1]["PARM"])
+    version, sections, _ = bitstream.read_sections(blob)
+    params = bitstream.unpack_params(sections["PARM"], version)
     payload, order = predictive.pack_points(points, params.quantizer, params.origin, indices)
     V, F = predictive.merge_points(vertices, faces, np.asarray(points)[order], indices)
     return bitstream.add_sections(blob, {"PNTS": payload}), V, F

@@ -76,7 +76,7 @@ def spot_blobs(spot):
 @pytest.mark.parametrize("uv_error", [1 / 4096, 1 / 256])
 def test_spot_uvs_come_back_within_the_bound_with_their_seams(spot, spot_blobs, uv_error):
     blob = spot_blobs[uv_error]
-    assert container.version(blob) == 3
+    assert container.version(blob) == container.FORMAT_VERSION
     decoded = attributes.decode_mesh(blob)
     a, b, ia, ib = per_corner(spot, decoded, "uv")
     extent = np.ptp(spot.uv[np.unique(spot.uv_indices)], axis=0).max()
@@ -154,7 +154,9 @@ def test_normals_are_recomputed_by_default_and_said_so(tmp_path):
     mesh = textured_torus()
     result = attributes.encode_mesh(mesh, codec.Settings(step=1e-3))
     assert any("recomputes" in note for note in result.notes)
-    assert codec.describe(result.blob)["attribute_bytes"]["normals"] == 1 + container.SECTION_HEADER_SIZE
+    # A one-byte payload (mode 0), framed by a one-byte tag and a one-byte length.
+    assert container.unpack(result.blob)["NRML"] == b"\x00"
+    assert codec.describe(result.blob)["attribute_bytes"]["normals"] == 3 == container.layout(result.blob)["NRML"][2]
     decoded = attributes.decode_mesh(result.blob)
     assert np.allclose(decoded.normals, normal_coder.vertex_normals(decoded.vertices, decoded.faces))
     assert np.array_equal(decoded.normal_indices, decoded.faces)
@@ -193,12 +195,12 @@ def test_octahedral_map_round_trips_unit_vectors():
     assert np.abs(P).max() <= 1 and np.allclose(normal_coder.from_octahedral(P), N)
 
 
-def test_files_without_attributes_are_the_version_2_bytes_of_before(tmp_path):
+def test_files_without_attributes_are_the_bytes_of_before(tmp_path):
     mesh = mesh_io.read(SAMPLES / "fandisk.obj")
     assert not attributes.carried(mesh, codec.Settings())
     with_mesh = attributes.encode_mesh(mesh, codec.Settings(step=1e-3)).blob
     without = codec.encode(mesh.vertices, mesh.faces, codec.Settings(step=1e-3)).blob
-    assert with_mesh == without and container.version(with_mesh) == 2
+    assert with_mesh == without and container.version(with_mesh) == container.FORMAT_VERSION
     result = run("encode", SAMPLES / "fandisk.obj", "-o", tmp_path / "s.spc", "--step", "1e-3")
     assert result.exit_code == 0 and (tmp_path / "s.spc").read_bytes() == without
 
@@ -235,14 +237,14 @@ def test_a_vt_index_past_the_end_is_a_warning_and_the_face_loses_its_uvs(tmp_pat
 
 
 def test_corrupted_attribute_sections_are_container_errors(spot, spot_blobs):
-    sections = container.unpack(spot_blobs[1 / 4096])
+    sections = bitstream.read_sections(spot_blobs[1 / 4096])[1]
     for tag in ("UVSM", "UVCO"):
         for cut in (0, 5, len(sections[tag]) // 2):
-            broken = bitstream.assemble({**sections, tag: sections[tag][:cut]}, version=3)
+            broken = bitstream.assemble({**sections, tag: sections[tag][:cut]})
             with pytest.raises(ContainerError):
                 attributes.decode_mesh(broken)
     # Positions alone still decode (the attributes are only read when asked for).
-    V, F = codec.decode(bitstream.assemble({**sections, "UVCO": b""}, version=3))
+    V, F = codec.decode(bitstream.assemble({**sections, "UVCO": b""}))
     assert len(F) == len(spot.faces)
 
 

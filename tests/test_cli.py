@@ -107,7 +107,9 @@ def test_info_shows_sections(encoded):
     result = run("info", out, "--json")
     info = json.loads(result.stdout)
     assert info["vertices"] == 2930 and info["bytes"] == out.stat().st_size
-    assert sum(info["sections"].values()) + 20 == info["bytes"]
+    # The rest is the container's own: its header and checkpoint CRCs.
+    assert sum(info["sections"].values()) + container.overhead(out.read_bytes()) == info["bytes"]
+    assert container.overhead(out.read_bytes()) < 20
 
 
 def test_version_and_help_with_example():

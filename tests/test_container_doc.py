@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import spectralc
-from spectralc import bitstream, eigenbasis
+from spectralc import bitstream, container, eigenbasis
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = (ROOT / "docs" / "container.md").read_text()
@@ -54,7 +54,9 @@ def test_the_documented_probe_hash_is_the_code_s():
 def test_a_reader_written_from_the_doc_reads_what_the_codec_reads(path):
     blob = path.read_bytes()
     _, fields = example.read(blob)
-    params = bitstream.unpack_params(fields["sections"]["PARM"])
+    params = bitstream.params_of(blob)
+    assert fields["version"] == container.version(blob)
+    assert fields["sections"] == bitstream.read_sections(blob)[1]  # the implied sections of version 4 included
     doc = fields["params"]
     assert (doc["n_vertices"], doc["n_faces"], doc["n_patches"], doc["patch_size"]) == (
         params.n_vertices, params.n_faces, params.n_patches, params.patch_size)
@@ -79,7 +81,7 @@ def test_the_documented_kept_count_and_checksum_rules_hold_on_the_example():
     R = example.probe(len(X), 3 * example.CHECKSUM_PROBES, 0x5EC7).reshape(len(X), example.CHECKSUM_PROBES, 3)
     sums = np.einsum("nja,na->j", R, X)
     tol = 1e-10 * p["diagonal"] * np.sqrt(3 * len(X) + 1)
-    # The example is version 2: BAND's last sum is the first CHCK sum of version 1.
+    # The example has the progressive layout: BAND's last sum is the first CHCK sum of version 1.
     assert abs(sums[0] - fields["band"]["probe_sums"][-1]) <= tol
     _, fields_v1 = example.read(spectralc.encode(example.OCTAHEDRON_V, example.OCTAHEDRON_F, **example.SETTINGS,
                                                  progressive=False))
@@ -92,7 +94,8 @@ def test_the_documented_kept_count_rule_is_the_code_s():
             assert example.target_count(eigenbasis.parse_count(keep), n) == eigenbasis.resolve_count(keep, n)
 
 
-@pytest.mark.parametrize("path", [p for p in REFERENCE if p.parent.name == "v2"], ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", [p for p in REFERENCE if p.parent.name in ("v2", "v4")],
+                         ids=lambda p: f"{p.parent.name}-{p.stem}")
 def test_the_doc_s_band_table_and_band_order_are_the_code_s(path):
     """Version 2: the doc reader's BAND fields, chunk lengths and rank rule against progressive.py."""
     from spectralc import entropy, progressive
@@ -111,14 +114,18 @@ def test_the_doc_s_band_table_and_band_order_are_the_code_s(path):
         assert [example.band_rank(i, n_p) for i in range(n_p)] == ranks.tolist()
 
 
-def test_the_documented_error_prediction_holds_on_a_reference_file():
+@pytest.mark.parametrize("folder", ["v2", "v4"])
+def test_the_documented_error_prediction_holds_on_a_reference_file(folder):
     """sqrt(E_j / n) / d of the doc's BAND table is what decode(partial=True) reports."""
-    blob = (ROOT / "tests" / "reference_files" / "v2" / "suzanne_step1e-3.spc").read_bytes()
+    blob = (ROOT / "tests" / "reference_files" / folder / "suzanne_step1e-3.spc").read_bytes()
     _, fields = example.read(blob)
     p, band = fields["params"], fields["band"]
     report = {}
     spectralc.decode(blob, partial=True, report=report)
     assert report["predicted_rms"] == pytest.approx(np.sqrt(band["remaining"][-1] / p["n_vertices"]) / p["diagonal"])
     report = {}
-    spectralc.decode(blob[: blob.index(b"GEOM")], partial=True, report=report)
+    # Cut where GEOM's framing starts: version 2's tag, version 4's code byte.
+    at, length, framed = container.layout(blob)["GEOM"]
+    geometry_at = at - (framed - length) if folder == "v4" else at - container.SECTION_HEADER_SIZE
+    spectralc.decode(blob[:geometry_at], partial=True, report=report)
     assert report["predicted_rms"] == pytest.approx(np.sqrt(band["energy"] / p["n_vertices"]) / p["diagonal"])

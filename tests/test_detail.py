@@ -40,7 +40,7 @@ def test_frames_are_orthonormal_even_where_normals_vanish():
 def test_a_layered_file_decodes_to_what_the_encoder_reconstructed(spot):
     step = 3e-4
     blob = detail.encode(spot, LAYER, step)
-    assert container.version(blob) == 3 and "DETL" in container.unpack(blob)
+    assert container.version(blob) == container.FORMAT_VERSION and "DETL" in container.unpack(blob)
     V, F = spectralc.decode(blob)
     assert len(F) == len(spot.faces)
     assert np.abs(V - detail.reconstruct(spot, LAYER, step)).max() <= 1e-9 * spot.diagonal
@@ -70,7 +70,7 @@ def test_a_corrupted_detail_section_is_refused(spot):
     sections = container.unpack(blob)
     bad = dict(sections, DETL=sections["DETL"][:10])
     with pytest.raises(ContainerError):
-        spectralc.decode(container.pack(bad, 3))
+        spectralc.decode(container.pack(bad, container.version(blob)))
 
 
 def test_rate_control_with_layers_meets_the_rms_bound_and_keeps_the_maximum_near_it(spot):
@@ -90,7 +90,7 @@ def test_the_vertex_bound_keeps_vertices_put(spot):
     bound = 2e-4
     r = rate_control.encode_for_error(spot, bound, kind="vertex")
     V, F = spectralc.decode(r.blob)
-    assert r.layer is None and container.version(r.blob) == 2
+    assert r.layer is None and "DETL" not in container.unpack(r.blob)
     assert vertex_rms(spot.vertices, V) <= bound
     assert vertex_rms(spot.vertices, V) >= 0.85 * bound
     # The surface bound of the same value lets vertices drift much further.
@@ -153,7 +153,7 @@ def test_default_encode_reaches_draco_s_fidelity():
     assert err["max"] <= rate_control.MAX_TO_RMS * err["rms"]
 
 
-def test_files_without_a_layer_stay_version_2(spot):
+def test_files_without_a_layer_have_no_detail_section(spot):
     blob = encode_analysis(spot, 1.0, 3e-4)
-    assert container.version(blob) == 2 and "DETL" not in container.unpack(blob)
+    assert container.version(blob) == container.FORMAT_VERSION and "DETL" not in container.unpack(blob)
     assert "DETL" in bitstream.OPTIONAL_TAGS

@@ -44,8 +44,8 @@ def valid_blob(version=1):
     """An icosphere in four patches: every section is small but not trivial.
 
     Version 1 (one geometry payload and CHCK) is what most cases mutate;
-    version 2's own sections (BAND, the chunked GEOM) and prefixes have
-    their cases at the end.
+    the progressive layout's own sections (BAND, the chunked GEOM; ``version=2``
+    writes today's version 4), its compact PARM and its prefixes have their cases at the end.
     """
     sphere = trimesh.creation.icosphere(subdivisions=1)
     return spectralc.encode(sphere.vertices, sphere.faces, keep=0.5, step=1e-4, patch_size=12, workers=1,
@@ -106,7 +106,7 @@ def assert_decodes_or_rejects(blob, partial=False):
         outcome = "rejected"
     else:
         outcome = "decoded"
-        params = bitstream.unpack_params(container.unpack_prefix(blob)[0]["PARM"]).as_dict()
+        params = bitstream.unpack_params(container.unpack_prefix(blob)[0]["PARM"], container.version(blob)).as_dict()
         assert V.shape == (params["n_vertices"], 3)
         assert F.shape == (params["n_faces"], 3)
         assert np.all(np.isfinite(V))
@@ -377,34 +377,44 @@ def test_nan_checksum_is_rejected():
         spectralc.decode(with_section("CHCK", struct.pack("<2d", np.nan, np.nan)), workers=1)
 
 
-# --- version 2: the band table, the chunks, and every prefix -------------------
+# --- version 4 (the progressive layout in the compact framing): the compact PARM, -----
+# --- the band table, the chunks, and every prefix ---------------------------------------
 
-V2_TAGS = ("BAND", "GEOM")
+V4_TAGS = ("PARM", "BAND", "GEOM")
 
 
-def v2_sections():
-    return container.unpack(valid_blob(2))
+def v4_sections():
+    """The sections the progressive file stores (the implied ones omitted)."""
+    blob = valid_blob(2)
+    assert container.version(blob) == 4
+    return container.unpack(blob)
 
 
 @settings(FUZZ, max_examples=600)
-@given(tag=st.sampled_from(V2_TAGS), edits=byte_edits, partial=st.booleans())
-def test_version_2_sections_mutated_with_crcs_fixed(tag, edits, partial):
-    sections = dict(v2_sections())
+@given(tag=st.sampled_from(V4_TAGS), edits=byte_edits, partial=st.booleans())
+def test_version_4_sections_mutated_with_crcs_fixed(tag, edits, partial):
+    sections = dict(v4_sections())
     sections[tag] = apply_edits(sections[tag], edits)
-    assert_decodes_or_rejects(container.pack(sections, version=2), partial=partial)
+    assert_decodes_or_rejects(container.pack(sections, version=4, checkpoints=("BAND",)), partial=partial)
+
+
+def test_the_fuzzed_version_4_file_is_the_codec_s():
+    """The fuzz cases above pack what the codec wrote, with its checkpoints: unedited, the same bytes."""
+    assert container.pack(v4_sections(), version=4, checkpoints=("BAND",)) == valid_blob(2)
 
 
 @settings(FUZZ, max_examples=300)
 @given(edits=byte_edits)
-def test_version_2_prefixes_mutated(edits):
+def test_version_4_prefixes_mutated(edits):
     """A cut file with damage in what arrived: decoded (the damage missed what is used) or rejected."""
     blob = apply_edits(valid_blob(2), edits)
     assert_decodes_or_rejects(blob, partial=True)
 
 
-def test_every_prefix_of_a_version_2_file_decodes_once_its_band_table_is_in():
+def test_every_prefix_of_a_version_4_file_decodes_once_its_band_table_is_in():
     blob = valid_blob(2)
-    geometry_at = blob.index(b"GEOM")
+    at, length, framed = container.layout(blob)["GEOM"]
+    geometry_at = at - (framed - length)  # GEOM's tag byte: the checkpoint after BAND is in
     for cut in range(len(blob) + 1):
         outcome = assert_decodes_or_rejects(blob[:cut], partial=True)
         assert outcome == ("decoded" if cut >= geometry_at else "rejected"), cut

@@ -47,7 +47,7 @@ def test_a_grid_round_trip_is_within_half_a_step_on_every_coordinate(make):
     q = Quantizer(1e-3, metrics.bbox_diagonal(V))
     assert np.abs(W - r.vertices).max() <= 0.5 * q.absolute_step * (1 + 1e-9)
     assert np.array_equal(np.sort(np.sort(G, axis=1), axis=0), np.sort(np.sort(r.faces, axis=1), axis=0))
-    assert "PRED" in _sections(r.blob) and container.version(r.blob) == 3
+    assert "PRED" in _sections(r.blob) and container.version(r.blob) == container.FORMAT_VERSION
 
 
 def test_bits_mean_draco_s_grid_and_the_levels_are_exact(fandisk):
@@ -94,7 +94,7 @@ def test_a_smooth_mesh_at_a_coarse_bound_stays_spectral_and_byte_identical():
     spectral = codec.encode(V, F, codec.Settings(max_error=1e-3, mode="spectral"))
     chosen = codec.encode(V, F, codec.Settings(max_error=1e-3))
     assert chosen.mode == "spectral" and chosen.blob == spectral.blob
-    assert container.version(chosen.blob) == 2 and codec.describe(chosen.blob)["geometry_mode"] == "spectral"
+    assert container.version(chosen.blob) == container.FORMAT_VERSION and codec.describe(chosen.blob)["geometry_mode"] == "spectral"
 
 
 def test_the_plan_depends_on_the_triangles_not_their_order_or_first_corner(fandisk):
@@ -189,7 +189,7 @@ def test_unreferenced_vertices_round_trip_as_a_point_cloud(preserve_order):
         assert np.array_equal(r.vertices, V)  # the input's order, points included
         assert np.abs(W - V).max() < 0.01 * metrics.bbox_diagonal(V)
     sections = _sections(r.blob)
-    assert "PNTS" in sections and container.version(r.blob) == 3
+    assert "PNTS" in sections and container.version(r.blob) == container.FORMAT_VERSION
     # One KEEP entry per surface patch, not one per point.
     assert bitstream.unpack_params(sections["PARM"]).n_vertices == n_surface
 
@@ -200,7 +200,7 @@ def test_unreferenced_vertices_cost_less_than_one_vertex_patches_and_stay_out_of
     patches = codec.encode(V, F, codec.Settings(step=1e-3, progressive=False))  # version 1: the old one-vertex patches
     info = codec.describe(points.blob)
     assert len(points.blob) < len(patches.blob)
-    assert info["unreferenced_bytes"] == len(_sections(points.blob)["PNTS"]) + container.SECTION_HEADER_SIZE
+    assert info["unreferenced_bytes"] == container.layout(points.blob)["PNTS"][2]  # payload and framing
     assert info["bpv"] == pytest.approx(8 * (len(points.blob) - info["unreferenced_bytes"]) / n_surface)
     surface_only = codec.encode(V[:n_surface], F, codec.Settings(step=1e-3))
     # The surface is coded as if the points were not there.

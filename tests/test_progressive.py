@@ -1,4 +1,4 @@
-"""Progressive decoding (format version 2): any prefix of a file decodes, and says what it had.
+"""Progressive decoding (format versions 2 to 4): any prefix of a file decodes, and says what it had.
 
 Real files: the version-2 reference file ``spot_default`` (written by the
 default settings, rate control included) and fresh fixed-step encodes of the
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import spectralc
-from spectralc import codec, container, progressive
+from spectralc import bitstream, codec, container, progressive
 from spectralc.errors import ContainerError
 from spectralc.metrics import surface_error
 
@@ -88,7 +88,7 @@ def test_a_whole_file_is_the_same_decode_with_or_without_partial(fandisk):
 def test_the_same_levels_in_either_layout(fandisk):
     """Version 2 only reorders version 1's levels: the same mesh, at most 2 % more bytes."""
     result, v1 = fandisk
-    assert container.version(result.blob) == 2 and container.version(v1) == 1
+    assert container.version(result.blob) == 4 and container.version(v1) == 1
     V1, _ = spectralc.decode(v1)
     V2, _ = spectralc.decode(result.blob)
     assert np.max(np.abs(V1 - V2)) <= 1e-12 * np.linalg.norm(np.ptp(V1, axis=0))
@@ -105,16 +105,16 @@ def test_a_truncated_file_is_still_an_error_without_partial(fandisk):
 
 def test_a_prefix_too_short_for_the_band_table_is_an_error(fandisk):
     result, _ = fandisk
-    band_at = result.blob.index(b"BAND")
-    with pytest.raises(ContainerError, match="before its BAND section"):
-        spectralc.decode(result.blob[: band_at + 12], partial=True)
+    band_at, band_length, _ = container.layout(result.blob)["BAND"]
+    with pytest.raises(ContainerError, match="before the end of its BAND section"):
+        spectralc.decode(result.blob[: band_at + band_length], partial=True)
 
 
 def test_a_corrupted_chunk_in_a_prefix_fails_loudly(fandisk):
     """The cut GEOM section has no section CRC to check; each chunk's own CRC catches the damage."""
     result, _ = fandisk
     prefix = bytearray(result.blob[: len(result.blob) * 3 // 4])
-    first_chunk = result.blob.index(b"GEOM") + 12 + 20
+    first_chunk = container.layout(result.blob)["GEOM"][0] + 20
     prefix[first_chunk] ^= 0x40
     with pytest.raises(ContainerError, match="corrupted"):
         spectralc.decode(bytes(prefix), partial=True)
@@ -123,15 +123,15 @@ def test_a_corrupted_chunk_in_a_prefix_fails_loudly(fandisk):
 def test_the_band_checksum_catches_a_different_basis_in_a_partial_decode(fandisk):
     """A wrong cumulative sum for the chunks received is a failed basis check, not silent geometry."""
     result, _ = fandisk
-    sections = container.unpack(result.blob)
+    sections = bitstream.read_sections(result.blob)[1]
     n_bands = 50
     table = progressive.unpack_table(sections["BAND"], n_bands - 1)
     sums = table.probe_sums.copy()
     sums[0] += 1e-6 * np.linalg.norm(np.ptp(result.vertices, axis=0))
     sections["BAND"] = progressive.pack_table(progressive.ChunkTable(
         table.last_ranks, table.lengths, table.energy, table.remaining, sums))
-    blob = container.pack(sections, version=2)
-    geometry_at = blob.index(b"GEOM") + 12
+    blob = bitstream.assemble(sections)
+    geometry_at = container.layout(blob)["GEOM"][0]
     cut = geometry_at + int(table.lengths[0]) + 1
     with pytest.raises(ContainerError, match="checksum"):
         spectralc.decode(blob[:cut], partial=True)

@@ -115,16 +115,16 @@ def low_rate_file():
 
 def test_low_rate_files_let_the_decoder_solve_only_the_kept_pairs(low_rate_file):
     version, sections, _ = bitstream.read_sections(low_rate_file)
-    assert version == 3 and sections[eigenbasis.SOLVER_TAG] == bytes([eigenbasis.LOWEST_PAIRS_MAX_256THS])
-    params = bitstream.unpack_params(sections["PARM"])
+    assert version == container.FORMAT_VERSION and sections[eigenbasis.SOLVER_TAG] == bytes([eigenbasis.LOWEST_PAIRS_MAX_256THS])
+    params = bitstream.unpack_params(sections["PARM"], version)
     members, _ = transform.patch_layout(connectivity.decode(sections["CONN"])[0], params.n_vertices,
                                         params.patch_size)
     sizes = np.array([len(m) for m in members])
     counts = bitstream.unpack_keep(sections["KEEP"], sizes, params.keep)
     assert eigenbasis.lowest_pairs_patches(counts, sizes).mean() > 0.5
-    # The same file without the section: version 2, decoded by divide and conquer.
-    plain = bitstream.assemble({t: p for t, p in sections.items() if t != eigenbasis.SOLVER_TAG}, version=2)
-    assert container.version(plain) == 2 and len(plain) == len(low_rate_file) - 13
+    # The same file without the section (one-byte tag, one-byte length, one-byte payload): divide and conquer.
+    plain = bitstream.assemble({t: p for t, p in sections.items() if t != eigenbasis.SOLVER_TAG})
+    assert eigenbasis.SOLVER_TAG not in container.unpack(plain) and len(plain) == len(low_rate_file) - 3
     V, F = spectralc.decode(low_rate_file)
     V0, F0 = spectralc.decode(plain)
     assert np.array_equal(F, F0)
@@ -136,13 +136,13 @@ def test_a_prefix_of_a_low_rate_file_still_decodes(low_rate_file):
     assert len(F) == 2 * 119 * 99 and np.isfinite(V).all()
 
 
-def test_files_above_the_threshold_stay_version_2():
+def test_files_above_the_threshold_have_no_solver_section():
     V, F = meshgen.grid(120, 100, noise=0.05)
-    assert container.version(spectralc.encode(V, F, step=2e-4)) == 2
+    assert eigenbasis.SOLVER_TAG not in container.unpack(spectralc.encode(V, F, step=2e-4))
 
 
 def test_a_malformed_solver_section_is_refused(low_rate_file):
     _, sections, _ = bitstream.read_sections(low_rate_file)
     sections[eigenbasis.SOLVER_TAG] = b"\x26\x00"
     with pytest.raises(ContainerError, match="SOLV"):
-        spectralc.decode(bitstream.assemble(sections, version=2))
+        spectralc.decode(bitstream.assemble(sections))

@@ -309,11 +309,11 @@ def encoder_context(blob, ordered, settings, positions_of):
     common = dict(faces=faces, n_vertices=ordered.n_vertices, laplacian=ordered.laplacian,
                   positions_of=positions_of, settings=settings, order=ordered.order,
                   corners=corner_map(ordered.faces, faces))
-    sections = bitstream.read_sections(blob)[1]
+    version, sections, _ = bitstream.read_sections(blob)
     if "PRED" in sections or not hasattr(ordered, "patches"):  # the predictive mode won: no bases in the file
         return Context(members=None, local_edges=None, seeds=None, counts=None, **common)
     sizes = np.array([len(m) for m in ordered.members], dtype=np.int64)
-    keep = bitstream.unpack_params(sections["PARM"]).keep
+    keep = bitstream.unpack_params(sections["PARM"], version).keep
     ids = np.empty(ordered.n_vertices, dtype=np.int64)
     for p, idx in enumerate(ordered.members):
         ids[idx] = p

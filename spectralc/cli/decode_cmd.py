@@ -33,7 +33,7 @@ Corrupted, truncated or foreign files exit with code 2 (1 if other inputs
 of the same run succeeded).
 
 \b
-Progressive decoding (files of format version 2, the default):
+Progressive decoding (files of format version 2 or later, the default):
   spectralc decode cut.spc -o cut.ply --partial             # a truncated file: the geometry that arrived
   spectralc decode bunny.spc -o lod.ply --max-bytes 20000   # only the file's first 20000 bytes
   spectralc decode bunny.spc -o lod.ply --bands 8           # only the 8 lowest frequency bands

@@ -88,7 +88,7 @@ def _parse_keep(text):
 @click.option("--preserve-order", is_flag=True, help="Keep the input's vertex order (4-13 bpv more); see below for "
               "the triangles.")
 @click.option("--progressive/--no-progressive", default=True, show_default=True,
-              help="Band-ordered layout (format version 2): every prefix of the file decodes "
+              help="Band-ordered layout (format version 4): every prefix of the file decodes "
                    "(decode --partial); --no-progressive writes version 1.")
 @click.option("--mode", "mode", type=click.Choice(codec.MODES), default="auto", show_default=True,
               help="Geometry coder: auto keeps the smaller of spectral and predictive (parallelograms on a "

@@ -4,12 +4,16 @@ Run once per format version, from the repository root, with the codec whose
 bytes are to be frozen:
 
     python tests/reference_files/make_reference_files.py --version 1   # December 2026, in this folder
-    python tests/reference_files/make_reference_files.py --version 2   # progressive layout, in v2/
+    python tests/reference_files/make_reference_files.py --version 4   # compact framing, in v4/
 
 Each ``NAME.spc`` comes with ``NAME.npz``: the decoded vertices and faces at
 the time of writing. A later codec must decode the same ``.spc`` to the same
 arrays, or bump the format version and say why. Version 1 is written with
-``progressive=False``, version 2 (the default) with the same settings otherwise.
+``progressive=False``, version 4 (the default) with the same settings otherwise.
+``v2/`` holds the same cases written by the codec of December 2026 before
+version 4 existed (the progressive layout in the 12-byte-per-section framing);
+the codec no longer writes version 2 by default, and those files are kept as
+they were, as decode tests (``bitstream.reframe`` turns one into version 4).
 """
 
 import sys
@@ -33,7 +37,7 @@ CASES = {
 
 
 #: Where each format version's files live, and the layout option that writes it.
-FOLDERS = {1: (HERE, dict(progressive=False)), 2: (HERE / "v2", dict(progressive=True))}
+FOLDERS = {1: (HERE, dict(progressive=False)), 4: (HERE / "v4", dict(progressive=True))}
 
 
 def main(version):
@@ -49,4 +53,4 @@ def main(version):
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[sys.argv.index("--version") + 1]) if "--version" in sys.argv else 2)
+    main(int(sys.argv[sys.argv.index("--version") + 1]) if "--version" in sys.argv else 4)
