@@ -124,8 +124,7 @@ def test_the_documented_error_prediction_holds_on_a_reference_file(folder):
     spectralc.decode(blob, partial=True, report=report)
     assert report["predicted_rms"] == pytest.approx(np.sqrt(band["remaining"][-1] / p["n_vertices"]) / p["diagonal"])
     report = {}
-    # Cut where GEOM's framing starts: version 2's tag, version 4's code byte.
+    # Cut where GEOM's framing starts (version 2's tag, version 4's code byte): no chunk arrived.
     at, length, framed = container.layout(blob)["GEOM"]
-    geometry_at = at - (framed - length) if folder == "v4" else at - container.SECTION_HEADER_SIZE
-    spectralc.decode(blob[:geometry_at], partial=True, report=report)
+    spectralc.decode(blob[: at - (framed - length)], partial=True, report=report)
     assert report["predicted_rms"] == pytest.approx(np.sqrt(band["energy"] / p["n_vertices"]) / p["diagonal"])

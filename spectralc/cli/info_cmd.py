@@ -81,7 +81,8 @@ def format_table(r: dict) -> str:
     rows = [("format version", r["format_version"]), ("vertices", r["vertices"]), ("faces", r["faces"]),
             ("patches", r["patches"]), ("patch size", r["patch_size"]), ("laplacian", r["laplacian"]),
             ("keep", r["keep"]), ("step (of diagonal)", f"{r['step']:.6g}"),
-            ("bbox diagonal", f"{r['diagonal']:.6g}"), ("pymetis", r["metis"]),
+            ("bbox diagonal", f"{r['diagonal']:.6g}"),
+            ("pymetis", r["metis"] or "not recorded (the decoder runs no METIS)"),
             ("vertex order", "the input's (--preserve-order)" if r["preserve_order"]
              else "the connectivity coder's"),
             ("bytes", r["bytes"]),
