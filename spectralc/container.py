@@ -312,24 +312,24 @@ def _sections(data, verify, partial):
 
 
 def _compact_sections(data, n_sections, pos, verify, partial):
-    """Version 4: sections wait in ``pending`` until a checkpoint verifies them."""
+    """Version 4: sections wait in ``pending`` until a checkpoint verifies them.
+
+    What a section's tag says (unknown, or repeated) is judged only once its
+    checkpoint is verified, so that a damaged byte is reported as damage.
+    """
     sections, where, pending = {}, {}, []
     start = 0  # where the bytes the next checkpoint covers begin
     for i in range(n_sections):
         if pos >= len(data):
             return _cut(data, sections, pending, partial)
-        code = data[pos]
-        name = SECTION_NAMES.get(code & ~CHECKPOINT_BIT)
-        if name is None:
-            raise ContainerError(f"unknown section code {code & ~CHECKPOINT_BIT} (written by a newer spectralc?)")
-        if name in sections or any(tag == name for tag, _, _ in pending):
-            raise ContainerError(f"section {name} appears twice")
-        length, at = _read_varint(data, pos + 1, f"length of section {name}")
+        code = data[pos] & ~CHECKPOINT_BIT
+        name = SECTION_NAMES.get(code)
+        length, at = _read_varint(data, pos + 1, f"length of section {name or code}")
         if length is None:
-            pending.append((name, len(data), 0))
+            pending.append((name, code, len(data), 0))
             return _cut(data, sections, pending, partial)
-        pending.append((name, at, length))
-        checkpoint = bool(code & CHECKPOINT_BIT)
+        pending.append((name, code, at, length))
+        checkpoint = bool(data[pos] & CHECKPOINT_BIT)
         if i == n_sections - 1 and not checkpoint:
             raise ContainerError("the last section has no checkpoint (corrupted?)")
         end = at + length + (_CRC.size if checkpoint else 0)
@@ -338,11 +338,15 @@ def _compact_sections(data, n_sections, pos, verify, partial):
         if checkpoint:
             (crc,) = _CRC.unpack_from(data, at + length)
             if verify and zlib.crc32(data[start : at + length]) != crc:
-                if len(pending) == 1:
+                if len(pending) == 1 and name is not None:
                     raise ContainerError(f"section {name} is corrupted (CRC mismatch)")
-                tags = ", ".join(tag for tag, _, _ in pending)
+                tags = ", ".join(tag or f"code {c}" for tag, c, _, _ in pending)
                 raise ContainerError(f"sections {tags}: one of them or their framing is corrupted (CRC mismatch)")
-            for tag, p_at, p_len in pending:
+            for tag, c, p_at, p_len in pending:
+                if tag is None:
+                    raise ContainerError(f"unknown section code {c} (written by a newer spectralc?)")
+                if tag in sections:
+                    raise ContainerError(f"section {tag} appears twice")
                 sections[tag] = bytes(data[p_at : p_at + p_len])
                 where[tag] = (p_at, p_len)
             pending, start = [], end
@@ -357,9 +361,9 @@ def _compact_sections(data, n_sections, pos, verify, partial):
 def _cut(data, sections, pending, partial):
     """The result of a version-4 file that ends before its next checkpoint."""
     if not partial:
-        raise ContainerError(f"file is truncated (section {pending[-1][0]} runs past the end)" if pending
-                             else "file is truncated (section header missing)")
+        raise ContainerError(f"file is truncated (section {pending[-1][0] or pending[-1][1]} runs past the end)"
+                             if pending else "file is truncated (section header missing)")
     if not pending:
         return sections, (None, b""), {}
-    tag, at, length = pending[0]
+    tag, _, at, length = pending[0]
     return sections, (tag, bytes(data[at : at + length])), {}

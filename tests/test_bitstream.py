@@ -144,6 +144,18 @@ def test_every_truncation_is_an_error(small, mode):
         spectralc.decode(data + b"\0")
 
 
+def test_a_damaged_tag_is_reported_as_damage_not_as_a_newer_file(small):
+    """A code byte flipped to one no table has fails its checkpoint; only a verified unknown code is 'unknown'."""
+    data = small["predictive"]
+    conn_code_at = container.layout(data)["CONN"][0] - 2  # code byte, then a one-byte length
+    for wrong in (0x00, 0x3F, container.SECTION_CODES["PARM"]):
+        bad = bytearray(data)
+        bad[conn_code_at] = wrong
+        with pytest.raises(ContainerError, match="corrupted") as caught:
+            container.unpack(bytes(bad))
+        assert "unknown" not in str(caught.value) and "twice" not in str(caught.value)
+
+
 def test_a_spectral_file_checkpoints_its_prefix_and_a_predictive_one_only_its_end(small):
     # Header 10 bytes (magic, version, section count); 4 bytes per checkpoint.
     assert container.overhead(small["predictive"]) == 10 + 4
