@@ -44,8 +44,17 @@ from . import seams
 from ..errors import ContainerError, ParameterError
 
 TAGS = ("UVSM", "UVCO")
-#: Value predictors: "projection" (Draco's, from decoded positions), "parallelogram" (UV space only).
-PREDICTORS = {"projection": 0, "parallelogram": 1}
+#: Value predictors: "projection" (Draco's, from decoded positions), "parallelogram" (UV space only),
+#: "multiprojection" (the mean of the projections from every triangle of the UV whose other two UVs are
+#: known, oriented per chart), "affine" (the affine map of the triangle across the edge, else as 2).
+PREDICTORS = {"projection": 0, "parallelogram": 1, "multiprojection": 2, "affine": 3}
+#: What the encoder tries when ``Settings.uv_predictor`` is None (it keeps the smallest); "projection"
+#: is read but no longer tried: "multiprojection" coded smaller on every mesh of bench/bench_uv.py.
+TRIED = ("parallelogram", "multiprojection", "affine")
+#: An affine map from a triangle is not used when its Gram determinant is below this fraction of the
+#: product of its squared edge lengths (a sliver: the map would amplify the positions' error).
+AFFINE_MIN_SINE2 = 1e-6
+_SURFACE = ("multiprojection", "affine")
 _HEAD = struct.Struct("<IBddd")
 # Predictor kinds per new UV (contexts): both other corners known, one, none.
 _TWO, _ONE, _NONE = 0, 1, 2
@@ -105,7 +114,7 @@ def encode(source, context):
     if not np.all(np.isfinite(uv[used])):
         bad = int(used[np.argmax(~np.isfinite(uv[used]).all(axis=1))])
         raise ParameterError(f"texture coordinate {bad + 1} is NaN or infinite")
-    seams_payload, first, corner_uv = seams.pack(context.faces, ids, has)
+    seams_payload, first, corner_uv = seams.pack(context.faces, ids, has, positions=context.positions)
     bound = context.settings.uv_error  # codec.Settings checked it
     lo = uv[used].min(axis=0)
     extent = float(np.ptp(uv[used], axis=0).max())
@@ -115,9 +124,13 @@ def encode(source, context):
     if chosen is not None and chosen not in PREDICTORS:
         raise ParameterError(f"unknown UV predictor {chosen!r} (use {', '.join(PREDICTORS)})")
     candidates = []
-    for predictor in PREDICTORS if chosen is None else (chosen,):
-        positions = context.positions if predictor == "projection" else None
-        residuals, kinds = _residuals(context.faces, corner_uv, has, grid, lo, step, positions)
+    for predictor in TRIED if chosen is None else (chosen,):
+        if predictor in _SURFACE:
+            residuals, kinds = _surface_residuals(context.faces, corner_uv, has, grid, lo, step, context.positions,
+                                                  predictor == "affine")
+        else:
+            positions = context.positions if predictor == "projection" else None
+            residuals, kinds = _residuals(context.faces, corner_uv, has, grid, lo, step, positions)
         candidates.append(_HEAD.pack(len(first), PREDICTORS[predictor], *lo, step)
                           + entropy.encode_integers(residuals.ravel(), _axis_contexts(kinds), 6))
     values = min(candidates, key=len)
@@ -130,7 +143,7 @@ def decode(sections, context):
         raise ContainerError("UV sections come in pairs (UVSM and UVCO)")
     F = context.faces
     values = sections["UVCO"]
-    corner_uv, has = seams.unpack(sections["UVSM"], F, "UV seam")
+    corner_uv, has = seams.unpack(sections["UVSM"], F, "UV seam", positions=lambda: context.positions)
     if len(values) < _HEAD.size:
         raise ContainerError("UV value section is truncated")
     n_uv, code, u0, v0, step = _HEAD.unpack_from(values)
@@ -140,12 +153,18 @@ def decode(sections, context):
         raise ContainerError("UV value section is corrupted")
     if corner_uv.size and corner_uv.max() + 1 != n_uv:
         raise ContainerError("UV seam and value sections disagree (corrupted?)")
-    kinds = _kinds(F, corner_uv, has, n_uv)
-    residuals = entropy.decode_integers(values[_HEAD.size :], _axis_contexts(kinds), 6).reshape(-1, 2)
-    lo = np.array([u0, v0])
     predictor = {c: name for name, c in PREDICTORS.items()}[code]
-    positions = context.positions if predictor == "projection" else None
-    grid = _values(F, corner_uv, has, residuals, lo, step, positions, n_uv)
+    lo = np.array([u0, v0])
+    if predictor in _SURFACE:
+        walk = _SurfaceWalk(F, corner_uv, has, n_uv, context.positions, predictor == "affine")
+        kinds = walk.kinds()
+        residuals = entropy.decode_integers(values[_HEAD.size :], _axis_contexts(kinds), 6).reshape(-1, 2)
+        grid = walk.values(residuals, lo, step)
+    else:
+        kinds = _kinds(F, corner_uv, has, n_uv)
+        residuals = entropy.decode_integers(values[_HEAD.size :], _axis_contexts(kinds), 6).reshape(-1, 2)
+        positions = context.positions if predictor == "projection" else None
+        grid = _values(F, corner_uv, has, residuals, lo, step, positions, n_uv)
     return {"uv": lo + grid * step, "uv_indices": np.where(has[:, None], corner_uv, -1)}
 
 
@@ -275,3 +294,179 @@ def _values(faces, corner_uv, has, residuals, lo, step, positions, n_uv):
         grid[i] = guess + residuals[k]
         uv[i] = last = lo + grid[i] * step
     return grid
+
+
+# --- predictors 2 and 3: from every known triangle of the surface ------------------------
+
+
+def _signed_area(u):
+    return (u[1, 0] - u[0, 0]) * (u[2, 1] - u[0, 1]) - (u[2, 0] - u[0, 0]) * (u[1, 1] - u[0, 1])
+
+
+def _projection(P, ua, ub, pa, pb, pj, orientation):
+    """Draco's rule: ``pj`` projected on edge ``pa pb``, carried into UV space along ``ua ub``."""
+    e, w = pb - pa, pj - pa
+    ee = float(e @ e)
+    d = ub - ua
+    if ee == 0.0 or not d.any():
+        return ua
+    s = float(w @ e) / ee
+    h = np.sqrt(max(float(w @ w) / ee - s * s, 0.0))
+    return ua + s * d + orientation * h * np.array([-d[1], d[0]])
+
+
+def _affine(P, U, pj):
+    """``pj`` through the affine map of triangle ``P`` (3 x 3) onto ``U`` (3 x 2), anchored at corner 0.
+
+    None for a sliver (:data:`AFFINE_MIN_SINE2`).
+    """
+    e1, e2, w = P[1] - P[0], P[2] - P[0], pj - P[0]
+    m11, m12, m22 = float(e1 @ e1), float(e1 @ e2), float(e2 @ e2)
+    det = m11 * m22 - m12 * m12
+    if not det > AFFINE_MIN_SINE2 * m11 * m22:
+        return None
+    w1, w2 = float(w @ e1), float(w @ e2)
+    c1, c2 = (m22 * w1 - m12 * w2) / det, (m11 * w2 - m12 * w1) / det
+    return U[0] + c1 * (U[1] - U[0]) + c2 * (U[2] - U[0])
+
+
+class _SurfaceWalk:
+    """Predictors 2 and 3: the walk of :func:`_walk`, predicting each new UV from every triangle that can.
+
+    The seams are decoded first, so every triangle holding a UV is known
+    before its value is; a triangle whose other two UVs are already decoded
+    predicts it. Kind 0: some triangle of the new UV has its other two UVs
+    (this one, or another: the mean of their projections); kind 1: only one
+    known UV in its triangle (the affine map of the first complete triangle
+    holding that UV, else that UV); kind 2: none (the last UV decoded).
+    """
+
+    def __init__(self, faces, corner_uv, has, n_uv, positions, affine):
+        self.faces, self.corner_uv, self.has, self.n_uv = faces, corner_uv, has, n_uv
+        self.P = np.asarray(positions, dtype=np.float64)
+        self.use_affine = affine
+        self.rows = np.flatnonzero(has).tolist()
+        self.faces_of = [[] for _ in range(n_uv)]  # per UV id: (face, corner) in walking order
+        for r in self.rows:
+            for j, i in enumerate(corner_uv[r].tolist()):
+                self.faces_of[i].append((r, j))
+        self.edges = _edge_faces(faces)
+
+    def _complete(self, g, done):
+        return bool(done[self.corner_uv[g]].all())
+
+    def _others_known(self, i, r, done):
+        """Triangles holding UV ``i``, other than ``r``, whose two other UVs are decoded."""
+        cu = self.corner_uv
+        return [(g, k) for g, k in self.faces_of[i]
+                if g != r and done[cu[g, (k + 1) % 3]] and done[cu[g, (k + 2) % 3]]]
+
+    def _kind(self, r, j, known, done):
+        if len(known) == 2:
+            return _TWO
+        if len(known) == 1:
+            return _TWO if self._others_known(self.corner_uv[r, j], r, done) else _ONE
+        return _NONE
+
+    def _walk(self):
+        """``(r, j, known, kind)`` per new UV in walking order, with ``done`` updated by the caller."""
+        done = np.zeros(self.n_uv, dtype=bool)
+        self.done = done
+        for r, j, known in _walk(self.faces, self.corner_uv, self.has, self.n_uv):
+            yield r, j, known, self._kind(r, j, known, done)
+            done[self.corner_uv[r, j]] = True
+
+    def kinds(self):
+        return np.array([kind for *_, kind in self._walk()], dtype=np.int64)
+
+    def _orientation(self, ids, uv, fallback):
+        """The sign of the UV area of the first complete triangle holding one of ``ids`` (its chart's)."""
+        for i in ids:
+            for g, _ in self.faces_of[i]:
+                if self._complete(g, self.done):
+                    area = _signed_area(uv[self.corner_uv[g]])
+                    if area:
+                        return 1.0 if area > 0 else -1.0
+        return fallback
+
+    def _predict(self, r, j, known, kind, uv, last, fallback):
+        cu, F, P, done = self.corner_uv, self.faces, self.P, self.done
+        i = cu[r, j]
+        pj = P[F[r, j]]
+        if kind == _NONE:
+            return last
+        if len(known) == 1:
+            ua = uv[cu[r, known[0]]]
+            if kind == _ONE:
+                for g, k in self.faces_of[cu[r, known[0]]]:
+                    if self._complete(g, done):
+                        order = [k, (k + 1) % 3, (k + 2) % 3]
+                        q = _affine(P[F[g, order]], uv[cu[g, order]], pj)
+                        if q is not None:
+                            return q
+                return ua
+            o = self._orientation([cu[r, known[0]]], uv, fallback)
+            return np.mean([_projection(P, uv[cu[g, (k + 1) % 3]], uv[cu[g, (k + 2) % 3]], P[F[g, (k + 1) % 3]],
+                                        P[F[g, (k + 2) % 3]], P[F[g, k]], o) for g, k in self._others_known(i, r, done)],
+                           axis=0)
+        a, b = (j + 1) % 3, (j + 2) % 3
+        ua, ub = uv[cu[r, a]], uv[cu[r, b]]
+        o = self._orientation([cu[r, a], cu[r, b]], uv, fallback)
+        across = None
+        for g, k in self.edges.get((F[r, b], F[r, a]), ()):
+            if g != r and self.has[g] and cu[g, (k + 1) % 3] == cu[r, b] and cu[g, (k + 2) % 3] == cu[r, a] \
+                    and done[cu[g, k]]:
+                across = (g, k)
+                break
+        if across is not None:
+            opposite = uv[cu[across]]
+            d = ub - ua
+            side = d[0] * (opposite[1] - ua[1]) - d[1] * (opposite[0] - ua[0])
+            if side:
+                o = -1.0 if side > 0 else 1.0  # the new UV lies across the edge from the opposite one
+            if self.use_affine:
+                g, k = across
+                order = [(k + 1) % 3, (k + 2) % 3, k]
+                q = _affine(P[F[g, order]], uv[cu[g, order]], pj)
+                if q is not None:
+                    return q
+        predictions = [_projection(P, ua, ub, P[F[r, a]], P[F[r, b]], pj, o)]
+        for g, k in self._others_known(i, r, done):
+            predictions.append(_projection(P, uv[cu[g, (k + 1) % 3]], uv[cu[g, (k + 2) % 3]], P[F[g, (k + 1) % 3]],
+                                           P[F[g, (k + 2) % 3]], P[F[g, k]], o))
+        return np.mean(predictions, axis=0)
+
+    def _run(self, lo, step, grid=None, residuals=None):
+        """Encoder (``grid`` given): the residuals; decoder (``residuals`` given): the grid."""
+        uv = np.zeros((self.n_uv, 2))
+        out = np.empty((self.n_uv, 2), dtype=np.int64)
+        last = np.zeros(2)
+        orientation, previous = 1.0, None
+        for k, (r, j, known, kind) in enumerate(self._walk()):
+            if previous is not None and previous != r:
+                area = _signed_area(uv[self.corner_uv[previous]])
+                if area and self._complete(previous, self.done):
+                    orientation = 1.0 if area > 0 else -1.0
+            previous = r
+            guess = np.rint((self._predict(r, j, known, kind, uv, last, orientation) - lo) / step).astype(np.int64)
+            i = self.corner_uv[r, j]
+            if grid is not None:
+                out[k] = grid[i] - guess
+                value = grid[i]
+            else:
+                out[i] = value = guess + residuals[k]
+            uv[i] = last = lo + value * step
+        return out
+
+    def residuals(self, grid, lo, step):
+        return self._run(lo, step, grid=grid)
+
+    def values(self, residuals, lo, step):
+        return self._run(lo, step, residuals=residuals)
+
+
+def _surface_residuals(faces, corner_uv, has, grid, lo, step, positions, affine):
+    """Encoder, predictors 2 and 3: residuals of every new UV and each one's kind."""
+    walk = _SurfaceWalk(faces, corner_uv, has, len(grid), positions, affine)
+    residuals = walk.residuals(grid, lo, step)
+    return residuals, walk.kinds()
