@@ -126,9 +126,10 @@ class Settings:
     uv_error : float
         UV bound (:mod:`spectralc.attributes.uv`): every decoded texture
         coordinate is within this fraction of the UV range of the input's.
-    uv_predictor : {"parallelogram", "projection"}, optional
+    uv_predictor : {"projection", "parallelogram", "multiprojection", "affine"}, optional
         How new UVs are predicted (:data:`spectralc.attributes.uv.PREDICTORS`);
-        by default the encoder tries both and keeps the smaller (bench/RESULTS.md).
+        by default the encoder tries those of :data:`spectralc.attributes.uv.TRIED`
+        and keeps the smallest (bench/RESULTS.md).
     normals : {"recompute", "keep"}
         Input normals: recomputed by the decoder from the decoded geometry
         (nothing stored), or coded within ``normal_error`` degrees.
