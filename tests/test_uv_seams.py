@@ -16,7 +16,7 @@ from spectralc.formats.base import Mesh
 from test_attributes import per_corner, same_partition, textured_torus
 
 HERE = Path(__file__).resolve().parent
-OLD_FILES = HERE / "reference_files" / "uv"
+OLD_FILES = HERE / "uv_files_before_edge_bits"  # not in reference_files: the doc reader there reads versions 1 and 2
 SPOT = HERE.parent / "sample_meshes" / "spot.obj"
 
 
