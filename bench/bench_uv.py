@@ -23,7 +23,7 @@ For each textured mesh:
 
 Meshes: ``spot.obj`` (its own UV atlas with seams), xatlas atlases
 (``pip install xatlas``, default options: many charts) of ``cow.obj``,
-``fandisk.obj``, ``cheburashka.obj`` and ``suzanne.obj`` from
+``fandisk.obj``, ``cheburashka.obj``, ``suzanne.obj`` and ``stanford-bunny.obj`` from
 ``../shared/meshes`` (none has UVs of its own), and a synthetic torus with
 its (angle, angle) chart.
 
@@ -70,7 +70,7 @@ MESH_DIR = ROOT.parent / "shared" / "meshes"
 UV_ERROR = codec.Settings().uv_error
 TIME_RUNS = 3
 #: Shared meshes given an xatlas atlas.
-XATLAS = ("cow.obj", "fandisk.obj", "cheburashka.obj", "suzanne.obj")
+XATLAS = ("cow.obj", "fandisk.obj", "cheburashka.obj", "suzanne.obj", "stanford-bunny.obj")
 
 
 def textured_meshes():

@@ -125,11 +125,13 @@ def test_files_written_with_walk_symbols_decode_as_before(predictor):
     assert np.abs(decoded.uv - expected["uv"]).max() <= 1e-12
 
 
-def test_unknown_seam_flags_and_cut_edge_bits_are_container_errors(atlas):
+def test_unknown_seam_flags_and_cut_or_flipped_edge_bits_are_container_errors(atlas):
     blob = attributes.encode_mesh(atlas, codec.Settings(step=1e-3)).blob
     sections = container.unpack(blob)
     payload = sections["UVSM"]
-    for broken in (bytes([payload[0] | 4]) + payload[1:], payload[: len(payload) // 2]):
+    middle = len(payload) // 2
+    flipped = payload[:middle] + bytes([payload[middle] ^ 0x5A]) + payload[middle + 1 :]  # CRC or overrun
+    for broken in (bytes([payload[0] | 4]) + payload[1:], payload[:middle], flipped):
         with pytest.raises(ContainerError):
             attributes.decode_mesh(bitstream.assemble({**sections, "UVSM": broken}, version=3))
 

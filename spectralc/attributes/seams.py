@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import lzma
 import struct
+import zlib
 
 import numpy as np
 
@@ -298,9 +299,14 @@ def _decode_edges(data, faces, has, positions, what):
     walk = _EdgeWalk(faces, has, positions, lambda ctx, _: rc.decode_bit(state, data, probs, ctx))
     for r in np.flatnonzero(has).tolist():
         walk.face(r)
-        if state[3] > 8:
-            raise ContainerError(f"{what} section is truncated")
+        if state[3] > 8:  # read past the end: cut short, or a corrupted stream that lost its way
+            raise ContainerError(f"{what} section is truncated or corrupted")
     return walk.out
+
+
+def _checksum(corner_ids):
+    """CRC32 of the decoded value id of every corner (int64 LE, faces in order, -1 without values)."""
+    return zlib.crc32(np.ascontiguousarray(corner_ids, dtype="<i8").tobytes())
 
 
 def pack(faces, ids, has, positions=None):
@@ -324,7 +330,8 @@ def pack(faces, ids, has, positions=None):
     payload : bytes
         ``flags`` (u8; bit 0: a face mask follows, bit 1: edge bits), [mask
         length (u32 LE), the mask (lzma of the packed bits)], the symbols
-        (entropy payload) or the edge bits (adaptive binary range coder).
+        (entropy payload), or the CRC32 of the decoded corner ids (u32 LE)
+        and the edge bits (adaptive binary range coder).
     first : (k,) int array
         The input id of each decoded value, in the order they appear.
     corner_ids : (m, 3) int array
@@ -337,7 +344,7 @@ def pack(faces, ids, has, positions=None):
         head += _LENGTH.pack(len(mask)) + mask
     if positions is not None:
         contexts, bits, first, out = _edge_symbols(faces, ids, has, positions)
-        return head + _encode_bits(contexts, bits), first, out
+        return head + _LENGTH.pack(_checksum(out)) + _encode_bits(contexts, bits), first, out
     symbols, first = seam_symbols(faces, ids, has)
     payload = head + entropy.encode_integers(symbols[1], symbols[0], SEAM_CONTEXTS)
     return payload, first, corner_ids(faces, symbols, has)
@@ -375,7 +382,15 @@ def unpack(payload, faces, what="seam", positions=None):
         if positions is None:
             raise ContainerError(f"{what} section is corrupted (edge bits where none are expected)")
         positions = positions() if callable(positions) else positions
-        return _decode_edges(payload[pos:], faces, has, positions, what), has
+        if len(payload) < pos + _LENGTH.size:
+            raise ContainerError(f"{what} section is truncated")
+        (expected,) = _LENGTH.unpack_from(payload, pos)
+        out = _decode_edges(payload[pos + _LENGTH.size :], faces, has, positions, what)
+        if _checksum(out) != expected:
+            # A corrupted stream, or decoded positions that put a dihedral on the other side of a class
+            # border than the encoder's did: either way the seams would be wrong without a word.
+            raise ContainerError(f"{what} section is corrupted (checksum)")
+        return out, has
     contexts = seam_contexts(faces, has)
     symbols = entropy.decode_integers(payload[pos:], contexts, SEAM_CONTEXTS)
     return corner_ids(faces, (contexts, symbols), has), has
