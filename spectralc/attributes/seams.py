@@ -32,7 +32,6 @@ import zlib
 import numpy as np
 
 from .. import entropy
-from .. import _connectivity_rangecoder as rc
 from ..errors import ContainerError
 
 #: Seam symbol contexts: 3 ranks (1, 2, 3 or more earlier corners at the vertex) x 3 adjacency counts.
@@ -284,6 +283,8 @@ def _edge_symbols(faces, ids, has, positions):
 
 
 def _encode_bits(contexts, bits):
+    from .. import _connectivity_rangecoder as rc  # here: the CLI's light commands (info) load no numba
+
     probs = rc.new_probs(EDGE_CONTEXTS + NEW_CONTEXTS + PICK_CONTEXTS)
     state = rc.encoder_state()
     out = np.zeros(2 * len(bits) + 16, dtype=np.uint8)  # a bit costs at most ~11 bits (PROB_MIN)
@@ -293,6 +294,8 @@ def _encode_bits(contexts, bits):
 
 
 def _decode_edges(data, faces, has, positions, what):
+    from .. import _connectivity_rangecoder as rc  # here: see _encode_bits
+
     data = np.frombuffer(data, dtype=np.uint8)
     probs = rc.new_probs(EDGE_CONTEXTS + NEW_CONTEXTS + PICK_CONTEXTS)
     state = rc.decoder_state(data)
