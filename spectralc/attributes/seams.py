@@ -19,8 +19,10 @@ end already has, whether each end already carries several values, and the
 dihedral angle of the two faces (charts are cut along creases). A corner
 across a non-seam edge takes that corner's value; a corner bordered only by
 seams (or by no earlier face) at a vertex that has values codes "new or
-which one". On spot this is 150 bytes of seams where the walk's symbols
-took 510, on an xatlas atlas of cow 452 for 1378 (bench/RESULTS.md).
+which one". A CRC32 of the decoded corner ids guards the result. At the
+default bounds this is 159 bytes of ``UVSM`` on spot where the walk's
+symbols took 510, 441 for 1378 on an xatlas atlas of cow (bench/RESULTS.md).
+The normals' seams keep the walk symbols.
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ EDGE_CONTEXTS = 72
 #: Cosines of the angle between the two faces' normals that split the dihedral classes 0..3.
 DIHEDRAL_COSINES = (0.98, 0.9, 0.5)
 #: "New value" contexts of a corner bordered only by seams: 3 (values at the vertex: 1, 2, 3+) x 2
-#: (a seam edge or no earlier face on its sides), after the edge contexts.
+#: (some edge of the corner coded a seam bit, or none has an earlier face), after the edge contexts.
 NEW_CONTEXTS = 6
 #: Contexts of "is it candidate t" (t = 0, 1, 2+) when the corner reuses a value, after those.
 PICK_CONTEXTS = 3
