@@ -60,7 +60,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 import DracoPy  # noqa: E402
 from draco_baseline import interpolate_loglog  # noqa: E402
 
-from spectralc import attributes, bitstream, codec, container, mesh_io  # noqa: E402
+from spectralc import attributes, bitstream, codec, container, mesh_io, varint  # noqa: E402
 from spectralc.attribute_metrics import uv_error  # noqa: E402
 from spectralc.attributes import seams, uv as uv_coder  # noqa: E402
 from spectralc.formats.base import Mesh  # noqa: E402
@@ -103,19 +103,24 @@ def per_corner_uv_error(mesh, blob):
     return float(np.abs(a - b).max() / extent)
 
 
+def framed(payload):
+    """Bytes of a section in the default container (version 4): its code byte, varint length and payload."""
+    return 1 + len(varint.pack([len(payload)])) + len(payload)
+
+
 def uv_variants(mesh, result, settings):
     """``UVCO`` bytes per predictor and ``UVSM`` bytes per seam layout, on the file's own geometry."""
-    sections = container.unpack(result.blob)
-    geometry = bitstream.assemble({t: p for t, p in sections.items() if attributes.section_owner(t) is None}, 2)
+    sections = bitstream.read_sections(result.blob)[1]
+    geometry = bitstream.assemble({t: p for t, p in sections.items() if attributes.section_owner(t) is None})
     context = attributes.encoder_context(geometry, result.ordered, settings, lambda: codec.decode(geometry)[0])
     values = {}
     for name in uv_coder.PREDICTORS:
         context.settings = replace(settings, uv_predictor=name)
-        values[name] = len(uv_coder.encode(mesh, context)["UVCO"]) + container.SECTION_HEADER_SIZE
+        values[name] = framed(uv_coder.encode(mesh, context)["UVCO"])
     ids = np.asarray(mesh.uv_indices, dtype=np.int64).ravel()[context.corners]
     has = np.all(ids >= 0, axis=1)
-    walk = len(seams.pack(context.faces, ids, has)[0]) + container.SECTION_HEADER_SIZE
-    edges = len(seams.pack(context.faces, ids, has, positions=context.positions)[0]) + container.SECTION_HEADER_SIZE
+    walk = framed(seams.pack(context.faces, ids, has)[0])
+    edges = framed(seams.pack(context.faces, ids, has, positions=context.positions)[0])
     return values, {"walk symbols": walk, "edge bits": edges}
 
 
@@ -182,8 +187,8 @@ def times(name, mesh):
     V, T, F = split_at_seams(mesh)
     for _ in range(TIME_RUNS):
         result = attributes.encode_mesh(mesh, codec.Settings())
-        sections = container.unpack(result.blob)
-        geometry = bitstream.assemble({t: p for t, p in sections.items() if attributes.section_owner(t) is None}, 2)
+        sections = bitstream.read_sections(result.blob)[1]
+        geometry = bitstream.assemble({t: p for t, p in sections.items() if attributes.section_owner(t) is None})
         settings = replace(codec.Settings(), detail_layers=False)
         (blob, _), w, c = _clock(lambda: attributes.attach(geometry, result.ordered, mesh, settings,
                                                            lambda: codec.decode(geometry)[0]))

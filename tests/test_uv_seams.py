@@ -63,8 +63,8 @@ def spot():
 def uv_context(mesh, settings):
     """The encoder's attribute context of ``mesh`` and its UV ids per decoded corner."""
     result = attributes.encode_mesh(mesh, settings)
-    sections = container.unpack(result.blob)
-    geometry = bitstream.assemble({t: p for t, p in sections.items() if attributes.section_owner(t) is None}, 2)
+    sections = bitstream.read_sections(result.blob)[1]
+    geometry = bitstream.assemble({t: p for t, p in sections.items() if attributes.section_owner(t) is None})
     context = attributes.encoder_context(geometry, result.ordered, settings, lambda: codec.decode(geometry)[0])
     ids = np.asarray(mesh.uv_indices, dtype=np.int64).ravel()[context.corners]
     return result, context, ids
@@ -127,13 +127,13 @@ def test_files_written_with_walk_symbols_decode_as_before(predictor):
 
 def test_unknown_seam_flags_and_cut_or_flipped_edge_bits_are_container_errors(atlas):
     blob = attributes.encode_mesh(atlas, codec.Settings(step=1e-3)).blob
-    sections = container.unpack(blob)
+    sections = bitstream.read_sections(blob)[1]
     payload = sections["UVSM"]
     middle = len(payload) // 2
     flipped = payload[:middle] + bytes([payload[middle] ^ 0x5A]) + payload[middle + 1 :]  # CRC or overrun
     for broken in (bytes([payload[0] | 4]) + payload[1:], payload[:middle], flipped):
         with pytest.raises(ContainerError):
-            attributes.decode_mesh(bitstream.assemble({**sections, "UVSM": broken}, version=3))
+            attributes.decode_mesh(bitstream.assemble({**sections, "UVSM": broken}))
 
 
 def test_a_face_mask_and_edge_bits_together(tmp_path):
