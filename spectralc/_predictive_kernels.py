@@ -57,3 +57,209 @@ def reconstruct(r, term_ptr, term_abc, nb_ptr, nb_idx, choice):
         for axis in range(3):
             q[v, axis] = r[v, axis] + _predict_one(q, v, axis, term_ptr, term_abc, nb_ptr, nb_idx, choice)
     return q
+
+
+# --- the prediction-degree traversal and the context-sequential coder (modes 2, 3) ----
+
+
+@numba.njit(cache=True)
+def _push(pool_v, pool_next, head, used, bucket, v):
+    """Push ``v`` on stack ``bucket`` (linked in one pool); returns the pools (grown when full) and ``used``."""
+    if used == pool_v.shape[0]:
+        grown_v = np.empty(2 * used, np.int64)
+        grown_next = np.empty(2 * used, np.int64)
+        grown_v[:used] = pool_v
+        grown_next[:used] = pool_next
+        pool_v, pool_next = grown_v, grown_next
+    pool_v[used] = v
+    pool_next[used] = head[bucket]
+    head[bucket] = used
+    return pool_v, pool_next, used + 1
+
+
+@numba.njit(cache=True)
+def degree_order(faces, n, cap):
+    """Coding order of the vertices: the one with the most parallelograms available first.
+
+    ``faces`` are the distinct non-degenerate triangles, each sorted, rows
+    sorted (the canonical face list of :func:`predictive.degree_order`). A
+    vertex's *degree* is how many parallelograms it has among the visited
+    vertices, its *contacts* how many (visited vertex, face) pairs it shares
+    a face with. Buckets: with degree 0, ``min(contacts, 2)``; else
+    ``2 + min(degree, cap)``. The next vertex is the top of the highest
+    non-empty bucket's stack (last pushed first; an entry whose vertex is
+    visited or now in another bucket skipped); with every stack empty, the
+    lowest unvisited vertex.
+    """
+    m = faces.shape[0]
+    ptr = np.zeros(n + 1, np.int64)
+    for f in range(m):
+        for k in range(3):
+            ptr[faces[f, k] + 1] += 1
+    for i in range(n):
+        ptr[i + 1] += ptr[i]
+    vf = np.empty(3 * m, np.int64)
+    fill = ptr[:-1].copy()
+    for f in range(m):
+        for k in range(3):
+            vf[fill[faces[f, k]]] = f
+            fill[faces[f, k]] += 1
+    visited = np.zeros(n, np.bool_)
+    degree = np.zeros(n, np.int64)
+    contacts = np.zeros(n, np.int64)
+    n_buckets = cap + 3
+    head = np.full(n_buckets, -1, np.int64)
+    pool_v = np.empty(4 * n + 16, np.int64)
+    pool_next = np.empty(4 * n + 16, np.int64)
+    used = 0
+    order = np.empty(n, np.int64)
+    lowest = 0
+    for it in range(n):
+        v = -1
+        for b in range(n_buckets - 1, 0, -1):
+            while head[b] >= 0:
+                u = pool_v[head[b]]
+                head[b] = pool_next[head[b]]
+                if not visited[u] and b == (min(contacts[u], 2) if degree[u] == 0 else 2 + min(degree[u], cap)):
+                    v = u
+                    break
+            if v >= 0:
+                break
+        if v < 0:
+            while visited[lowest]:
+                lowest += 1
+            v = lowest
+        visited[v] = True
+        order[it] = v
+        for j in range(ptr[v], ptr[v + 1]):
+            f = vf[j]
+            for k in range(3):
+                x = faces[f, k]
+                if x == v or not visited[x]:
+                    continue
+                y = faces[f, 0] + faces[f, 1] + faces[f, 2] - v - x
+                if not visited[y]:
+                    # New visited edge (v, x): y gains one parallelogram per other face on it with a visited corner.
+                    for jj in range(ptr[v], ptr[v + 1]):
+                        g = vf[jj]
+                        if g != f and (faces[g, 0] == x or faces[g, 1] == x or faces[g, 2] == x):
+                            z = faces[g, 0] + faces[g, 1] + faces[g, 2] - v - x
+                            if visited[z]:
+                                degree[y] += 1
+                                pool_v, pool_next, used = _push(pool_v, pool_next, head, used,
+                                                                2 + min(degree[y], cap), y)
+                elif x < y:
+                    # f is now whole: every other face on its edge (x, y) gives its third corner w one.
+                    for jj in range(ptr[x], ptr[x + 1]):
+                        g = vf[jj]
+                        if g != f and (faces[g, 0] == y or faces[g, 1] == y or faces[g, 2] == y):
+                            w = faces[g, 0] + faces[g, 1] + faces[g, 2] - x - y
+                            if not visited[w]:
+                                degree[w] += 1
+                                pool_v, pool_next, used = _push(pool_v, pool_next, head, used,
+                                                                2 + min(degree[w], cap), w)
+        for j in range(ptr[v], ptr[v + 1]):
+            f = vf[j]
+            for k in range(3):
+                u = faces[f, k]
+                if u != v and not visited[u]:
+                    contacts[u] += 1
+                    if degree[u] == 0 and contacts[u] <= 2:
+                        pool_v, pool_next, used = _push(pool_v, pool_next, head, used, contacts[u], u)
+    return order
+
+
+@numba.njit(cache=True, inline="always")
+def _spread_bucket(q, v, term_ptr, term_abc, n_buckets):
+    """Bucket of the largest disagreement, over the axes, of ``v``'s parallelograms: ``min(bit_length(spread), n_buckets − 1)``."""
+    spread = 0
+    for axis in range(3):
+        lo = hi = 0
+        for t in range(term_ptr[v], term_ptr[v + 1]):
+            p = q[term_abc[t, 0], axis] + q[term_abc[t, 1], axis] - q[term_abc[t, 2], axis]
+            if t == term_ptr[v] or p < lo:
+                lo = p
+            if t == term_ptr[v] or p > hi:
+                hi = p
+        spread = max(spread, hi - lo)
+    b = 0
+    while spread > 0 and b < n_buckets - 1:
+        spread >>= 1
+        b += 1
+    return b
+
+
+@numba.njit(cache=True, inline="always")
+def _vertex_class(q, v, term_ptr, nb_ptr, term_abc, n_buckets):
+    """Class of ``v`` before its choice, and its spread bucket (−1 with fewer than two parallelograms)."""
+    k = term_ptr[v + 1] - term_ptr[v]
+    if k >= 2:
+        b = _spread_bucket(q, v, term_ptr, term_abc, n_buckets)
+        return 3 + b, b
+    if k == 1:
+        return 2, -1
+    return (1 if nb_ptr[v + 1] > nb_ptr[v] else 0), -1
+
+
+@numba.njit(cache=True)
+def classed_residuals(q, term_ptr, term_abc, nb_ptr, nb_idx, choice, with_choices, n_buckets):
+    """The encoder's side of modes 2 and 3: residuals, each vertex's class and its coded choice bucket.
+
+    With ``with_choices``, a choice is coded (``coded[v]`` its spread
+    bucket) for a vertex with two or more parallelograms that disagree
+    (bucket > 0); elsewhere the choice is 0 and ``coded[v]`` is −1. Class ``3 + b`` averaged,
+    ``3 + n_buckets + b`` chosen.
+    """
+    n = q.shape[0]
+    r = np.empty_like(q)
+    classes = np.empty(n, np.int64)
+    coded = np.full(n, -1, np.int64)
+    effective = np.zeros(n, np.int64)
+    for v in range(n):
+        cls, b = _vertex_class(q, v, term_ptr, nb_ptr, term_abc, n_buckets)
+        if with_choices and b > 0:
+            coded[v] = b
+            if choice[v] > 0:
+                effective[v] = choice[v]
+                cls = 3 + n_buckets + b
+        classes[v] = cls
+        for axis in range(3):
+            r[v, axis] = q[v, axis] - _predict_one(q, v, axis, term_ptr, term_abc, nb_ptr, nb_idx, effective)
+    return r, classes, coded
+
+
+@numba.njit(cache=True)
+def classed_reconstruct(res, res_ptr, choices, choice_ptr, with_choices, term_ptr, term_abc, nb_ptr, nb_idx,
+                        n, n_buckets):
+    """The decoder's side of modes 2 and 3: levels from residuals grouped by context.
+
+    ``res[res_ptr[c]:res_ptr[c + 1]]`` are context ``c``'s residuals in
+    coding order, ``choices[choice_ptr[b]:choice_ptr[b + 1]]`` bucket ``b``'s
+    choices. Returns the levels and False when the groups do not match the
+    classes the decoded levels give (a corrupted payload).
+    """
+    q = np.zeros((n, 3), np.int64)
+    res_at = res_ptr[:-1].copy()
+    choice_at = choice_ptr[:-1].copy()
+    choice = np.zeros(n, np.int64)
+    for v in range(n):
+        cls, b = _vertex_class(q, v, term_ptr, nb_ptr, term_abc, n_buckets)
+        if with_choices and b > 0:
+            if choice_at[b] >= choice_ptr[b + 1]:
+                return q, False
+            c = choices[choice_at[b]]
+            choice_at[b] += 1
+            if c < 0 or c > term_ptr[v + 1] - term_ptr[v]:
+                return q, False
+            choice[v] = c
+            if c > 0:
+                cls = 3 + n_buckets + b
+        for axis in range(3):
+            ctx = 3 * cls + axis
+            if res_at[ctx] >= res_ptr[ctx + 1]:
+                return q, False
+            q[v, axis] = res[res_at[ctx]] + _predict_one(q, v, axis, term_ptr, term_abc, nb_ptr, nb_idx, choice)
+            res_at[ctx] += 1
+            if abs(q[v, axis]) > (1 << 40):
+                return q, False
+    return q, True

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import bitstream, entropy, laplacian
+from . import bitstream, entropy, laplacian, varint
 from .errors import ContainerError, ParameterError
 from .quantization import Quantizer
 
@@ -55,8 +55,33 @@ KINDS = ("previous vertex", "neighbour mean", "parallelogram", "averaged paralle
 N_CONTEXTS = 3 * len(KINDS)
 #: First byte of the PRED payload.
 PAYLOAD_VERSION = 1
-#: Second byte: how vertices with several parallelograms are predicted.
-AVERAGED, CHOSEN = 0, 1
+#: Second byte: the vertex order and how vertices with several parallelograms are predicted.
+#: 0, 1: index order, averaged or chosen, residuals by kind; 2, 3: the
+#: prediction-degree order (:func:`degree_order`), averaged or chosen, residuals
+#: and choices by vertex class (:data:`N_CLASSES`). Old files keep decoding.
+AVERAGED, CHOSEN, DEGREE_AVERAGED, DEGREE_CHOSEN = 0, 1, 2, 3
+#: Modes that code in :func:`degree_order`, and those of them with choices.
+DEGREE_MODES, CHOICE_MODES = (DEGREE_AVERAGED, DEGREE_CHOSEN), (CHOSEN, DEGREE_CHOSEN)
+#: The traversal ranks vertices by parallelograms available up to this many
+#: (more than 3 gained nothing measurable: bench/RESULTS.md).
+DEGREE_CAP = 3
+#: Spread buckets: ``min(bit_length(s), SPREAD_BUCKETS − 1)`` of the largest
+#: disagreement ``s`` (over the axes, in grid cells) between a vertex's
+#: parallelograms; where they disagree, a choice pays and the residual is large.
+SPREAD_BUCKETS = 12
+#: Vertex classes of modes 2 and 3: 0 previous vertex, 1 neighbour mean, 2 one
+#: parallelogram, ``3 + b`` averaged with spread bucket ``b``, ``3 + SPREAD_BUCKETS + b`` chosen.
+N_CLASSES = 3 + 2 * SPREAD_BUCKETS
+#: Meshes with fewer vertices than this are also tried in modes 0 and 1
+#: (:func:`coding_plans`): on the regular synthetic low-poly meshes of
+#: ``bench/bench_predictive.py`` (98-578 vertices) the Edgebreaker order gave
+#: exact single parallelograms and modes 2, 3 were up to 1.8x larger; from
+#: 2,903 vertices up (the shared meshes) modes 2, 3 were smaller at every grid
+#: measured, and the second plan and packing would add ~70 % to the predictive
+#: stage of a large mesh.
+INDEX_MODES_BELOW = 20_000
+#: Byte length of the class counts (u16 LE) in modes 2 and 3.
+COUNTS_LENGTH = struct.Struct("<H")
 #: Contexts of the choices: vertices with 2, 3, and 4 or more parallelograms.
 CHOICE_CONTEXTS = 3
 #: Byte length of the coded choices (u32 LE), with :data:`CHOSEN`.
@@ -90,6 +115,10 @@ class Plan:
         Vertex ``v``'s neighbours before it: ``nb_idx[nb_ptr[v]:nb_ptr[v + 1]]``.
     kinds : (n,) int64 array
         Index into :data:`KINDS`.
+    order : (n,) int64 array or None
+        The coding order (``order[i]``: the decoded vertex coded ``i``-th;
+        :func:`degree_order`), None for index order. The other fields number
+        vertices by their rank in it.
     """
 
     term_ptr: np.ndarray
@@ -97,6 +126,7 @@ class Plan:
     nb_ptr: np.ndarray
     nb_idx: np.ndarray
     kinds: np.ndarray
+    order: np.ndarray | None = None
 
     def contexts(self, choice):
         """Entropy context of each residual, ``(n, 3)`` ravelled: ``3 · kind + axis`` (``choice``: :func:`choose`)."""
@@ -115,7 +145,43 @@ def _pointers(owner, n):
     return np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=n))]).astype(np.int64)
 
 
-def prediction_plan(faces, n_vertices):
+def canonical_faces(faces):
+    """The distinct triangles with three distinct corners, each sorted, rows sorted: what the decoder knows of ``faces``."""
+    F = np.sort(np.asarray(faces, dtype=np.int64).reshape(-1, 3), axis=1)
+    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2])]
+    return np.unique(F, axis=0) if len(F) else F
+
+
+def degree_order(faces, n_vertices):
+    """The prediction-degree coding order of the vertices, from the faces alone.
+
+    Vertices with more parallelograms among those already coded go first
+    (Draco's ``MESH_TRAVERSAL_PREDICTION_DEGREE``, on vertices rather than
+    corners): a vertex coded with two parallelograms misses by less than one
+    coded with one, and the Edgebreaker order gives most vertices one. The
+    rule is :func:`_predictive_kernels.degree_order` on
+    :func:`canonical_faces` with :data:`DEGREE_CAP`; ``docs/container.md``
+    states it.
+
+    Returns
+    -------
+    (n,) int64 array
+        ``order[i]`` is the vertex coded ``i``-th.
+
+    Examples
+    --------
+    >>> degree_order(np.array([[0, 1, 2], [2, 1, 3], [3, 1, 4]]), 5).tolist()
+    [0, 2, 1, 3, 4]
+    """
+    from . import _predictive_kernels as kernels
+
+    n = int(n_vertices)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    return kernels.degree_order(np.ascontiguousarray(canonical_faces(faces)), n, DEGREE_CAP)
+
+
+def prediction_plan(faces, n_vertices, traversal="degree"):
     """The parallelograms and earlier neighbours that predict every vertex.
 
     Depends only on the set of triangles (not their order or starting
@@ -126,6 +192,9 @@ def prediction_plan(faces, n_vertices):
     ----------
     faces : (m, 3) int array
     n_vertices : int
+    traversal : {"degree", "index"}
+        The coding order: :func:`degree_order` (modes 2, 3) or the decoded
+        vertex order (modes 0, 1).
 
     Returns
     -------
@@ -133,11 +202,19 @@ def prediction_plan(faces, n_vertices):
 
     Examples
     --------
-    >>> p = prediction_plan(np.array([[0, 1, 2], [2, 1, 3]]), 4)
+    >>> p = prediction_plan(np.array([[0, 1, 2], [2, 1, 3]]), 4, traversal="index")
     >>> p.term_abc.tolist(), p.kinds.tolist()
     ([[1, 2, 0]], [0, 1, 1, 2])
     """
     n = int(n_vertices)
+    coding_order = None
+    if traversal == "degree":
+        coding_order = degree_order(faces, n)
+        rank = np.empty(n, dtype=np.int64)
+        rank[coding_order] = np.arange(n)
+        faces = rank[np.asarray(faces, dtype=np.int64)] if len(faces) else faces
+    elif traversal != "index":
+        raise ParameterError(f"unknown traversal {traversal!r}")
     F = np.sort(np.asarray(faces, dtype=np.int64).reshape(-1, 3), axis=1)
     F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2])]
     lo, mid, hi = F.T
@@ -169,7 +246,15 @@ def prediction_plan(faces, n_vertices):
     nb_ptr = _pointers(E[:, 1], n)
     n_terms, n_nb = np.diff(term_ptr), np.diff(nb_ptr)
     kinds = np.where(n_terms > 1, 3, np.where(n_terms == 1, 2, np.where(n_nb > 0, 1, 0)))
-    return Plan(term_ptr, term_abc, nb_ptr, E[:, 0].copy(), kinds.astype(np.int64))
+    return Plan(term_ptr, term_abc, nb_ptr, E[:, 0].copy(), kinds.astype(np.int64), coding_order)
+
+
+def coding_plans(faces, n_vertices):
+    """The plans the encoder tries (:func:`pack`): the degree order, and the index order below :data:`INDEX_MODES_BELOW` vertices."""
+    plans = [prediction_plan(faces, n_vertices, "degree")]
+    if n_vertices < INDEX_MODES_BELOW:
+        plans.append(prediction_plan(faces, n_vertices, "index"))
+    return plans
 
 
 def grid_levels(vertices, quantizer, origin):
@@ -204,24 +289,42 @@ def choose(levels, plan):
 
 
 def pack(levels, plan):
-    """PRED payload of grid ``levels`` (decoder vertex order), the smaller of averaged and chosen predictions.
+    """PRED payload of grid ``levels`` (decoder vertex order), the smallest of the modes ``plan`` allows.
 
-    Layout: version byte, mode byte (:data:`AVERAGED` or :data:`CHOSEN`);
-    with :data:`CHOSEN`, the counted choices (:data:`CHOICE_LENGTH`, then
-    :func:`entropy.encode_integers` of the choices of :meth:`Plan.choosers`);
-    then the entropy-coded residuals.
+    ``plan`` may be a sequence of plans (:func:`coding_plans`): the smallest payload of any.
+
+    With a plan in index order (``plan.order`` None) the modes are
+    :data:`AVERAGED` and :data:`CHOSEN`, with a :func:`degree_order` plan
+    :data:`DEGREE_AVERAGED` and :data:`DEGREE_CHOSEN`.
+
+    Layout of modes 0, 1: version byte, mode byte; with :data:`CHOSEN`, the
+    counted choices (:data:`CHOICE_LENGTH`, then :func:`entropy.encode_integers`
+    of the choices of :meth:`Plan.choosers`); then the entropy-coded
+    residuals. Modes 2, 3: :func:`_pack_classed`.
 
     Examples
     --------
     >>> F = np.array([[0, 1, 2], [2, 1, 3]])
     >>> q = np.array([[0, 0, 0], [4, 0, 0], [0, 4, 0], [4, 4, 1]])
-    >>> plan = prediction_plan(F, 4)
-    >>> unpack(pack(q, plan), plan).tolist() == q.tolist()
+    >>> for traversal in ("index", "degree"):
+    ...     plan = prediction_plan(F, 4, traversal)
+    ...     print(unpack(pack(q, plan), plan).tolist() == q.tolist())
+    True
     True
     """
     from . import _predictive_kernels as kernels
 
-    q = np.ascontiguousarray(levels, dtype=np.int64)
+    if not isinstance(plan, Plan):
+        return min((pack(levels, p) for p in plan), key=len)
+    levels = np.ascontiguousarray(levels, dtype=np.int64)
+    if plan.order is not None:
+        q = np.ascontiguousarray(levels[plan.order])
+        choice = choose(q, plan) if len(plan.choosers()[0]) else None
+        payloads = [_pack_classed(q, plan, DEGREE_AVERAGED, None)]
+        if choice is not None:
+            payloads.append(_pack_classed(q, plan, DEGREE_CHOSEN, choice))
+        return min(payloads, key=len)
+    q = levels
     chooser, counts = plan.choosers()
     options = [(AVERAGED, np.zeros(len(q), dtype=np.int64), b"")]
     if chooser.size:
@@ -236,35 +339,130 @@ def pack(levels, plan):
     return min(payloads, key=len)
 
 
+def _pack_classed(q, plan, mode, choice):
+    """Payload of mode 2 or 3 for levels ``q`` in coding order.
+
+    Every vertex has a class (:data:`N_CLASSES`) the decoder derives from
+    the vertices before it, its choice and the spread of its parallelograms
+    (:func:`_predictive_kernels.classed_residuals`); residual ``(v, axis)``
+    has context ``3 · class + axis``. The values are stored grouped by
+    context, in coding order within one, so the decoder can take each
+    vertex's next value of its context while it reconstructs.
+
+    Layout: version byte, mode byte, :data:`COUNTS_LENGTH` and the LEB128
+    varints of the :data:`N_CLASSES` class counts; with
+    :data:`DEGREE_CHOSEN`, :data:`CHOICE_LENGTH` and the entropy payload of
+    the coded choices grouped by spread bucket (context = bucket, of
+    :data:`SPREAD_BUCKETS`); then the entropy payload of the residuals
+    grouped by context (of ``3 · N_CLASSES``).
+    """
+    from . import _predictive_kernels as kernels
+
+    with_choices = mode == DEGREE_CHOSEN
+    choice = np.zeros(len(q), dtype=np.int64) if choice is None else choice
+    r, classes, coded = kernels.classed_residuals(q, plan.term_ptr, plan.term_abc, plan.nb_ptr, plan.nb_idx,
+                                                  choice, with_choices, SPREAD_BUCKETS)
+    ctx = (3 * classes[:, None] + np.arange(3)).ravel()
+    by_ctx = np.argsort(ctx, kind="stable")
+    counts = varint.pack(np.bincount(classes, minlength=N_CLASSES))
+    parts = [bytes([PAYLOAD_VERSION, mode]), COUNTS_LENGTH.pack(len(counts)), counts]
+    if with_choices:
+        at = np.flatnonzero(coded >= 0)
+        by_bucket = at[np.argsort(coded[at], kind="stable")]
+        body = entropy.encode_integers(choice[by_bucket], coded[by_bucket], SPREAD_BUCKETS)
+        parts += [CHOICE_LENGTH.pack(len(body)), body]
+    parts.append(entropy.encode_integers(r.ravel()[by_ctx], ctx[by_ctx], 3 * N_CLASSES))
+    return b"".join(parts)
+
+
 def _choice_contexts(counts):
     return np.minimum(counts, CHOICE_CONTEXTS + 1) - 2
 
 
+def _corrupted(what):
+    return ContainerError(f"predictive geometry section PRED is corrupted ({what})")
+
+
+def _take_counted(body, what):
+    """Split ``body`` after a :data:`CHOICE_LENGTH`-counted part: (part, rest)."""
+    head = CHOICE_LENGTH.size
+    if len(body) < head or CHOICE_LENGTH.unpack_from(body)[0] > len(body) - head:
+        raise ContainerError(f"predictive geometry section PRED is truncated ({what})")
+    length = CHOICE_LENGTH.unpack_from(body)[0]
+    return body[head : head + length], body[head + length :]
+
+
+def payload_mode(payload):
+    """The mode byte of a PRED payload; :class:`ContainerError` if it is not one."""
+    if len(payload) < 2 or payload[0] != PAYLOAD_VERSION or payload[1] > DEGREE_CHOSEN:
+        raise ContainerError("predictive geometry section PRED is corrupted (unknown version or mode)")
+    return payload[1]
+
+
 def unpack(payload, plan):
-    """Grid levels of a PRED payload, ``(n, 3)`` int64; :class:`ContainerError` if it is not one."""
+    """Grid levels of a PRED payload in decoder vertex order, ``(n, 3)`` int64.
+
+    ``plan`` must be in the payload's traversal (:func:`payload_mode`,
+    :data:`DEGREE_MODES`); :class:`ContainerError` if the payload is not one.
+    """
     from . import _predictive_kernels as kernels
 
-    if len(payload) < 2 or payload[0] != PAYLOAD_VERSION or payload[1] not in (AVERAGED, CHOSEN):
-        raise ContainerError("predictive geometry section PRED is corrupted (unknown version or mode)")
+    mode = payload_mode(payload)
+    if (mode in DEGREE_MODES) != (plan.order is not None):
+        raise ValueError("the plan's traversal is not the payload's")
+    if mode in DEGREE_MODES:
+        q_coded = _unpack_classed(payload, plan, mode)
+        q = np.empty_like(q_coded)
+        q[plan.order] = q_coded
+        return q
     n = len(plan.kinds)
     choice, body = np.zeros(n, dtype=np.int64), payload[2:]
-    if payload[1] == CHOSEN:
+    if mode == CHOSEN:
         chooser, counts = plan.choosers()
-        head = CHOICE_LENGTH.size
-        if len(body) < head or CHOICE_LENGTH.unpack_from(body)[0] > len(body) - head:
-            raise ContainerError("predictive geometry section PRED is truncated")
-        length = CHOICE_LENGTH.unpack_from(body)[0]
-        choice[chooser] = entropy.decode_integers(body[head : head + length], _choice_contexts(counts),
-                                                  CHOICE_CONTEXTS)
+        coded, body = _take_counted(body, "choices")
+        choice[chooser] = entropy.decode_integers(coded, _choice_contexts(counts), CHOICE_CONTEXTS)
         if np.any(choice[chooser] < 0) or np.any(choice[chooser] > counts):
-            raise ContainerError("predictive geometry section PRED is corrupted (choices)")
-        body = body[head + length :]
+            raise _corrupted("choices")
     r = entropy.decode_integers(body, plan.contexts(choice), N_CONTEXTS).reshape(-1, 3)
     if r.size and np.abs(r).max() > MAX_LEVEL:
-        raise ContainerError("predictive geometry section PRED is corrupted (residuals out of range)")
+        raise _corrupted("residuals out of range")
     q = kernels.reconstruct(np.ascontiguousarray(r), plan.term_ptr, plan.term_abc, plan.nb_ptr, plan.nb_idx, choice)
     if q.size and np.abs(q).max() > MAX_LEVEL:
-        raise ContainerError("predictive geometry section PRED is corrupted (levels out of range)")
+        raise _corrupted("levels out of range")
+    return q
+
+
+def _unpack_classed(payload, plan, mode):
+    """Levels in coding order of a mode 2 or 3 payload (:func:`_pack_classed`)."""
+    from . import _predictive_kernels as kernels
+
+    n = len(plan.kinds)
+    if len(payload) < 2 + COUNTS_LENGTH.size:
+        raise ContainerError("predictive geometry section PRED is truncated (class counts)")
+    (length,) = COUNTS_LENGTH.unpack_from(payload, 2)
+    at = 2 + COUNTS_LENGTH.size
+    if length > len(payload) - at:
+        raise ContainerError("predictive geometry section PRED is truncated (class counts)")
+    counts = varint.unpack(payload[at : at + length], N_CLASSES, "PRED class counts").astype(np.int64)
+    if counts.sum() != n:
+        raise _corrupted("class counts")
+    body = payload[at + length :]
+    choices, choice_ptr = np.zeros(0, dtype=np.int64), np.zeros(SPREAD_BUCKETS + 1, dtype=np.int64)
+    if mode == DEGREE_CHOSEN:
+        coded, body = _take_counted(body, "choices")
+        per_bucket = counts[3 : 3 + SPREAD_BUCKETS] + counts[3 + SPREAD_BUCKETS :]
+        per_bucket[0] = 0  # agreeing parallelograms code no choice
+        choice_ptr = _pointers(np.repeat(np.arange(SPREAD_BUCKETS), per_bucket), SPREAD_BUCKETS)
+        choices = entropy.decode_integers(coded, np.repeat(np.arange(SPREAD_BUCKETS), per_bucket), SPREAD_BUCKETS)
+    res_ctx = np.repeat(np.arange(3 * N_CLASSES), np.repeat(counts, 3))
+    res = entropy.decode_integers(body, res_ctx, 3 * N_CLASSES)
+    if res.size and np.abs(res).max() > MAX_LEVEL:
+        raise _corrupted("residuals out of range")
+    q, ok = kernels.classed_reconstruct(res, _pointers(res_ctx, 3 * N_CLASSES), choices, choice_ptr,
+                                        mode == DEGREE_CHOSEN, plan.term_ptr, plan.term_abc, plan.nb_ptr,
+                                        plan.nb_idx, n, SPREAD_BUCKETS)
+    if not ok:
+        raise _corrupted("classes do not match the counts, or levels out of range")
     return q
 
 
@@ -288,15 +486,15 @@ def encode(mesh, step=None, bits=None, plan=None):
     bits : int, optional
         Instead of ``step``: a ``bits``-bit grid over the longest bbox side
         (Draco's ``-qp``, :meth:`Quantizer.from_bits`).
-    plan : Plan, optional
-        :func:`prediction_plan` of the mesh (computed when not given).
+    plan : Plan or sequence of Plan, optional
+        What to try (:func:`pack`); :func:`coding_plans` of the mesh when not given.
 
     Returns
     -------
     bytes
     """
     quantizer = grid_quantizer(mesh, step, bits)
-    plan = prediction_plan(mesh.faces, mesh.n_vertices) if plan is None else plan
+    plan = coding_plans(mesh.faces, mesh.n_vertices) if plan is None else plan
     params = bitstream.Params(mesh.n_vertices, len(mesh.faces), 0, mesh.patch_size, mesh.laplacian, quantizer,
                               mesh.origin, 1.0, "")
     sections = {"PARM": bitstream.pack_params(params), "CONN": mesh.connectivity,
@@ -315,8 +513,9 @@ def decode(sections, params, faces):
     """
     if params.n_patches != 0 or any(sections[tag] for tag in EMPTY_SECTIONS):
         raise ContainerError("predictive file holds spectral geometry too (corrupted?)")
-    plan = prediction_plan(faces, params.n_vertices)
-    q = unpack(sections["PRED"], plan)
+    payload = sections["PRED"]
+    traversal = "degree" if payload_mode(payload) in DEGREE_MODES else "index"
+    q = unpack(payload, prediction_plan(faces, params.n_vertices, traversal))
     if len(q) != params.n_vertices:
         raise ContainerError("predictive geometry section PRED has the wrong vertex count")
     return params.quantizer.dequantize(q) + params.origin

@@ -588,7 +588,7 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     if kind not in ERROR_KINDS:
         raise ParameterError(f"unknown error kind {kind!r} (use {', '.join(ERROR_KINDS)})")
     metric = {"rms": "rms", "hausdorff": "max", "vertex": "vertex_rms"}[kind]
-    plan = predictive.prediction_plan(mesh.faces, mesh.n_vertices)
+    plan = predictive.coding_plans(mesh.faces, mesh.n_vertices)
     estimates = {}
 
     def estimate(step):

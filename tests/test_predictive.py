@@ -103,7 +103,7 @@ def test_the_plan_depends_on_the_triangles_not_their_order_or_first_corner(fandi
     rng = np.random.default_rng(0)
     shuffled = np.roll(mesh.faces[rng.permutation(len(mesh.faces))], 1, axis=1)
     a, b = predictive.prediction_plan(mesh.faces, mesh.n_vertices), predictive.prediction_plan(shuffled, mesh.n_vertices)
-    for field in ("term_ptr", "term_abc", "nb_ptr", "nb_idx", "kinds"):
+    for field in ("term_ptr", "term_abc", "nb_ptr", "nb_idx", "kinds", "order"):
         assert np.array_equal(getattr(a, field), getattr(b, field))
     # Most vertices of a closed mesh in Edgebreaker order have a parallelogram.
     assert np.mean(a.kinds >= 2) > 0.95
