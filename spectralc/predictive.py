@@ -82,6 +82,8 @@ N_CLASSES = 3 + 2 * SPREAD_BUCKETS
 INDEX_MODES_BELOW = 20_000
 #: Byte length of the class counts (u16 LE) in modes 2 and 3.
 COUNTS_LENGTH = struct.Struct("<H")
+#: Mode 3: bit ``b`` set (u16 LE) codes bucket ``b``'s choices signed (:func:`signed_choices`).
+SIGNED_MASK = struct.Struct("<H")
 #: Contexts of the choices: vertices with 2, 3, and 4 or more parallelograms.
 CHOICE_CONTEXTS = 3
 #: Byte length of the coded choices (u32 LE), with :data:`CHOSEN`.
@@ -351,10 +353,12 @@ def _pack_classed(q, plan, mode, choice):
 
     Layout: version byte, mode byte, :data:`COUNTS_LENGTH` and the LEB128
     varints of the :data:`N_CLASSES` class counts; with
-    :data:`DEGREE_CHOSEN`, :data:`CHOICE_LENGTH` and the entropy payload of
-    the coded choices grouped by spread bucket (context = bucket, of
-    :data:`SPREAD_BUCKETS`); then the entropy payload of the residuals
-    grouped by context (of ``3 · N_CLASSES``).
+    :data:`DEGREE_CHOSEN`, :data:`SIGNED_MASK`, :data:`CHOICE_LENGTH` and
+    the entropy payload of the coded choices grouped by spread bucket
+    (context = bucket, of :data:`SPREAD_BUCKETS`), signed in the buckets of
+    the mask (where that codes smaller: choices 0, 1, 2 have no symmetric
+    shape around their median, 0, −1, 1 often do); then the entropy payload
+    of the residuals grouped by context (of ``3 · N_CLASSES``).
     """
     from . import _predictive_kernels as kernels
 
@@ -369,10 +373,28 @@ def _pack_classed(q, plan, mode, choice):
     if with_choices:
         at = np.flatnonzero(coded >= 0)
         by_bucket = at[np.argsort(coded[at], kind="stable")]
-        body = entropy.encode_integers(choice[by_bucket], coded[by_bucket], SPREAD_BUCKETS)
-        parts += [CHOICE_LENGTH.pack(len(body)), body]
+        buckets, plain = coded[by_bucket], choice[by_bucket]
+        signed = signed_choices(plain)
+        use_signed = (entropy.estimate_bits(signed, buckets, SPREAD_BUCKETS)
+                      < entropy.estimate_bits(plain, buckets, SPREAD_BUCKETS))
+        values = np.where(use_signed[buckets], signed, plain)
+        body = entropy.encode_integers(values, buckets, SPREAD_BUCKETS)
+        mask = int(np.sum(use_signed << np.arange(SPREAD_BUCKETS)))
+        parts += [SIGNED_MASK.pack(mask), CHOICE_LENGTH.pack(len(body)), body]
     parts.append(entropy.encode_integers(r.ravel()[by_ctx], ctx[by_ctx], 3 * N_CLASSES))
     return b"".join(parts)
+
+
+def signed_choices(choice):
+    """Choices as signed values: 0, 1, 2, 3, 4 → 0, −1, 1, −2, 2 (the inverse of :func:`unsigned_choices`)."""
+    c = np.asarray(choice, dtype=np.int64)
+    return np.where(c % 2 == 1, -(c + 1) // 2, c // 2)
+
+
+def unsigned_choices(values):
+    """Inverse of :func:`signed_choices`."""
+    s = np.asarray(values, dtype=np.int64)
+    return np.where(s < 0, -2 * s - 1, 2 * s)
 
 
 def _choice_contexts(counts):
@@ -449,11 +471,17 @@ def _unpack_classed(payload, plan, mode):
     body = payload[at + length :]
     choices, choice_ptr = np.zeros(0, dtype=np.int64), np.zeros(SPREAD_BUCKETS + 1, dtype=np.int64)
     if mode == DEGREE_CHOSEN:
-        coded, body = _take_counted(body, "choices")
+        if len(body) < SIGNED_MASK.size:
+            raise ContainerError("predictive geometry section PRED is truncated (choices)")
+        (mask,) = SIGNED_MASK.unpack_from(body)
+        coded, body = _take_counted(body[SIGNED_MASK.size :], "choices")
         per_bucket = counts[3 : 3 + SPREAD_BUCKETS] + counts[3 + SPREAD_BUCKETS :]
         per_bucket[0] = 0  # agreeing parallelograms code no choice
-        choice_ptr = _pointers(np.repeat(np.arange(SPREAD_BUCKETS), per_bucket), SPREAD_BUCKETS)
-        choices = entropy.decode_integers(coded, np.repeat(np.arange(SPREAD_BUCKETS), per_bucket), SPREAD_BUCKETS)
+        buckets = np.repeat(np.arange(SPREAD_BUCKETS), per_bucket)
+        choice_ptr = _pointers(buckets, SPREAD_BUCKETS)
+        values = entropy.decode_integers(coded, buckets, SPREAD_BUCKETS)
+        signed = ((mask >> buckets) & 1).astype(bool)
+        choices = np.where(signed, unsigned_choices(values), values)
     res_ctx = np.repeat(np.arange(3 * N_CLASSES), np.repeat(counts, 3))
     res = entropy.decode_integers(body, res_ctx, 3 * N_CLASSES)
     if res.size and np.abs(res).max() > MAX_LEVEL:
