@@ -2,12 +2,14 @@
 
 Part 1 (every shared mesh): spectralc's predictive mode
 (``codec.Settings(bits=q, mode="predictive")``) and Draco (DracoPy) on the
-same ``q``-bit grid: PRED's bits per vertex, spectralc's geometry (file minus
-CONN), Draco's geometry (file minus the same mesh at 1 bit, as
-``draco_baseline.py`` measures it), and both whole files, levels 7 and 10.
+same ``q``-bit grid: PRED's bits per vertex and the PRED mode the encoder
+kept, PRED in the Edgebreaker order alone (modes 0, 1, the coder before the
+prediction-degree order), spectralc's geometry (file minus CONN), Draco's
+geometry (file minus the same mesh at 1 bit, as ``draco_baseline.py``
+measures it), and both whole files, levels 7 and 10.
 
 Part 2 (fandisk, spot and synthetic low-poly meshes): whole files at
-``--max-error`` 1e-3, 3e-4 and 1e-4 (the default mode "auto" chooses spectral
+``--max-error`` 1e-3, 3e-4, 1e-4 and 5e-5 (the default mode "auto" chooses spectral
 or predictive) against Draco's whole file at the RMS spectralc reached (the
 best of levels 7 and 10, log-log interpolated over its 5..16-bit sweep).
 
@@ -28,11 +30,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from draco_baseline import MESH_DIR, draco_round_trip, interpolate_loglog  # noqa: E402
 
 import spectralc  # noqa: E402
-from spectralc import codec, metrics  # noqa: E402
+from spectralc import analysis, codec, container, metrics, predictive  # noqa: E402
 
 SHARED = ("fandisk.obj", "spot.obj", "suzanne.obj", "cheburashka.obj", "cow.obj", "stanford-bunny.obj", "horse.ply")
 GRID_BITS = (8, 11, 14)
-ERRORS = (1e-3, 3e-4, 1e-4)
+ERRORS = (1e-3, 3e-4, 1e-4, 5e-5)
 DRACO_BITS = tuple(range(5, 17))
 LEVELS = (7, 10)
 
@@ -58,8 +60,13 @@ def same_grid(name, V, F):
         r = codec.encode(V, F, codec.Settings(bits=q, mode="predictive"))
         info = codec.describe(r.blob)
         pred = info["sections"]["PRED"]
+        mode = predictive.payload_mode(container.unpack(r.blob)["PRED"])
+        mesh = analysis.decoder_order(V, F)
+        levels = predictive.grid_levels(mesh.vertices, predictive.grid_quantizer(mesh, bits=q), mesh.origin)
+        index_order = len(predictive.pack(levels, predictive.prediction_plan(mesh.faces, n, "index")))
         draco = {lv: draco_round_trip(V, F, q, lv)[0] for lv in LEVELS}
-        rows.append(f"| {name} | {n} | {q} | {8 * pred / n:.2f} | {info['geometry_bpv']:.2f} | "
+        rows.append(f"| {name} | {n} | {q} | {8 * pred / n:.2f} | {mode} | {8 * index_order / n:.2f} | "
+                    f"{info['geometry_bpv']:.2f} | "
                     + " | ".join(f"{8 * (draco[lv] - conn[lv]) / n:.2f}" for lv in LEVELS) + " | "
                     + f"{info['bpv']:.2f} | " + " | ".join(f"{8 * draco[lv] / n:.2f}" for lv in LEVELS) + " |")
     return rows
@@ -94,8 +101,9 @@ def equal_rms(name, V, F):
 
 def main():
     print("Same grid (q bits over the longest side), bits per vertex:\n")
-    print("| mesh | V | q | PRED | spectralc geometry | Draco geometry cl7 | cl10 | spectralc file | Draco file cl7 | cl10 |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| mesh | V | q | PRED | mode | PRED modes 0, 1 | spectralc geometry | Draco geometry cl7 | cl10 "
+          "| spectralc file | Draco file cl7 | cl10 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     meshes = {}
     for name in SHARED:
         m = spectralc.read(str(MESH_DIR / name))

@@ -63,18 +63,11 @@ def reconstruct(r, term_ptr, term_abc, nb_ptr, nb_idx, choice):
 
 
 @numba.njit(cache=True)
-def _push(pool_v, pool_next, head, used, bucket, v):
-    """Push ``v`` on stack ``bucket`` (linked in one pool); returns the pools (grown when full) and ``used``."""
-    if used == pool_v.shape[0]:
-        grown_v = np.empty(2 * used, np.int64)
-        grown_next = np.empty(2 * used, np.int64)
-        grown_v[:used] = pool_v
-        grown_next[:used] = pool_next
-        pool_v, pool_next = grown_v, grown_next
-    pool_v[used] = v
-    pool_next[used] = head[bucket]
-    head[bucket] = used
-    return pool_v, pool_next, used + 1
+def _grown(pool):
+    """``pool`` (2, k) with twice the columns (the stacks' linked entries)."""
+    grown = np.empty((2, 2 * pool.shape[1]), np.int64)
+    grown[:, : pool.shape[1]] = pool
+    return grown
 
 
 @numba.njit(cache=True)
@@ -109,8 +102,7 @@ def degree_order(faces, n, cap):
     contacts = np.zeros(n, np.int64)
     n_buckets = cap + 3
     head = np.full(n_buckets, -1, np.int64)
-    pool_v = np.empty(4 * n + 16, np.int64)
-    pool_next = np.empty(4 * n + 16, np.int64)
+    pool = np.empty((2, 4 * n + 16), np.int64)  # stack entries: vertex, next entry
     used = 0
     order = np.empty(n, np.int64)
     lowest = 0
@@ -118,8 +110,8 @@ def degree_order(faces, n, cap):
         v = -1
         for b in range(n_buckets - 1, 0, -1):
             while head[b] >= 0:
-                u = pool_v[head[b]]
-                head[b] = pool_next[head[b]]
+                u = pool[0, head[b]]
+                head[b] = pool[1, head[b]]
                 if not visited[u] and b == (min(contacts[u], 2) if degree[u] == 0 else 2 + min(degree[u], cap)):
                     v = u
                     break
@@ -146,8 +138,11 @@ def degree_order(faces, n, cap):
                             z = faces[g, 0] + faces[g, 1] + faces[g, 2] - v - x
                             if visited[z]:
                                 degree[y] += 1
-                                pool_v, pool_next, used = _push(pool_v, pool_next, head, used,
-                                                                2 + min(degree[y], cap), y)
+                                if used == pool.shape[1]:
+                                    pool = _grown(pool)
+                                pool[0, used], pool[1, used] = y, head[2 + min(degree[y], cap)]
+                                head[2 + min(degree[y], cap)] = used
+                                used += 1
                 elif x < y:
                     # f is now whole: every other face on its edge (x, y) gives its third corner w one.
                     for jj in range(ptr[x], ptr[x + 1]):
@@ -156,8 +151,11 @@ def degree_order(faces, n, cap):
                             w = faces[g, 0] + faces[g, 1] + faces[g, 2] - x - y
                             if not visited[w]:
                                 degree[w] += 1
-                                pool_v, pool_next, used = _push(pool_v, pool_next, head, used,
-                                                                2 + min(degree[w], cap), w)
+                                if used == pool.shape[1]:
+                                    pool = _grown(pool)
+                                pool[0, used], pool[1, used] = w, head[2 + min(degree[w], cap)]
+                                head[2 + min(degree[w], cap)] = used
+                                used += 1
         for j in range(ptr[v], ptr[v + 1]):
             f = vf[j]
             for k in range(3):
@@ -165,13 +163,20 @@ def degree_order(faces, n, cap):
                 if u != v and not visited[u]:
                     contacts[u] += 1
                     if degree[u] == 0 and contacts[u] <= 2:
-                        pool_v, pool_next, used = _push(pool_v, pool_next, head, used, contacts[u], u)
+                        if used == pool.shape[1]:
+                            pool = _grown(pool)
+                        pool[0, used], pool[1, used] = u, head[contacts[u]]
+                        head[contacts[u]] = used
+                        used += 1
     return order
 
 
 @numba.njit(cache=True, inline="always")
 def _spread_bucket(q, v, term_ptr, term_abc, n_buckets):
-    """Bucket of the largest disagreement, over the axes, of ``v``'s parallelograms: ``min(bit_length(spread), n_buckets − 1)``."""
+    """Spread bucket of ``v``: ``min(bit_length(s), n_buckets − 1)``, ``s`` the largest disagreement of its parallelograms.
+
+    ``s`` is the largest, over the axes, of the range of the parallelograms' predictions.
+    """
     spread = 0
     for axis in range(3):
         lo = hi = 0

@@ -7,20 +7,31 @@ centred on PARM's origin), and each vertex's grid levels are predicted from
 vertices that come before it in the decoded vertex order, which is the
 connectivity coder's Edgebreaker traversal order, so the decoder repeats
 every prediction from the decoded connectivity alone (Touma & Gotsman 1998,
-as Draco does):
+as Draco does). Modes 2 and 3 code the vertices in another order the decoder
+derives from the faces, :func:`degree_order` (vertices with more
+parallelograms among the coded ones first, as Draco's compression level 10
+does): there most vertices have two parallelograms instead of one:
 
-* **parallelogram**: for each triangle ``(a, b, v)`` whose last vertex is
-  ``v`` and whose edge ``(a, b)`` has a triangle ``(a, b, c)`` on its other
-  side with ``c < v``, the prediction ``a + b − c``; a vertex with several
-  such triangles gets the rounded mean of all of them;
+* **parallelogram**: for each triangle ``(a, b, v)`` whose last-coded vertex
+  is ``v`` and whose edge ``(a, b)`` has a triangle ``(a, b, c)`` on its
+  other side with ``c`` coded before ``v``, the prediction ``a + b − c``; a
+  vertex with several such triangles gets the rounded mean of all of them,
+  or (a coded choice) one of them alone;
 * else the rounded mean of its neighbours before it;
 * else (the first vertex of a component) the vertex just before it.
 
 The residuals, level minus prediction, are coded by :mod:`spectralc.entropy`
 with one context per axis and prediction kind (:data:`KINDS`): averaged
 parallelograms miss by less than a single one, which misses by less than a
-neighbour mean. All arithmetic is on integers, so the prediction is exact on
-every machine.
+neighbour mean. Modes 2 and 3 also split the contexts by how much a vertex's
+parallelograms disagree (:data:`SPREAD_BUCKETS`), which the decoder knows
+before it decodes the vertex, and code a choice only where they disagree;
+their values are stored grouped by context (:func:`_pack_classed`). All
+arithmetic is on integers, so the prediction is exact on every machine.
+
+Against the Edgebreaker order (modes 0, 1), PRED at 11 bits went from 10.75 to
+8.92 bpv on fandisk, 15.20 to 14.18 on spot, 9.36 to 8.19 on the bunny and
+8.31 to 7.54 on horse (``bench/bench_predictive.py``, ``bench/RESULTS.md``).
 
 The codec (:func:`spectralc.codec.encode`) writes this mode when it gives
 the smaller file under the same measured error bound as rate control
@@ -148,10 +159,13 @@ def _pointers(owner, n):
 
 
 def canonical_faces(faces):
-    """The distinct triangles with three distinct corners, each sorted, rows sorted: what the decoder knows of ``faces``."""
+    """What the decoder knows of ``faces``: the distinct triangles with three distinct corners, each sorted, rows sorted."""
     F = np.sort(np.asarray(faces, dtype=np.int64).reshape(-1, 3), axis=1)
     F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2])]
-    return np.unique(F, axis=0) if len(F) else F
+    F = F[np.lexsort((F[:, 2], F[:, 1], F[:, 0]))]
+    distinct = np.ones(len(F), dtype=bool)
+    distinct[1:] = np.any(F[1:] != F[:-1], axis=1)
+    return F[distinct]
 
 
 def degree_order(faces, n_vertices):
@@ -252,7 +266,10 @@ def prediction_plan(faces, n_vertices, traversal="degree"):
 
 
 def coding_plans(faces, n_vertices):
-    """The plans the encoder tries (:func:`pack`): the degree order, and the index order below :data:`INDEX_MODES_BELOW` vertices."""
+    """The plans the encoder tries (:func:`pack`).
+
+    The degree order, and the index order too below :data:`INDEX_MODES_BELOW` vertices.
+    """
     plans = [prediction_plan(faces, n_vertices, "degree")]
     if n_vertices < INDEX_MODES_BELOW:
         plans.append(prediction_plan(faces, n_vertices, "index"))
