@@ -63,7 +63,8 @@ def same_grid(name, V, F):
         mode = predictive.payload_mode(container.unpack(r.blob)["PRED"])
         mesh = analysis.decoder_order(V, F)
         levels = predictive.grid_levels(mesh.vertices, predictive.grid_quantizer(mesh, bits=q), mesh.origin)
-        index_order = len(predictive.pack(levels, predictive.prediction_plan(mesh.faces, n, "index")))
+        index_order = (len(predictive.pack(levels, predictive.prediction_plan(mesh.faces, n, "index")))
+                       + container.SECTION_HEADER_SIZE)  # as the PRED column, which is the section
         draco = {lv: draco_round_trip(V, F, q, lv)[0] for lv in LEVELS}
         rows.append(f"| {name} | {n} | {q} | {8 * pred / n:.2f} | {mode} | {8 * index_order / n:.2f} | "
                     f"{info['geometry_bpv']:.2f} | "
