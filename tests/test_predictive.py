@@ -9,13 +9,15 @@ import pytest
 import trimesh
 
 import spectralc
-from spectralc import analysis, bitstream, codec, container, metrics, predictive
+from spectralc import analysis, bitstream, codec, container, metrics, predictive, rate_control
 from spectralc.errors import ContainerError
 from spectralc.quantization import Quantizer
 
 from meshgen import grid, sphere, torus
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_meshes"
+#: PRED files in modes 0 and 1, written by main at ff6537b (before modes 2, 3), with their decoded arrays.
+OLD_MODES = sorted((Path(__file__).resolve().parent / "predictive_mode01").glob("*.spc"))
 
 
 def low_poly_box():
@@ -105,8 +107,64 @@ def test_the_plan_depends_on_the_triangles_not_their_order_or_first_corner(fandi
     a, b = predictive.prediction_plan(mesh.faces, mesh.n_vertices), predictive.prediction_plan(shuffled, mesh.n_vertices)
     for field in ("term_ptr", "term_abc", "nb_ptr", "nb_idx", "kinds", "order"):
         assert np.array_equal(getattr(a, field), getattr(b, field))
+    assert np.array_equal(np.sort(a.order), np.arange(mesh.n_vertices))
     # Most vertices of a closed mesh in Edgebreaker order have a parallelogram.
     assert np.mean(a.kinds >= 2) > 0.95
+
+
+@pytest.mark.parametrize("path", OLD_MODES, ids=[p.stem for p in OLD_MODES])
+def test_files_of_modes_0_and_1_written_before_the_degree_order_still_decode(path):
+    blob = path.read_bytes()
+    expected = np.load(path.with_suffix(".npz"))
+    assert predictive.payload_mode(_sections(blob)["PRED"]) in (predictive.AVERAGED, predictive.CHOSEN)
+    V, F = codec.decode(blob)
+    assert np.array_equal(V, expected["vertices"]) and np.array_equal(F, expected["faces"])
+
+
+def test_old_files_cover_both_old_modes():
+    assert {predictive.payload_mode(_sections(p.read_bytes())["PRED"]) for p in OLD_MODES} == {0, 1}
+
+
+@pytest.mark.parametrize("name, bits, smaller", [("fandisk.obj", 11, 0.85), ("spot.obj", 11, 0.95)])
+def test_the_prediction_degree_order_codes_real_meshes_smaller_and_exactly(name, bits, smaller):
+    m = spectralc.read(str(SAMPLES / name))
+    mesh = analysis.decoder_order(m.vertices, m.faces)
+    levels = predictive.grid_levels(mesh.vertices, predictive.grid_quantizer(mesh, bits=bits), mesh.origin)
+    index_order = predictive.pack(levels, predictive.prediction_plan(mesh.faces, mesh.n_vertices, "index"))
+    payload = predictive.pack(levels, predictive.coding_plans(mesh.faces, mesh.n_vertices))
+    # Measured 8.87 against 10.75 bpv on fandisk, 14.38 against 15.20 on spot (bench/RESULTS.md).
+    assert predictive.payload_mode(payload) in predictive.DEGREE_MODES
+    assert len(payload) <= smaller * len(index_order)
+    # The decoder's plan comes from its own faces: another order and first corners.
+    rng = np.random.default_rng(1)
+    decoded_faces = np.roll(mesh.faces[rng.permutation(len(mesh.faces))], 2, axis=1)
+    assert np.array_equal(predictive.unpack(payload, predictive.prediction_plan(decoded_faces, mesh.n_vertices)),
+                          levels)
+
+
+def test_both_degree_modes_round_trip():
+    V, F = torus(24, 10)
+    mesh = analysis.decoder_order(V, F)
+    plan = predictive.prediction_plan(mesh.faces, mesh.n_vertices)
+    levels = predictive.grid_levels(mesh.vertices, predictive.grid_quantizer(mesh, bits=12), mesh.origin)
+    q = np.ascontiguousarray(levels[plan.order])
+    choice = predictive.choose(q, plan)
+    assert np.any(choice > 0)
+    for mode, c in ((predictive.DEGREE_AVERAGED, None), (predictive.DEGREE_CHOSEN, choice)):
+        payload = predictive._pack_classed(q, plan, mode, c)
+        assert predictive.payload_mode(payload) == mode
+        assert np.array_equal(predictive.unpack(payload, plan), levels)
+
+
+def test_the_predictive_try_gives_up_within_a_bit_per_vertex_of_the_file_to_beat(fandisk):
+    V, F = fandisk
+    mesh = analysis.decoder_order(V, F)
+    bound = 3e-4
+    step = (rate_control.SAFETY - rate_control.ESTIMATE_SLACK) * bound / predictive.RMS_PER_STEP
+    coarsest = len(predictive.encode(mesh, step=2 * step))
+    # Its search would end on a finer grid, larger than this: the try stops before measuring anything.
+    beat = coarsest + int(0.5 * mesh.n_vertices / 8)
+    assert rate_control.encode_predictive_for_error(mesh, bound, beat=beat) is None
 
 
 def _with_section(blob, tag, payload):
@@ -119,7 +177,8 @@ def test_a_corrupted_pred_is_refused(fandisk):
     V, F = fandisk
     blob = codec.encode(V, F, codec.Settings(bits=10, mode="predictive")).blob
     pred = bytearray(_sections(blob)["PRED"])
-    for at in (len(pred) // 2, 0, 1):
+    assert predictive.payload_mode(bytes(pred)) in predictive.DEGREE_MODES
+    for at in (len(pred) // 2, 0, 1, 4, len(pred) - 5):  # 4: a class count
         bad = bytearray(pred)
         bad[at] ^= 0x5A
         with pytest.raises(ContainerError):  # section CRC recomputed: only the payload's own checks stand
