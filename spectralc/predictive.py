@@ -95,12 +95,6 @@ INDEX_MODES_BELOW = 20_000
 COUNTS_LENGTH = struct.Struct("<H")
 #: Mode 3: bit ``b`` set (u16 LE) codes bucket ``b``'s choices signed (:func:`signed_choices`).
 SIGNED_MASK = struct.Struct("<H")
-#: Modes 2, 3: the y and z residuals of a vertex are also split by
-#: ``min(bit_length(m), MAGNITUDES − 1)``, ``m`` the largest magnitude of
-#: its residuals on the axes before (a vertex that x misses, y and z miss too):
-#: at 14 bits PRED fell 0.4-0.5 bpv on horse, the bunny and fandisk, at 11
-#: bits 0.1-0.2, and rose 0.03-0.07 on spot (bench/RESULTS.md).
-MAGNITUDES = 4
 #: Contexts of the choices: vertices with 2, 3, and 4 or more parallelograms.
 CHOICE_CONTEXTS = 3
 #: Byte length of the coded choices (u32 LE), with :data:`CHOSEN`.
@@ -165,7 +159,10 @@ def _pointers(owner, n):
 
 
 def canonical_faces(faces):
-    """What the decoder knows of ``faces``: the distinct triangles with three distinct corners, each sorted, rows sorted."""
+    """What the decoder knows of ``faces``: the distinct triangles with three distinct corners.
+
+    Each triangle's corners sorted, the rows sorted.
+    """
     F = np.sort(np.asarray(faces, dtype=np.int64).reshape(-1, 3), axis=1)
     F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2])]
     F = F[np.lexsort((F[:, 2], F[:, 1], F[:, 0]))]
@@ -369,12 +366,10 @@ def _pack_classed(q, plan, mode, choice):
 
     Every vertex has a class (:data:`N_CLASSES`) the decoder derives from
     the vertices before it, its choice and the spread of its parallelograms
-    (:func:`_predictive_kernels.classed_residuals`). The residuals are
-    stored by axis, and within an axis grouped by class, in coding order
-    within a class, so the decoder can take each vertex's next value of its
-    class while it reconstructs; the y and z ones are also split by the
-    magnitude of the vertex's earlier axes (:data:`MAGNITUDES`), which the
-    decoder knows from the axes it has decoded.
+    (:func:`_predictive_kernels.classed_residuals`); residual ``(v, axis)``
+    has context ``3 · class + axis``. The values are stored grouped by
+    context, in coding order within one, so the decoder can take each
+    vertex's next value of its context while it reconstructs.
 
     Layout: version byte, mode byte, :data:`COUNTS_LENGTH` and the LEB128
     varints of the :data:`N_CLASSES` class counts; with
@@ -382,9 +377,8 @@ def _pack_classed(q, plan, mode, choice):
     the entropy payload of the coded choices grouped by spread bucket
     (context = bucket, of :data:`SPREAD_BUCKETS`), signed in the buckets of
     the mask (where that codes smaller: choices 0, 1, 2 have no symmetric
-    shape around their median, 0, −1, 1 often do); then per axis (the last
-    one unframed) :data:`CHOICE_LENGTH` and the entropy payload of its
-    residuals (:func:`_axis_contexts`).
+    shape around their median, 0, −1, 1 often do); then the entropy payload
+    of the residuals grouped by context (of ``3 · N_CLASSES``).
     """
     from . import _predictive_kernels as kernels
 
@@ -392,8 +386,9 @@ def _pack_classed(q, plan, mode, choice):
     choice = np.zeros(len(q), dtype=np.int64) if choice is None else choice
     r, classes, coded = kernels.classed_residuals(q, plan.term_ptr, plan.term_abc, plan.nb_ptr, plan.nb_idx,
                                                   choice, with_choices, SPREAD_BUCKETS)
-    class_counts = np.bincount(classes, minlength=N_CLASSES)
-    counts = varint.pack(class_counts)
+    ctx = (3 * classes[:, None] + np.arange(3)).ravel()
+    by_ctx = np.argsort(ctx, kind="stable")
+    counts = varint.pack(np.bincount(classes, minlength=N_CLASSES))
     parts = [bytes([PAYLOAD_VERSION, mode]), COUNTS_LENGTH.pack(len(counts)), counts]
     if with_choices:
         at = np.flatnonzero(coded >= 0)
@@ -406,27 +401,8 @@ def _pack_classed(q, plan, mode, choice):
         body = entropy.encode_integers(values, buckets, SPREAD_BUCKETS)
         mask = int(np.sum(use_signed << np.arange(SPREAD_BUCKETS)))
         parts += [SIGNED_MASK.pack(mask), CHOICE_LENGTH.pack(len(body)), body]
-    by_class = r[np.argsort(classes, kind="stable")]  # class by class, coding order within
-    owner = np.repeat(np.arange(N_CLASSES), class_counts)
-    for axis in range(3):
-        ctx = _axis_contexts(owner, by_class[:, :axis])
-        order = np.argsort(ctx, kind="stable")
-        body = entropy.encode_integers(by_class[order, axis], ctx[order], MAGNITUDES * N_CLASSES)
-        parts += [CHOICE_LENGTH.pack(len(body)), body] if axis < 2 else [body]
+    parts.append(entropy.encode_integers(r.ravel()[by_ctx], ctx[by_ctx], 3 * N_CLASSES))
     return b"".join(parts)
-
-
-def _axis_contexts(owner, earlier):
-    """Contexts of one axis's residuals: ``MAGNITUDES · class + min(bit_length(m), MAGNITUDES − 1)``.
-
-    ``owner`` is each value's class, ``earlier`` the same vertices'
-    residuals on the axes before (``(k, axis)``), ``m`` their largest magnitude.
-    """
-    m = np.abs(earlier).max(axis=1) if earlier.shape[1] else np.zeros(len(owner), dtype=np.int64)
-    magnitude = np.zeros(len(owner), dtype=np.int64)
-    for bound in range(1, MAGNITUDES):
-        magnitude += m >= (1 << (bound - 1))
-    return MAGNITUDES * owner + magnitude
 
 
 def signed_choices(choice):
@@ -526,24 +502,77 @@ def _unpack_classed(payload, plan, mode):
         values = entropy.decode_integers(coded, buckets, SPREAD_BUCKETS)
         signed = ((mask >> buckets) & 1).astype(bool)
         choices = np.where(signed, unsigned_choices(values), values)
-    owner = np.repeat(np.arange(N_CLASSES), counts)
-    by_class = np.zeros((n, 3), dtype=np.int64)
-    for axis in range(3):
-        coded, body = _take_counted(body, "residuals") if axis < 2 else (body, b"")
-        ctx = _axis_contexts(owner, by_class[:, :axis])
-        order = np.argsort(ctx, kind="stable")
-        by_class[order, axis] = entropy.decode_integers(coded, ctx[order], MAGNITUDES * N_CLASSES)
-        if n and np.abs(by_class[:, axis]).max() > MAX_LEVEL:
-            raise _corrupted("residuals out of range")
-    # Context 3 · class + axis, class by class: what the reconstruction takes its values from.
-    res = np.ascontiguousarray(np.concatenate([by_class[owner == c].T.ravel() for c in range(N_CLASSES)]))
     res_ctx = np.repeat(np.arange(3 * N_CLASSES), np.repeat(counts, 3))
+    res = entropy.decode_integers(body, res_ctx, 3 * N_CLASSES)
+    if res.size and np.abs(res).max() > MAX_LEVEL:
+        raise _corrupted("residuals out of range")
     q, ok = kernels.classed_reconstruct(res, _pointers(res_ctx, 3 * N_CLASSES), choices, choice_ptr,
                                         mode == DEGREE_CHOSEN, plan.term_ptr, plan.term_abc, plan.nb_ptr,
                                         plan.nb_idx, n, SPREAD_BUCKETS)
     if not ok:
         raise _corrupted("classes do not match the counts, or levels out of range")
     return q
+
+
+def _empirical_bits(values, contexts):
+    """Σ −log2 of each value's frequency within its context: no static per-context code is shorter."""
+    values, contexts = np.asarray(values, dtype=np.int64), np.asarray(contexts, dtype=np.int64)
+    if not values.size:
+        return 0.0
+    pairs = np.stack([contexts, values], axis=1)
+    _, pair_of, pair_count = np.unique(pairs, axis=0, return_inverse=True, return_counts=True)
+    _, context_of, context_count = np.unique(contexts, return_inverse=True, return_counts=True)
+    return float(-np.log2(pair_count[pair_of.ravel()] / context_count[context_of.ravel()]).sum())
+
+
+def payload_bits_lower_bound(levels, plan):
+    """A lower bound of the bits of :func:`pack`'s payload, without entropy-coding it.
+
+    The smallest, over the modes ``plan`` allows (a plan or a sequence),
+    of the empirical entropy of the choices and the residuals in their
+    contexts: :mod:`spectralc.entropy` codes each context with one static
+    model, which cannot code the values in fewer bits. Costs the predictions
+    of :func:`pack` but none of its model fits (most of its time on large meshes).
+    """
+    from . import _predictive_kernels as kernels
+
+    if not isinstance(plan, Plan):
+        return min(payload_bits_lower_bound(levels, p) for p in plan)
+    levels = np.ascontiguousarray(levels, dtype=np.int64)
+    chooser, counts = plan.choosers()
+    bounds = []
+    if plan.order is not None:
+        q = np.ascontiguousarray(levels[plan.order])
+        options = [(False, np.zeros(len(q), dtype=np.int64))] + ([(True, choose(q, plan))] if len(chooser) else [])
+        for with_choices, choice in options:
+            r, classes, coded = kernels.classed_residuals(q, plan.term_ptr, plan.term_abc, plan.nb_ptr, plan.nb_idx,
+                                                          choice, with_choices, SPREAD_BUCKETS)
+            at = coded >= 0
+            bounds.append(_empirical_bits(r.ravel(), (3 * classes[:, None] + np.arange(3)).ravel())
+                          + _empirical_bits(choice[at], coded[at]))
+        return min(bounds)
+    options = [(False, np.zeros(len(levels), dtype=np.int64))]
+    options += [(True, choose(levels, plan))] if chooser.size else []
+    for with_choices, choice in options:
+        r = kernels.residuals(levels, plan.term_ptr, plan.term_abc, plan.nb_ptr, plan.nb_idx, choice)
+        bits = _empirical_bits(r.ravel(), plan.contexts(choice))
+        bounds.append(bits + (_empirical_bits(choice[chooser], _choice_contexts(counts)) if with_choices else 0.0))
+    return min(bounds)
+
+
+def size_lower_bound(mesh, step, plan=None):
+    """Bytes that :func:`encode` of ``mesh`` on the grid of relative ``step`` cannot go under.
+
+    The container without PRED's payload plus :func:`payload_bits_lower_bound`.
+    """
+    quantizer = grid_quantizer(mesh, step)
+    plan = coding_plans(mesh.faces, mesh.n_vertices) if plan is None else plan
+    params = bitstream.Params(mesh.n_vertices, len(mesh.faces), 0, mesh.patch_size, mesh.laplacian, quantizer,
+                              mesh.origin, 1.0, "")
+    sections = {"PARM": bitstream.pack_params(params), "CONN": mesh.connectivity,
+                **{tag: b"" for tag in EMPTY_SECTIONS}, "PRED": b""}
+    bits = payload_bits_lower_bound(grid_levels(mesh.vertices, quantizer, mesh.origin), plan)
+    return len(bitstream.assemble(sections)) + int(np.floor(bits / 8))
 
 
 def grid_quantizer(mesh, step=None, bits=None):

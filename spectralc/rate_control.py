@@ -550,11 +550,12 @@ def _fit_size(analysis, max_bytes, keep, progress, kind):
 #: Bisections of the predictive mode's grid step on the closed-form error
 #: estimate, within a factor 2 of the step the theory gives (a factor 2 ** (1/128)).
 GRID_BISECTIONS = 8
-#: The predictive try gives up when its file on twice the theory's grid is
-#: within this many bits per vertex of the file to beat: the search ends on a
-#: finer grid (horse at 7e-5: 1.41x the theory's step, 1.15 bpv more than at
-#: 2x), so "auto" gives away at most this much against a predictive file it
-#: did not search, and skips the search (3.5 s CPU on horse) where it loses.
+#: The predictive try gives up when its file on twice the theory's grid
+#: (a lower bound of it) is within this many bits per vertex of the file to
+#: beat: the search ends on a finer grid (horse at 7e-5: 1.41x the theory's
+#: step, 1.15 bpv more than at 2x), so "auto" gives away at most this much
+#: against a predictive file it did not search, and skips the search (3.5 s
+#: CPU on horse) where it loses.
 GIVE_UP_BPV = 1.0
 
 
@@ -579,11 +580,12 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     progress : callable, optional
         Called with a short status text after each measurement.
     beat : int, optional
-        Give up (return None) before any estimate when the file on twice the
-        grid the theory gives (RMS ``step / √12``,
+        Give up (return None) before any estimate when a lower bound of the
+        file on twice the grid the theory gives (RMS ``step / √12``,
         :data:`predictive.RMS_PER_STEP`, less the margins), the coarsest the
         first search tries, is not smaller than this many bytes less
-        :data:`GIVE_UP_BPV`.
+        :data:`GIVE_UP_BPV` (:func:`predictive.size_lower_bound`: the
+        entropy of its residuals, 3-11 % under the file, without coding them).
 
     Returns
     -------
@@ -610,10 +612,9 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     first = {"rms": max_error / predictive.RMS_PER_STEP, "hausdorff": max_error, "vertex": 2.0 * max_error}[kind]
     step = (1.0 - margin - ESTIMATE_SLACK) * first
     # The first search stays within [step / 2, 2 step] (:func:`_grid_step`): no file it finds is smaller than 2 step's.
-    if beat is not None:
-        coarsest = len(predictive.encode(mesh, step=2 * step, plan=plan))
-        if coarsest >= beat - GIVE_UP_BPV * mesh.n_vertices / 8:
-            return None
+    if beat is not None and (predictive.size_lower_bound(mesh, 2 * step, plan)
+                             >= beat - GIVE_UP_BPV * mesh.n_vertices / 8):
+        return None
     best, under, trials = None, None, []
     for _ in range(MAX_MEASUREMENTS):
         aim = (1.0 - margin - ESTIMATE_SLACK) * max_error / ratio

@@ -132,7 +132,7 @@ def test_the_prediction_degree_order_codes_real_meshes_smaller_and_exactly(name,
     levels = predictive.grid_levels(mesh.vertices, predictive.grid_quantizer(mesh, bits=bits), mesh.origin)
     index_order = predictive.pack(levels, predictive.prediction_plan(mesh.faces, mesh.n_vertices, "index"))
     payload = predictive.pack(levels, predictive.coding_plans(mesh.faces, mesh.n_vertices))
-    # Measured 8.87 against 10.75 bpv on fandisk, 14.38 against 15.20 on spot (bench/RESULTS.md).
+    # Measured 8.92 against 10.75 bpv on fandisk, 14.18 against 15.20 on spot (bench/RESULTS.md).
     assert predictive.payload_mode(payload) in predictive.DEGREE_MODES
     assert len(payload) <= smaller * len(index_order)
     # The decoder's plan comes from its own faces: another order and first corners.
@@ -161,9 +161,11 @@ def test_the_predictive_try_gives_up_within_a_bit_per_vertex_of_the_file_to_beat
     mesh = analysis.decoder_order(V, F)
     bound = 3e-4
     step = (rate_control.SAFETY - rate_control.ESTIMATE_SLACK) * bound / predictive.RMS_PER_STEP
+    bound_bytes = predictive.size_lower_bound(mesh, 2 * step)
     coarsest = len(predictive.encode(mesh, step=2 * step))
+    assert 0.85 * coarsest <= bound_bytes <= coarsest  # measured 0.89-0.97 (fandisk, spot, horse)
     # Its search would end on a finer grid, larger than this: the try stops before measuring anything.
-    beat = coarsest + int(0.5 * mesh.n_vertices / 8)
+    beat = bound_bytes + int(0.5 * mesh.n_vertices / 8)
     assert rate_control.encode_predictive_for_error(mesh, bound, beat=beat) is None
 
 
