@@ -486,7 +486,7 @@ def _unpack_classed(payload, plan, mode):
     if length > len(payload) - at:
         raise ContainerError("predictive geometry section PRED is truncated (class counts)")
     counts = varint.unpack(payload[at : at + length], N_CLASSES, "PRED class counts").astype(np.int64)
-    if counts.sum() != n:
+    if np.any(counts > n) or counts.sum() != n:  # each bounded first: the sum cannot wrap around
         raise _corrupted("class counts")
     body = payload[at + length :]
     choices, choice_ptr = np.zeros(0, dtype=np.int64), np.zeros(SPREAD_BUCKETS + 1, dtype=np.int64)

@@ -9,7 +9,7 @@ import pytest
 import trimesh
 
 import spectralc
-from spectralc import analysis, bitstream, codec, container, metrics, predictive, rate_control
+from spectralc import analysis, bitstream, codec, container, metrics, predictive, rate_control, varint
 from spectralc.errors import ContainerError
 from spectralc.quantization import Quantizer
 
@@ -187,6 +187,14 @@ def test_a_corrupted_pred_is_refused(fandisk):
             spectralc.decode(_with_section(blob, "PRED", bytes(bad)))
     with pytest.raises(ContainerError):
         spectralc.decode(_with_section(blob, "PRED", bytes(pred[: len(pred) // 2])))
+    # Class counts that sum to n only modulo 2^64 (each below 2^63): refused, not a MemoryError.
+    length = predictive.COUNTS_LENGTH.unpack_from(pred, 2)[0]
+    n = bitstream.unpack_params(_sections(blob)["PARM"], container.version(blob)).n_vertices
+    huge = [2**62, 2**62, 2**62, 2**62 + n] + [0] * (predictive.N_CLASSES - 4)
+    counts = varint.pack(huge)
+    forged = bytes(pred[:2]) + predictive.COUNTS_LENGTH.pack(len(counts)) + counts + bytes(pred[4 + length :])
+    with pytest.raises(ContainerError, match="class counts"):
+        spectralc.decode(_with_section(blob, "PRED", forged))
     with pytest.raises(ContainerError, match="spectral geometry too"):
         spectralc.decode(_with_section(blob, "GEOM", b"\x01"))
     # Flipping one byte of the file without fixing the CRC: the container refuses it.
