@@ -20,7 +20,7 @@ entropy-coded separately (:mod:`._connectivity_symbols`).
 
 from __future__ import annotations
 
-import numba
+from ._kernels import kernel
 import numpy as np
 
 SYM_C, SYM_L, SYM_R, SYM_E, SYM_S = 0, 1, 2, 3, 4
@@ -35,17 +35,17 @@ STATUS_CORRUPT = 1
 STATUS_BUDGET = 2
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def nxt(c):
     return c - 2 if c % 3 == 2 else c + 1
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def prv(c):
     return c + 2 if c % 3 == 0 else c - 1
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def traverse(V, O, n_vertices):
     """Edgebreaker compression of a closed oriented edge-manifold corner table.
 
@@ -141,7 +141,7 @@ def traverse(V, O, n_vertices):
     return symbols[:n_sym], tips[:n_dec], n_comp, skipped[:n_skipped]
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _find(parent, x):
     """Union-find root with path halving."""
     while parent[x] != x:
@@ -150,14 +150,14 @@ def _find(parent, x):
     return x
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _link(O, c, b):
     """Make the edges opposite ``c`` and ``b`` twins."""
     O[c] = b
     O[b] = c
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def _zip(O, c, budget):
     """Glue the edge opposite ``c`` (marked _GLUE) and every edge it closes."""
     while True:
@@ -180,7 +180,7 @@ def _zip(O, c, budget):
             return
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def _glue(O, a, b, budget):
     """Glue the edges opposite ``a`` and ``b`` (a handle), then zip on from both."""
     _link(O, a, b)
@@ -196,7 +196,7 @@ def _glue(O, a, b, budget):
             _zip(O, c, budget)
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def replay(symbols, n_components, max_tris, skipped_pops):
     """Rebuild the opposite table from CLERS symbols (Wrap&Zip).
 
@@ -303,7 +303,7 @@ def replay(symbols, n_components, max_tris, skipped_pops):
     return status, O[: 3 * n_tris], n_tris
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def is_complete_involution(O):
     """True if every corner has a partner and ``O`` is a fixed-point-free involution."""
     n = O.shape[0]
@@ -314,7 +314,7 @@ def is_complete_involution(O):
     return True
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def vertex_orbits(O):
     """Number the vertices of a complete corner table by first corner.
 
@@ -344,7 +344,7 @@ def vertex_orbits(O):
     return vid, nv
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def boundary_loops(start, end, n_vertices):
     """Chain boundary half-edges ``start[i] -> end[i]`` into loops.
 
@@ -395,7 +395,7 @@ def boundary_loops(start, end, n_vertices):
     return loop, successor, n_loops
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def decoded_corner_map(tips):
     """Input corner of each decoded corner, and its inverse (see :func:`traverse`)."""
     n = 3 * tips.shape[0]
@@ -411,7 +411,7 @@ def decoded_corner_map(tips):
     return orig, dec_of_orig
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def check_reconstruction(orig, dec_of_orig, O, O_dec):
     """Compare a replayed opposite table with the input one.
 
@@ -440,7 +440,7 @@ def check_reconstruction(orig, dec_of_orig, O, O_dec):
     return wrong_tri, pairs[:n_pairs]
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def corner_twins(V, n_vertices):
     """Opposite corners of a triangle list, with manifoldness checks.
 
@@ -515,7 +515,7 @@ def corner_twins(V, n_vertices):
     return O, bad, face_label
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _union_faces(parent, a, b):
     ra = _find(parent, a)
     rb = _find(parent, b)
@@ -525,7 +525,7 @@ def _union_faces(parent, a, b):
         parent[ra] = rb
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def face_components(O):
     """Component of each triangle of a complete corner table, labelled by its smallest triangle."""
     n_tris = O.shape[0] // 3

@@ -24,7 +24,7 @@ files in ``__pycache__`` (or touch the symbol coder module).
 
 from __future__ import annotations
 
-import numba
+from ._kernels import kernel
 import numpy as np
 
 PROB_BITS = 16
@@ -60,7 +60,7 @@ def new_probs(n):
     return np.full(n, PROB_INIT, dtype=np.int64)
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _adapt(model, bit):
     """Move a model towards ``bit`` with rate 1/(bits seen + 2), at least 1/ADAPT_LIMIT."""
     p = model & _P_MASK
@@ -74,7 +74,7 @@ def _adapt(model, bit):
     return p | (min(seen + 1, ADAPT_LIMIT) << 16)
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def encoder_state():
     """Fresh encoder state ``[low, range, cache, cache_size, out_pos]``."""
     s = np.zeros(5, dtype=np.int64)
@@ -83,7 +83,7 @@ def encoder_state():
     return s
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def _shift_low(s, out):
     low = s[0]
     if low < 0xFF000000 or low > _MASK32:
@@ -101,7 +101,7 @@ def _shift_low(s, out):
     s[0] = (low & 0x00FFFFFF) << 8
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def encode_bit(s, out, probs, ctx, bit):
     """Code one ``bit`` with the adaptive model ``probs[ctx]``."""
     p = probs[ctx] & _P_MASK
@@ -117,7 +117,7 @@ def encode_bit(s, out, probs, ctx, bit):
         _shift_low(s, out)
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def encoder_finish(s, out):
     """Flush the encoder; return the number of bytes written."""
     for _ in range(5):
@@ -125,7 +125,7 @@ def encoder_finish(s, out):
     return s[4]
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def _next_byte(s, data):
     if s[2] < data.shape[0]:
         b = np.int64(data[s[2]])
@@ -136,7 +136,7 @@ def _next_byte(s, data):
     return b
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def decoder_state(data):
     """Decoder state ``[code, range, in_pos, overrun]`` primed from ``data``."""
     s = np.zeros(4, dtype=np.int64)
@@ -146,7 +146,7 @@ def decoder_state(data):
     return s
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def decode_bit(s, data, probs, ctx):
     """Decode one bit with the adaptive model ``probs[ctx]``."""
     p = probs[ctx] & _P_MASK

@@ -31,7 +31,7 @@ Reverse steps, with the gate stored as the loop slot of its right end ``p``
 
 from __future__ import annotations
 
-import numba
+from ._kernels import kernel
 import numpy as np
 
 from ._connectivity_edgebreaker import SYM_C, SYM_E, SYM_L, SYM_R, SYM_S
@@ -48,7 +48,7 @@ _N_NODES = 4  # binary decisions per CLERS symbol: C?, R?, L?, E?
 N_CONTEXTS = 25 * _COUNT_CAP * _COUNT_CAP * _N_NODES
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _new_loop(next_slot, count, first):
     """Three fresh slots in a loop, each touched by one triangle; returns the first."""
     next_slot[first] = first + 1
@@ -60,7 +60,7 @@ def _new_loop(next_slot, count, first):
     return first
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def _new_loops(n_symbols):
     """Empty reverse-decoding state for ``n_symbols`` symbols.
 
@@ -77,7 +77,7 @@ def _new_loops(n_symbols):
     return next_slot, count, stack, state
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _add_triangle(sym, next_slot, count, stack, state):
     """Reverse step: add the triangle of ``sym`` at the current gate."""
     p = state[0]
@@ -116,7 +116,7 @@ def _add_triangle(sym, next_slot, count, stack, state):
         next_slot[p] = left
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def gate_counts(symbols):
     """Triangles after each symbol's triangle that touch the ends of the next gate.
 
@@ -149,7 +149,7 @@ def gate_counts(symbols):
     return out
 
 
-@numba.njit(cache=True)
+@kernel(size=2, cache=True)
 def code_symbols(decoding, symbols, n_symbols, data, probs):
     """Range-code (or decode) ``n_symbols`` CLERS symbols, last to first.
 
@@ -212,7 +212,7 @@ def code_symbols(decoding, symbols, n_symbols, data, probs):
             if dec[3] > 8:
                 return out, min(dec[2], data.shape[0]), False
         else:
-            sym = symbols[k]
+            sym = int(symbols[k])  # an int8 element: Python arithmetic would wrap it at 127, numba widens it
             encode_bit(enc, data, probs, ctx, 0 if sym == SYM_C else 1)
             if sym != SYM_C:
                 encode_bit(enc, data, probs, ctx + 1, 0 if sym == SYM_R else 1)

@@ -10,14 +10,14 @@ pymeshlab's Hausdorff filter computes, without a MeshSet round trip.
 
 from __future__ import annotations
 
-import numba
+from ._kernels import kernel
 import numpy as np
 
 #: Cells per face, about: fewer cells hold more triangles each, more cost memory.
 CELLS_PER_FACE = 1.0
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def _point_triangle_sqdist(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     abx, aby, abz = bx - ax, by - ay, bz - az
     acx, acy, acz = cx - ax, cy - ay, cz - az
@@ -61,7 +61,7 @@ def _point_triangle_sqdist(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     return dx * dx + dy * dy + dz * dz
 
 
-@numba.njit(cache=True)
+@kernel(size=None, cache=True)
 def _fill_grid(lo, hi, origin, cell, shape, count_only, starts, entries):
     """Count (``count_only``) or write the triangles of every cell their bounding box overlaps."""
     nx, ny, nz = shape[0], shape[1], shape[2]
@@ -84,7 +84,7 @@ def _fill_grid(lo, hi, origin, cell, shape, count_only, starts, entries):
                         fill[c] += 1
 
 
-@numba.njit(cache=True)
+@kernel(size=None, cache=True)
 def _query(P, V, F, origin, cell, shape, starts, entries, out):
     nx, ny, nz = shape[0], shape[1], shape[2]
     rings = max(nx, max(ny, nz))

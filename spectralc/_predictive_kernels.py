@@ -9,11 +9,11 @@ is sequential (:func:`reconstruct`).
 
 from __future__ import annotations
 
-import numba
+from ._kernels import kernel
 import numpy as np
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _predict_one(q, v, axis, term_ptr, term_abc, nb_ptr, nb_idx, choice):
     """Prediction of level ``q[v, axis]`` from the levels of vertices before ``v``.
 
@@ -37,7 +37,7 @@ def _predict_one(q, v, axis, term_ptr, term_abc, nb_ptr, nb_idx, choice):
     return q[v - 1, axis] if v > 0 else 0
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def residuals(q, term_ptr, term_abc, nb_ptr, nb_idx, choice):
     """Levels minus their predictions, ``(n, 3)`` int64 (the encoder's side)."""
     n = q.shape[0]
@@ -48,7 +48,7 @@ def residuals(q, term_ptr, term_abc, nb_ptr, nb_idx, choice):
     return r
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def reconstruct(r, term_ptr, term_abc, nb_ptr, nb_idx, choice):
     """Levels from residuals, vertex by vertex in index order (the decoder's side)."""
     n = r.shape[0]

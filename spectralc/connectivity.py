@@ -31,17 +31,14 @@ Payload layout (all integers are LEB128 varints)::
 
 from __future__ import annotations
 
-import hashlib
 import lzma
-import os
-import tempfile
 
 import numpy as np
 
-from . import varint
+from . import _kernels, varint
 from .errors import ContainerError, MeshError
 
-# The numba kernels (``_connectivity_*``) are imported inside the functions
+# The kernels (``_connectivity_*``, :mod:`._kernels`) are imported inside the functions
 # that run them: importing numba costs ~0.2 s, which `spectralc info` and
 # `describe` should not pay.
 
@@ -228,34 +225,21 @@ KERNEL_STAMP = "spectralc-kernels.stamp"
 def kernels_ready() -> bool:
     """Whether the connectivity kernels will load from numba's on-disk cache (no compilation).
 
-    numba keys a cached kernel on its own source file only, so a kernel that
-    inlines one from another module would keep running the old code after
-    that module changed. A stamp of every kernel source (and of numba's and
-    Python's versions) guards the cache: when the stamp does not match, every
-    cached kernel is deleted and this returns False; :func:`compile_kernels`
-    then compiles them afresh (about 10 s) and writes the stamp.
+    Loads numba (:func:`spectralc._kernels.load`). numba keys a cached kernel
+    on its own source file only, so a kernel that inlines one from another
+    module would keep running the old code after that module changed. A
+    stamp of every kernel source (and of numba's and Python's versions)
+    guards the cache: when the stamp does not match, every cached kernel is
+    deleted and this returns False; :func:`compile_kernels` then compiles
+    them afresh (about 10 s) and writes the stamp.
 
     Examples
     --------
     >>> compile_kernels(); kernels_ready()  # doctest: +SKIP
     True
     """
-    folder = _kernel_cache_folder()
-    if folder is None:
-        return True  # nowhere to cache: numba compiles in memory, nothing stale can run
-    try:
-        with open(os.path.join(folder, KERNEL_STAMP)) as fh:
-            if fh.read() == _kernel_fingerprint():
-                return True
-    except OSError:
-        pass
-    for name in os.listdir(folder) if os.path.isdir(folder) else ():
-        if name.startswith(tuple(m + "." for m in KERNEL_MODULES)) and name.endswith((".nbi", ".nbc")):
-            try:
-                os.unlink(os.path.join(folder, name))
-            except OSError:
-                pass
-    return False
+    _import_kernel_modules()
+    return _kernels.stamp_current(__package__, KERNEL_MODULES, KERNEL_STAMP)
 
 
 def compile_kernels() -> None:
@@ -263,43 +247,28 @@ def compile_kernels() -> None:
 
     Codes and decodes a tetrahedron and an open fan, which runs the
     Edgebreaker, hole-filling and range-coder kernels with the argument
-    types real meshes use.
+    types real meshes use (compiled, whatever their size).
     """
+    _import_kernel_modules()
+    _kernels.load(write_stamp=False)
     closed = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])
     open_fan = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4]])
     for F in (closed, open_fan):
         for preserve_order in (False, True):
             decode(encode(F, int(F.max()) + 1, preserve_order)[0])
-    folder = _kernel_cache_folder()
-    if folder is None:
-        return
-    try:
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".stamp-")
-        with os.fdopen(fd, "w") as fh:
-            fh.write(_kernel_fingerprint())
-        os.replace(tmp, os.path.join(folder, KERNEL_STAMP))
-    except OSError:
-        pass  # a read-only cache: kernels_ready() stays False, which only repeats the compile note
+    _kernels.write_stamp_of(__package__, KERNEL_MODULES, KERNEL_STAMP)
 
 
 def _kernel_cache_folder():
-    from . import _connectivity_edgebreaker as eb
-
-    cache = getattr(eb.traverse, "_cache", None)
-    return getattr(cache, "_cache_path", None)
+    _import_kernel_modules()
+    return _kernels.cache_folder(__package__, KERNEL_MODULES[0])
 
 
-def _kernel_fingerprint() -> str:
-    import importlib.util
-    import sys
+def _import_kernel_modules():
+    from . import _connectivity_edgebreaker, _connectivity_symbols  # noqa: F401  (the range coder with them)
 
-    import numba
 
-    digest = hashlib.sha256(f"{sys.version}|numba {numba.__version__}".encode())
-    for module in KERNEL_MODULES:
-        with open(importlib.util.find_spec(f"{__package__}.{module}").origin, "rb") as fh:
-            digest.update(fh.read())
-    return digest.hexdigest()
+_kernels.guard_cache(__package__, KERNEL_MODULES, KERNEL_STAMP)
 
 
 # --------------------------------------------------------------------------
