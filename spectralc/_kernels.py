@@ -20,9 +20,11 @@ width numba gives its integers (widen numpy scalars of small types with
 compares both on several meshes.
 
 Kernels that call each other refer to one another through their module's
-globals: in Python they are :class:`Kernel` objects (an inner call runs the
-Python function directly), after :func:`load` numba dispatchers, which is what
-numba compiles against.
+globals: :class:`Kernel` objects until :func:`load`, numba dispatchers after,
+which is what numba compiles against. In Python a kernel runs as a copy of
+its function whose globals name its callees' plain functions, so an inner
+call costs a Python call and no dispatch (a quarter of a small mesh's kernel
+time otherwise).
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ import hashlib
 import importlib.util
 import os
 import sys
-import threading
+import types
 import time
 
 #: Seconds of Python kernel calls a process runs before it loads numba: about
@@ -46,7 +48,7 @@ ALWAYS_COMPILED_ENV = "SPECTRALC_COMPILED_KERNELS"
 
 _KERNELS = []  # every Kernel made so far
 _state = {"compiled": False, "python_seconds": 0.0, "stale": set()}
-_inside = threading.local()  # depth of Python kernel calls in this thread
+_PLAIN_GLOBALS = {}  # module name -> its globals with every Kernel replaced by its plain function
 _GUARDS = []  # (package, module names, stamp file name): kernel caches checked against a source stamp
 
 
@@ -69,22 +71,19 @@ class Kernel:
     def __init__(self, func, options, size):
         self.py_func, self.options, self.size = func, options, size
         self.dispatcher = None
+        self._plain = None  # py_func calling its callees' plain Python functions (:func:`_plain_function`)
         functools.update_wrapper(self, func)
 
     def __call__(self, *args):
         if _state["compiled"]:
             return self.dispatcher(*args)
-        if getattr(_inside, "depth", 0):
-            return self.py_func(*args)
         if not self._runs_in_python(args):
             load()
             return self.dispatcher(*args)
         start = time.perf_counter()
-        _inside.depth = 1
         try:
-            return self.py_func(*args)
+            return _plain_function(self)(*args)
         finally:
-            _inside.depth = 0
             _state["python_seconds"] += time.perf_counter() - start
 
     def _runs_in_python(self, args):
@@ -94,6 +93,24 @@ class Kernel:
             return False
         n = args[self.size] if self.size < len(args) else 0
         return (len(n) if hasattr(n, "__len__") else int(n)) <= PYTHON_ROWS
+
+
+def _plain_function(made):
+    """``made.py_func`` with globals in which every kernel is a plain function (made once)."""
+    if made._plain is None:
+        func = made.py_func
+        made._plain = types.FunctionType(func.__code__, _plain_globals(func.__module__), func.__name__,
+                                         func.__defaults__, func.__closure__)
+    return made._plain
+
+
+def _plain_globals(module):
+    if module not in _PLAIN_GLOBALS:
+        namespace = _PLAIN_GLOBALS[module] = dict(vars(sys.modules[module]))
+        for name, value in list(namespace.items()):
+            if isinstance(value, Kernel):
+                namespace[name] = _plain_function(value)
+    return _PLAIN_GLOBALS[module]
 
 
 def kernel(size=0, **options):
