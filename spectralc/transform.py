@@ -364,22 +364,29 @@ def patches_on(executor):
 
 
 def one_blas_thread():
-    """Limit every BLAS the solvers use to one thread; also a context manager that restores them.
+    """Limit every BLAS loaded so far to one thread; also a context manager that restores them.
 
-    scipy's wheels carry their own OpenBLAS, loaded with ``scipy.linalg``,
-    which the codec imports only when it first solves: a limit set before it
-    is loaded would miss it, and the patches would round differently. So it
-    is imported first.
+    It does not load scipy's BLAS: scipy's wheels carry their own OpenBLAS,
+    loaded with ``scipy.linalg``, which only the patch solvers use, and
+    :func:`run_patches` limits it where it solves (:func:`_solver_blas_thread`).
+    A predictive file's decode thus never imports ``scipy.linalg`` (0.19 s of
+    a small file's decode process, bench/RESULTS.md).
 
     Examples
     --------
     >>> with one_blas_thread():
     ...     pass
     """
-    import scipy.linalg  # noqa: F401  (loads scipy's BLAS, see above)
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(1)
+
+
+def _solver_blas_thread():
+    """:func:`one_blas_thread` with scipy's BLAS loaded first, so that a patch solve uses one thread in both."""
+    import scipy.linalg  # noqa: F401  (loads scipy's BLAS, see above)
+
+    return one_blas_thread()
 
 
 def with_one_blas_thread(func):
@@ -404,7 +411,7 @@ def with_one_blas_thread(func):
 def _limit_blas_threads():
     global _blas_limited_pid
     if _blas_limited_pid != os.getpid():
-        one_blas_thread()
+        _solver_blas_thread()
         _blas_limited_pid = os.getpid()
 
 
@@ -472,7 +479,7 @@ def run_patches(func, jobs, workers=None, progress=None):
                 progress(len(results))
         return results
     if workers == 1 or len(jobs) < 2:
-        with one_blas_thread():
+        with _solver_blas_thread():
             for job in jobs:
                 results.append(func(*job))
                 if progress:
