@@ -6,15 +6,35 @@ the best distance found is no more than the distance to the next shell, so
 the answer is the exact closest-point distance (Ericson, *Real-Time
 Collision Detection*, 5.1.5, for the point-triangle part). It is what
 pymeshlab's Hausdorff filter computes, without a MeshSet round trip.
+
+The grid is filled and searched by numba kernels, or, for a small mesh in a
+process that has not loaded numba (:mod:`spectralc._kernels`), by the same
+arithmetic vectorised in numpy, shell by shell over all points at once (a
+point usually stops in its own cell, the rare far one is measured against
+every triangle): the same grid, the same squared distances bit for bit, no
+numba import.
 """
 
 from __future__ import annotations
 
-from ._kernels import kernel
 import numpy as np
+
+from . import _kernels
+from ._kernels import kernel
 
 #: Cells per face, about: fewer cells hold more triangles each, more cost memory.
 CELLS_PER_FACE = 1.0
+#: Up to this many faces a process without numba searches in numpy (:class:`Grid`).
+NUMPY_FACES = 20000
+#: The numpy search visits shells up to this ring around a point's cell, then
+#: measures the points left against every triangle (in chunks of
+#: :data:`BRUTE_FORCE_PAIRS` point-triangle pairs).
+NUMPY_RINGS = 2
+BRUTE_FORCE_PAIRS = 1 << 20
+#: Points per vectorised step of the numpy search (keeps its temporaries in cache).
+QUERY_CHUNK = 4096
+#: Relative slack of the bounding-sphere test (round-off of the centroid distance and radius is ~1e-16).
+SPHERE_SLACK = 1e-9
 
 
 @kernel(cache=True)
@@ -158,6 +178,10 @@ class Grid:
         by_edges = float(np.median(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2))) if len(F) else diag
         self.cell = max(min(by_volume, 4 * by_edges), by_edges, diag * 1e-6)
         self.shape = np.maximum(np.ceil(extent / self.cell).astype(np.int64), 1)
+        self.in_numpy = not _kernels.compiled() and len(self.F) <= NUMPY_FACES
+        if self.in_numpy:
+            self.starts, self.entries = _fill_grid_numpy(lo, hi, self.origin, self.cell, self.shape)
+            return
         starts = np.zeros(int(np.prod(self.shape)) + 1, dtype=np.int64)
         _fill_grid(lo, hi, self.origin, self.cell, self.shape, True, starts, starts[:0])
         np.cumsum(starts, out=starts)
@@ -168,6 +192,162 @@ class Grid:
     def distances(self, P):
         """Exact distance from each point of ``P`` ((k, 3) array) to the surface."""
         P = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
+        if self.in_numpy:
+            return np.sqrt(self._query_numpy(P))
         out = np.empty(len(P))
         _query(P, self.V, self.F, self.origin, self.cell, self.shape, self.starts, self.entries, out)
         return out
+
+    def _query_numpy(self, P):
+        """:func:`_query` in numpy: squared distances, the same shells and stopping rule."""
+        shape, origin, cell = self.shape, self.origin, self.cell
+        home = _cell_index(P, origin, cell, shape)
+        best = np.full(len(P), np.inf)
+        todo = np.arange(len(P))
+        T = self.V[self.F]
+        centre = T.mean(axis=1)
+        radius = np.sqrt(((T - centre[:, None]) ** 2).sum(axis=2).max(axis=1))
+        for r in range(NUMPY_RINGS + 1):
+            if not len(todo):
+                return best
+            for offset in _shell(r):
+                for chunk in range(0, len(todo), QUERY_CHUNK):
+                    self._visit(P, best, todo[chunk : chunk + QUERY_CHUNK], home, offset, centre, radius)
+            # Any triangle not met yet lies outside the box of shells 0..r
+            # (nothing lies beyond the grid's own walls).
+            q, h = P[todo], home[todo]
+            reach = np.full(len(todo), np.inf)
+            for axis in range(3):
+                low = np.where(h[:, axis] - r > 0, q[:, axis] - (origin[axis] + (h[:, axis] - r) * cell), np.inf)
+                high = np.where(h[:, axis] + r < shape[axis] - 1,
+                                origin[axis] + (h[:, axis] + r + 1) * cell - q[:, axis], np.inf)
+                reach = np.minimum(reach, np.minimum(low, high))
+            todo = todo[best[todo] > reach * reach]
+        chunk = max(1, BRUTE_FORCE_PAIRS // max(len(self.F), 1))
+        for i in range(0, len(todo), chunk):
+            points = todo[i : i + chunk]
+            d = point_triangle_sqdist(np.repeat(P[points], len(self.F), axis=0), self.V,
+                                      np.tile(self.F, (len(points), 1)))
+            best[points] = d.reshape(len(points), len(self.F)).min(axis=1)
+        return best
+
+    def _visit(self, P, best, todo, home, offset, centre, radius):
+        """Lower ``best[todo]`` by the triangles of each point's cell moved by ``offset``.
+
+        Only triangles whose bounding sphere (about the centroid) comes within
+        the point's best distance so far, or that of the triangle with the
+        nearest centroid, can be closer; the others are skipped exactly.
+        """
+        shape = self.shape
+        c = home[todo] + offset
+        inside = np.all((c >= 0) & (c < shape), axis=1)
+        points, c = todo[inside], c[inside]
+        flat = (c[:, 0] * shape[1] + c[:, 1]) * shape[2] + c[:, 2]
+        first, count = self.starts[flat], self.starts[flat + 1] - self.starts[flat]
+        keep = count > 0
+        points, first, count = points[keep], first[keep], count[keep]
+        if not len(points):
+            return
+        ends = np.cumsum(count)
+        pair_point = np.repeat(points, count)
+        tri = self.entries[np.arange(int(ends[-1])) - np.repeat(ends - count - first, count)]
+        gap = np.sqrt(((P[pair_point] - centre[tri]) ** 2).sum(axis=1))
+        nearest = np.minimum.reduceat(gap, ends - count)
+        seed = gap == np.repeat(nearest, count)
+        seed_d = point_triangle_sqdist(P[pair_point[seed]], self.V, self.F[tri[seed]])
+        np.minimum.at(best, pair_point[seed], seed_d)
+        bound = np.sqrt(best[pair_point])
+        # (with a margin far above the round-off of gap and radius, so that no closer triangle is skipped)
+        maybe = ~seed & (gap - radius[tri] <= bound + SPHERE_SLACK * (gap + radius[tri]))
+        if maybe.any():
+            np.minimum.at(best, pair_point[maybe], point_triangle_sqdist(P[pair_point[maybe]], self.V,
+                                                                          self.F[tri[maybe]]))
+
+
+def _cell_index(X, origin, cell, shape):
+    """Cell of each point, clamped into the grid (as the kernels' ``min(max(int(...), 0), n - 1)``)."""
+    return np.clip(((X - origin) / cell).astype(np.int64), 0, shape - 1)
+
+
+def _shell(r):
+    """Offsets of the cells at Chebyshev distance ``r`` from a cell, in the kernel's visiting order."""
+    span = np.arange(-r, r + 1)
+    offsets = np.stack(np.meshgrid(span, span, span, indexing="ij"), axis=-1).reshape(-1, 3)
+    return offsets[np.abs(offsets).max(axis=1) == r]
+
+
+def _fill_grid_numpy(lo, hi, origin, cell, shape):
+    """:func:`_fill_grid` in numpy: ``(starts, entries)``, each cell's triangles in increasing order."""
+    i0, i1 = _cell_index(lo, origin, cell, shape), _cell_index(hi, origin, cell, shape)
+    span = i1 - i0 + 1
+    count = span.prod(axis=1)
+    tri = np.repeat(np.arange(len(lo)), count)
+    local = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+    sy, sz = span[tri, 1], span[tri, 2]
+    ijk = i0[tri] + np.stack([local // (sy * sz), (local // sz) % sy, local % sz], axis=1)
+    flat = (ijk[:, 0] * shape[1] + ijk[:, 1]) * shape[2] + ijk[:, 2]
+    order = np.argsort(flat, kind="stable")
+    starts = np.zeros(int(np.prod(shape)) + 1, dtype=np.int64)
+    np.cumsum(np.bincount(flat, minlength=int(np.prod(shape))), out=starts[1:])
+    return starts, tri[order]
+
+
+def point_triangle_sqdist(P, V, F):
+    """Squared distance from each point ``P[i]`` to the triangle ``V[F[i]]``: :func:`_point_triangle_sqdist` in numpy.
+
+    The same operations in the same order, so the same doubles.
+
+    Examples
+    --------
+    >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+    >>> point_triangle_sqdist(np.array([[0.2, 0.2, 0.5], [2.0, 0, 0]]), V, np.array([[0, 1, 2], [0, 1, 2]]))
+    array([0.25, 1.  ])
+    """
+    px, py, pz = P[:, 0], P[:, 1], P[:, 2]
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (V[F[:, i]].T for i in range(3))
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    vc = d1 * d4 - d3 * d2
+    cpx, cpy, cpz = px - cx, py - cy, pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    vb = d5 * d2 - d1 * d6
+    va = d3 * d6 - d5 * d4
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # The kernel's regions in its order: each point takes the first that holds.
+        regions = [
+            ((d1 <= 0.0) & (d2 <= 0.0), lambda: (ax, ay, az)),
+            ((d3 >= 0.0) & (d4 <= d3), lambda: (bx, by, bz)),
+            ((vc <= 0.0) & (d1 >= 0.0) & (d3 <= 0.0),
+             lambda: _along(ax, ay, az, abx, aby, abz, np.where(d1 > d3, d1 / (d1 - d3), 0.0))),
+            ((d6 >= 0.0) & (d5 <= d6), lambda: (cx, cy, cz)),
+            ((vb <= 0.0) & (d2 >= 0.0) & (d6 <= 0.0),
+             lambda: _along(ax, ay, az, acx, acy, acz, np.where(d2 > d6, d2 / (d2 - d6), 0.0))),
+            ((va <= 0.0) & ((d4 - d3) >= 0.0) & ((d5 - d6) >= 0.0),
+             lambda: _along(bx, by, bz, cx - bx, cy - by, cz - bz,
+                            np.where((d4 - d3) + (d5 - d6) > 0.0, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0))),
+        ]
+        denom = va + vb + vc
+        v, w = vb / denom, vc / denom
+        inner = (ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w)
+        qx, qy, qz = (np.where(denom <= 0.0, a, i) for a, i in zip((ax, ay, az), inner))
+    taken = np.zeros(len(P), dtype=bool)
+    for holds, closest in regions:
+        pick = holds & ~taken
+        if pick.any():
+            x, y, z = closest()
+            qx, qy, qz = (np.where(pick, a, b) for a, b in zip((x, y, z), (qx, qy, qz)))
+        taken |= holds
+    dx, dy, dz = px - qx, py - qy, pz - qz
+    return dx * dx + dy * dy + dz * dz
+
+
+def _along(x, y, z, ux, uy, uz, t):
+    """The point ``(x, y, z) + t (ux, uy, uz)``, per component."""
+    return x + t * ux, y + t * uy, z + t * uz
