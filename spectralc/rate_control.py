@@ -14,11 +14,11 @@ measures the real metric once, to verify:
 * One measurement with :func:`metrics.surface_error` (vertex, edge and face
   samples, so its ``max`` is ``compare``'s; on small meshes with its exact
   engine, which measures the same samples without pymeshlab) verifies the
-  chosen step. Its
-  face-sample count is the project's 60,000 (``compare`` uses as many, or one
-  per vertex on bigger meshes); the estimate's own moments give the relative
-  standard error of the measured RMS, and the bound is kept with
-  :data:`CONFIDENCE_Z` of them to spare for ``compare``'s independent draw.
+  chosen step. The estimate's own moments give the relative standard error
+  of the measured RMS for any sample count: it draws the fewest samples whose
+  error is :data:`TARGET_RELATIVE_SE` (``compare`` draws 60,000, or one per
+  vertex on bigger meshes), and the bound is kept with :data:`CONFIDENCE_Z`
+  of them to spare for ``compare``'s independent draw.
   If the measurement disagrees with the estimate, the ratio between them
   recalibrates the estimate and the search runs again.
 * Sizes are exact: encoding an analysis takes a fraction of a second.
@@ -75,10 +75,19 @@ ESTIMATE_SLACK = 0.01
 REGULA_FALSI_CLIP = (0.1, 0.9)
 #: Slopes of log error against log step a secant step may assume.
 SECANT_SLOPES = (0.2, 2.0)
-#: Face samples per direction of the verifying measurement, unless the
-#: estimate's variance asks for more to reach :data:`TARGET_RELATIVE_SE`.
-VERIFY_SAMPLES = 60000
+#: The verifying measurement draws the fewest face (and edge) samples per
+#: direction whose RMS has this relative standard error, from the estimate's
+#: moments (:func:`verification_samples`). With :data:`CONFIDENCE_Z` of them
+#: for two draws (3 * sqrt(2) * 0.004 = 0.017) the confidence margin stays
+#: inside the fixed one (1 - :data:`SAFETY`), so the search aims where
+#: 60,000 samples had it aim: a one-sided chance below 2e-3 that
+#: ``compare``'s own draw reads the file over the bound it was verified under.
 TARGET_RELATIVE_SE = 0.004
+#: ... but never fewer than this many (the estimate's moments are first order).
+MIN_VERIFY_SAMPLES = 4000
+#: The sample count the verifying measurement used before it followed the
+#: statistics (the project's standard, ``compare``'s); a reference for tests.
+VERIFY_SAMPLES = 60000
 #: Up to this many vertices the verifying measurement uses the metric's
 #: exact engine (the same samples and closest-point distances as pymeshlab,
 #: without its import and round trip); above, pymeshlab itself.
@@ -218,15 +227,17 @@ class _Estimate:
 def verification_samples(analysis, estimate):
     """Face samples per direction for the verifying measurement, and the RMS's relative standard error there.
 
-    :data:`VERIFY_SAMPLES`, or more when the estimated distribution of
-    squared distances is so skewed that its relative standard error would
-    exceed :data:`TARGET_RELATIVE_SE`; never more than ``compare`` draws.
+    The fewest whose relative standard error (:func:`metrics.rms_relative_se`
+    of the estimated distribution of squared distances) is at most
+    :data:`TARGET_RELATIVE_SE`, at least :data:`MIN_VERIFY_SAMPLES`; never
+    more than ``compare`` draws. On the 1,002-vertex spot at the default
+    bound that is about 12,000 instead of 60,000 (bench/RESULTS.md, issue 13).
     """
     from .metrics import MIN_SAMPLES, rms_relative_se
 
     ceiling = max(MIN_SAMPLES, analysis.n_vertices)
     wanted = VERIFY_SAMPLES * (rms_relative_se(estimate, VERIFY_SAMPLES) / TARGET_RELATIVE_SE) ** 2
-    samples = int(min(ceiling, max(VERIFY_SAMPLES, np.ceil(wanted))))
+    samples = int(min(ceiling, max(MIN_VERIFY_SAMPLES, np.ceil(wanted))))
     return samples, rms_relative_se(estimate, samples)
 
 
