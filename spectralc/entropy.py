@@ -55,6 +55,7 @@ context's symbols; each shifted context's low bits; the escape excesses.
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
 import zlib
 
@@ -238,14 +239,75 @@ def _magnitude_histogram(u):
     return np.bincount(magnitude, minlength=FIT_MAX_MAGNITUDE + 1)
 
 
+#: Fits remembered per process (:func:`_fit_context`): rate control codes the
+#: same coefficients or residuals several times (a chunk plan's estimate, then
+#: the file; one candidate at several steps), a third of a small file's fits.
+FIT_MEMORY = 4096
+
+
 def _fit_context(x):
-    """Model ``(median, shift, family, code)`` for the values ``x`` and its estimated bits."""
-    median = int(np.clip(np.rint(np.median(x.astype(np.float64))), -(2**62), 2**62))
+    """Model ``(median, shift, family, code)`` for the values ``x`` and its estimated bits.
+
+    Remembered by the values' bytes (:data:`FIT_MEMORY`): the same values
+    always get the same model, so this only saves the work.
+    """
+    key = (x.size, hashlib.blake2b(np.ascontiguousarray(x, dtype=np.int64).tobytes(), digest_size=16).digest())
+    fit = _FITS.get(key)
+    if fit is None:
+        fit = _FITS[key] = _fit_values(x)
+        if len(_FITS) > FIT_MEMORY:
+            del _FITS[next(iter(_FITS))]  # the oldest
+    return fit
+
+
+_FITS = {}  # (size, digest of the values) -> _fit_values' result, oldest first
+
+
+def _fit_values(x):
+    median = int(np.clip(np.rint(_median(x.astype(np.float64))), -(2**62), 2**62))
     d = x - np.int64(median)  # wraps modulo 2^64 on extremes, which decoding undoes
     s = _shift_for(d)
     bits = _cost_matrix() @ _magnitude_histogram(d >> np.int64(s))
     best = int(np.argmin(bits))
     return (median, s, *divmod(best, 256)), bits[best] + s * x.size
+
+
+def _median(x):
+    """``np.median`` of a float array, with its arithmetic (the middle value, or the mean of the two middle ones).
+
+    numpy's own takes ~20 µs of overhead a call, more than the sort of a
+    small context; this is the same double.
+
+    Examples
+    --------
+    >>> _median(np.array([3.0, 1.0, 2.0, 10.0])) == np.median([3.0, 1.0, 2.0, 10.0])
+    True
+    """
+    n = x.size
+    part = np.partition(x, [(n - 1) // 2, n // 2]) if n > 2 else np.sort(x)
+    if n % 2:
+        return float(part[n // 2])
+    return float((part[n // 2 - 1] + part[n // 2]) / 2.0)
+
+
+def _quantile_90(x):
+    """``np.quantile(x, 0.9)`` (its default "linear" method and its interpolation), for a float array.
+
+    Examples
+    --------
+    >>> x = np.array([0.0, 4.0, 1.0, 9.0, 2.0, 7.0])
+    >>> _quantile_90(x) == np.quantile(x, 0.9)
+    True
+    """
+    n = x.size
+    virtual = (n - 1) * 0.9
+    below = math.floor(virtual)
+    above = min(below + 1, n - 1)
+    part = np.partition(x, [below, above]) if n > 2 else np.sort(x)
+    a, b = float(part[below]), float(part[above])
+    t = virtual - below
+    # numpy's _lerp: from the nearer end, so that t = 0 and t = 1 give a and b exactly.
+    return b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t
 
 
 def _context_bits(x, params):
@@ -262,7 +324,7 @@ def _shift_for(d):
     Laplace data): tables stay small, and the raw bits cost < 1e-4 bit more
     than modelling them.
     """
-    q90 = float(np.quantile(np.abs(d.astype(np.float64)), 0.9))
+    q90 = _quantile_90(np.abs(d.astype(np.float64)))
     return int(min(62, max(0, math.floor(math.log2(max(q90, 1.0))) - 6)))
 
 
