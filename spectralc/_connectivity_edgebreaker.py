@@ -515,6 +515,50 @@ def corner_twins(V, n_vertices):
     return O, bad, face_label
 
 
+@corner_twins.vectorised
+def _corner_twins_numpy(V, n_vertices):
+    """:func:`corner_twins` in numpy, for Python runs (the loops cost 0.2 s on 2,000 triangles).
+
+    The same matches: corners sorted by directed edge; a corner's twins are
+    the corners of its reversed edge, its duplicates the others of its own;
+    a twin pair is cut when either corner is bad (twins are mutual, so the
+    kernel's sequential cut is order-free). Triangles joined by a match form
+    the components, each labelled by its smallest triangle (the kernel's
+    union-find keeps the smaller root).
+    """
+    V = np.asarray(V, dtype=np.int64)
+    n_corners = V.shape[0]
+    corner = np.arange(n_corners)
+    base = corner - corner % 3
+    start, end = V[base + (corner + 1) % 3], V[base + (corner + 2) % 3]
+    n = np.int64(max(n_vertices, 1))
+    key, reverse = start * n + end, end * n + start
+    order = np.argsort(key, kind="stable")
+    ordered = key[order]
+    same = np.searchsorted(ordered, key, "right") - np.searchsorted(ordered, key, "left")
+    first_twin = np.searchsorted(ordered, reverse, "left")
+    n_twins = np.searchsorted(ordered, reverse, "right") - first_twin
+    bad = (same > 1) | (n_twins > 1)
+    O = np.where(n_twins == 1, order[np.minimum(first_twin, n_corners - 1)], -1)
+    cut = bad | (bad[np.maximum(O, 0)] & (O >= 0))
+    O[cut] = -1
+    # Triangles joined by a twin or a duplicate: one edge per match class is enough for the components.
+    faces = corner // 3
+    run = np.flatnonzero(ordered[1:] == ordered[:-1])
+    has_twin = n_twins > 0
+    a = np.concatenate([faces[order[run]], faces[has_twin]])
+    b = np.concatenate([faces[order[run + 1]], faces[order[first_twin[has_twin]]]])
+    label = np.arange(n_corners // 3, dtype=np.int64)
+    while True:
+        low = np.minimum(label[a], label[b])
+        previous = label.copy()
+        np.minimum.at(label, a, low)
+        np.minimum.at(label, b, low)
+        label = label[label]
+        if np.array_equal(label, previous):
+            return O.astype(np.int64), bad, label
+
+
 @kernel(cache=True, inline="always")
 def _union_faces(parent, a, b):
     ra = _find(parent, a)

@@ -7,8 +7,9 @@ kernel is written once, as a Python function under :func:`kernel`, and a
 call runs it
 
 * in Python, without importing numba, while the process's Python kernel calls
-  have taken less than :data:`PYTHON_SECONDS` in all and the call's input has
-  at most :data:`PYTHON_ROWS` rows;
+  have taken less than :data:`PYTHON_SECONDS` of CPU in all and the call's
+  input has at most :data:`PYTHON_ROWS` rows (a kernel may have a vectorised
+  numpy version for this, :meth:`Kernel.vectorised`);
 * else compiled: the first such call imports numba and turns every kernel of
   the process into a numba dispatcher (:func:`load`), loaded from numba's
   on-disk cache; the process stays compiled from then on.
@@ -37,9 +38,10 @@ import sys
 import types
 import time
 
-#: Seconds of Python kernel calls a process runs before it loads numba: about
-#: what importing numba and loading the cached kernels costs (0.6 s on the
-#: 2-core machine), so a run of small files pays at most about twice the better of both.
+#: CPU seconds of Python kernel calls a process runs before it loads numba:
+#: about what importing numba and loading the cached kernels costs (0.6 s of
+#: CPU on the 2-core machine), so a run of small files pays at most about
+#: twice the better of both.
 PYTHON_SECONDS = 0.5
 #: A call whose input (its ``size`` argument: a length or a count) exceeds this runs compiled.
 PYTHON_ROWS = 20000
@@ -74,17 +76,22 @@ class Kernel:
         self._plain = None  # py_func calling its callees' plain Python functions (:func:`_plain_function`)
         functools.update_wrapper(self, func)
 
+    def vectorised(self, func):
+        """Decorator: ``func`` runs instead of the loops in Python (numpy, the same results; a test compares them)."""
+        self._plain = func
+        return func
+
     def __call__(self, *args):
         if _state["compiled"]:
             return self.dispatcher(*args)
         if not self._runs_in_python(args):
             load()
             return self.dispatcher(*args)
-        start = time.perf_counter()
+        start = time.process_time()
         try:
             return _plain_function(self)(*args)
         finally:
-            _state["python_seconds"] += time.perf_counter() - start
+            _state["python_seconds"] += time.process_time() - start
 
     def _runs_in_python(self, args):
         if self.size is None or _state["python_seconds"] >= PYTHON_SECONDS:
