@@ -156,6 +156,9 @@ class Grid:
     ----------
     V : (n, 3) float array
     F : (m, 3) int array
+    in_numpy : bool, optional
+        Search in numpy rather than with the numba kernels; by default when
+        numba is not loaded and the mesh has at most :data:`NUMPY_FACES` faces.
 
     Examples
     --------
@@ -164,7 +167,7 @@ class Grid:
     array([0.5, 1. ])
     """
 
-    def __init__(self, V, F):
+    def __init__(self, V, F, in_numpy=None):
         self.V = np.ascontiguousarray(V, dtype=np.float64)
         self.F = np.ascontiguousarray(F, dtype=np.int64)
         T = self.V[self.F]
@@ -178,7 +181,7 @@ class Grid:
         by_edges = float(np.median(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2))) if len(F) else diag
         self.cell = max(min(by_volume, 4 * by_edges), by_edges, diag * 1e-6)
         self.shape = np.maximum(np.ceil(extent / self.cell).astype(np.int64), 1)
-        self.in_numpy = not _kernels.compiled() and len(self.F) <= NUMPY_FACES
+        self.in_numpy = (not _kernels.compiled() and len(self.F) <= NUMPY_FACES) if in_numpy is None else in_numpy
         if self.in_numpy:
             self.starts, self.entries = _fill_grid_numpy(lo, hi, self.origin, self.cell, self.shape)
             return
@@ -207,12 +210,16 @@ class Grid:
         T = self.V[self.F]
         centre = T.mean(axis=1)
         radius = np.sqrt(((T - centre[:, None]) ** 2).sum(axis=2).max(axis=1))
+        # Per triangle: corners and centroid, one 1-D array per coordinate (gathers by triangle are fast).
+        tables = ([np.ascontiguousarray(T[:, i, k]) for i in range(3) for k in range(3)],
+                  [np.ascontiguousarray(centre[:, k]) for k in range(3)], radius)
+        coords = [np.ascontiguousarray(P[:, k]) for k in range(3)]
         for r in range(NUMPY_RINGS + 1):
             if not len(todo):
                 return best
             for offset in _shell(r):
                 for chunk in range(0, len(todo), QUERY_CHUNK):
-                    self._visit(P, best, todo[chunk : chunk + QUERY_CHUNK], home, offset, centre, radius)
+                    self._visit(coords, best, todo[chunk : chunk + QUERY_CHUNK], home, offset, tables)
             # Any triangle not met yet lies outside the box of shells 0..r
             # (nothing lies beyond the grid's own walls).
             q, h = P[todo], home[todo]
@@ -231,7 +238,7 @@ class Grid:
             best[points] = d.reshape(len(points), len(self.F)).min(axis=1)
         return best
 
-    def _visit(self, P, best, todo, home, offset, centre, radius):
+    def _visit(self, coords, best, todo, home, offset, tables):
         """Lower ``best[todo]`` by the triangles of each point's cell moved by ``offset``.
 
         Only triangles whose bounding sphere (about the centroid) comes within
@@ -239,6 +246,7 @@ class Grid:
         nearest centroid, can be closer; the others are skipped exactly.
         """
         shape = self.shape
+        corners, centre, radius = tables
         c = home[todo] + offset
         inside = np.all((c >= 0) & (c < shape), axis=1)
         points, c = todo[inside], c[inside]
@@ -251,17 +259,17 @@ class Grid:
         ends = np.cumsum(count)
         pair_point = np.repeat(points, count)
         tri = self.entries[np.arange(int(ends[-1])) - np.repeat(ends - count - first, count)]
-        gap = np.sqrt(((P[pair_point] - centre[tri]) ** 2).sum(axis=1))
+        p = [x[pair_point] for x in coords]
+        gap = np.sqrt(sum((a - o[tri]) * (a - o[tri]) for a, o in zip(p, centre)))
         nearest = np.minimum.reduceat(gap, ends - count)
-        seed = gap == np.repeat(nearest, count)
-        seed_d = point_triangle_sqdist(P[pair_point[seed]], self.V, self.F[tri[seed]])
-        np.minimum.at(best, pair_point[seed], seed_d)
-        bound = np.sqrt(best[pair_point])
+        seed = np.flatnonzero(gap == np.repeat(nearest, count))
+        np.minimum.at(best, pair_point[seed], _sqdist([a[seed] for a in p], [x[tri[seed]] for x in corners]))
+        reach = radius[tri]
         # (with a margin far above the round-off of gap and radius, so that no closer triangle is skipped)
-        maybe = ~seed & (gap - radius[tri] <= bound + SPHERE_SLACK * (gap + radius[tri]))
-        if maybe.any():
-            np.minimum.at(best, pair_point[maybe], point_triangle_sqdist(P[pair_point[maybe]], self.V,
-                                                                          self.F[tri[maybe]]))
+        maybe = np.flatnonzero(gap - reach <= np.sqrt(best[pair_point]) + SPHERE_SLACK * (gap + reach))
+        maybe = maybe[np.isin(maybe, seed, assume_unique=True, invert=True)]
+        if len(maybe):
+            np.minimum.at(best, pair_point[maybe], _sqdist([a[maybe] for a in p], [x[tri[maybe]] for x in corners]))
 
 
 def _cell_index(X, origin, cell, shape):
@@ -303,8 +311,15 @@ def point_triangle_sqdist(P, V, F):
     >>> point_triangle_sqdist(np.array([[0.2, 0.2, 0.5], [2.0, 0, 0]]), V, np.array([[0, 1, 2], [0, 1, 2]]))
     array([0.25, 1.  ])
     """
-    px, py, pz = P[:, 0], P[:, 1], P[:, 2]
-    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (V[F[:, i]].T for i in range(3))
+    P = np.asarray(P, dtype=np.float64)
+    V = np.asarray(V, dtype=np.float64)
+    return _sqdist([P[:, k] for k in range(3)], [V[F[:, i], k] for i in range(3) for k in range(3)])
+
+
+def _sqdist(p, corners):
+    """:func:`point_triangle_sqdist` of coordinate arrays: ``p = [px, py, pz]``, ``corners = [ax, ay, az, bx, ..., cz]``."""
+    px, py, pz = p
+    ax, ay, az, bx, by, bz, cx, cy, cz = corners
     abx, aby, abz = bx - ax, by - ay, bz - az
     acx, acy, acz = cx - ax, cy - ay, cz - az
     apx, apy, apz = px - ax, py - ay, pz - az
@@ -319,35 +334,46 @@ def point_triangle_sqdist(P, V, F):
     d6 = acx * cpx + acy * cpy + acz * cpz
     vb = d5 * d2 - d1 * d6
     va = d3 * d6 - d5 * d4
-    with np.errstate(divide="ignore", invalid="ignore"):
-        # The kernel's regions in its order: each point takes the first that holds.
-        regions = [
-            ((d1 <= 0.0) & (d2 <= 0.0), lambda: (ax, ay, az)),
-            ((d3 >= 0.0) & (d4 <= d3), lambda: (bx, by, bz)),
-            ((vc <= 0.0) & (d1 >= 0.0) & (d3 <= 0.0),
-             lambda: _along(ax, ay, az, abx, aby, abz, np.where(d1 > d3, d1 / (d1 - d3), 0.0))),
-            ((d6 >= 0.0) & (d5 <= d6), lambda: (cx, cy, cz)),
-            ((vb <= 0.0) & (d2 >= 0.0) & (d6 <= 0.0),
-             lambda: _along(ax, ay, az, acx, acy, acz, np.where(d2 > d6, d2 / (d2 - d6), 0.0))),
-            ((va <= 0.0) & ((d4 - d3) >= 0.0) & ((d5 - d6) >= 0.0),
-             lambda: _along(bx, by, bz, cx - bx, cy - by, cz - bz,
-                            np.where((d4 - d3) + (d5 - d6) > 0.0, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0))),
-        ]
-        denom = va + vb + vc
-        v, w = vb / denom, vc / denom
-        inner = (ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w)
-        qx, qy, qz = (np.where(denom <= 0.0, a, i) for a, i in zip((ax, ay, az), inner))
-    taken = np.zeros(len(P), dtype=bool)
-    for holds, closest in regions:
-        pick = holds & ~taken
-        if pick.any():
-            x, y, z = closest()
-            qx, qy, qz = (np.where(pick, a, b) for a, b in zip((x, y, z), (qx, qy, qz)))
-        taken |= holds
+    # The kernel's regions in its order; each pair takes the first that holds (assigned last to first).
+    conditions = [
+        (d1 <= 0.0) & (d2 <= 0.0),
+        (d3 >= 0.0) & (d4 <= d3),
+        (vc <= 0.0) & (d1 >= 0.0) & (d3 <= 0.0),
+        (d6 >= 0.0) & (d5 <= d6),
+        (vb <= 0.0) & (d2 >= 0.0) & (d6 <= 0.0),
+        (va <= 0.0) & ((d4 - d3) >= 0.0) & ((d5 - d6) >= 0.0),
+    ]
+    region = np.full(len(px), len(conditions), dtype=np.int8)
+    for k in range(len(conditions) - 1, -1, -1):
+        region[conditions[k]] = k
+    qx, qy, qz = np.empty_like(px), np.empty_like(px), np.empty_like(px)
+    for k in range(len(conditions) + 1):
+        i = np.flatnonzero(region == k)
+        if not len(i):
+            continue
+        if k == 0:
+            q = ax[i], ay[i], az[i]
+        elif k == 1:
+            q = bx[i], by[i], bz[i]
+        elif k == 2:
+            v = np.where(d1[i] > d3[i], d1[i] / np.where(d1[i] > d3[i], d1[i] - d3[i], 1.0), 0.0)
+            q = ax[i] + v * abx[i], ay[i] + v * aby[i], az[i] + v * abz[i]
+        elif k == 3:
+            q = cx[i], cy[i], cz[i]
+        elif k == 4:
+            w = np.where(d2[i] > d6[i], d2[i] / np.where(d2[i] > d6[i], d2[i] - d6[i], 1.0), 0.0)
+            q = ax[i] + w * acx[i], ay[i] + w * acy[i], az[i] + w * acz[i]
+        elif k == 5:
+            e, f = d4[i] - d3[i], d5[i] - d6[i]
+            w = np.where(e + f > 0.0, e / np.where(e + f > 0.0, e + f, 1.0), 0.0)
+            q = bx[i] + w * (cx[i] - bx[i]), by[i] + w * (cy[i] - by[i]), bz[i] + w * (cz[i] - bz[i])
+        else:
+            denom = va[i] + vb[i] + vc[i]
+            inner = denom > 0.0
+            v = vb[i] / np.where(inner, denom, 1.0)
+            w = vc[i] / np.where(inner, denom, 1.0)
+            q = tuple(np.where(inner, o[i] + u[i] * v + t[i] * w, o[i])  # degenerate: its edges were all handled
+                      for o, u, t in ((ax, abx, acx), (ay, aby, acy), (az, abz, acz)))
+        qx[i], qy[i], qz[i] = q
     dx, dy, dz = px - qx, py - qy, pz - qz
     return dx * dx + dy * dy + dz * dz
-
-
-def _along(x, y, z, ux, uy, uz, t):
-    """The point ``(x, y, z) + t (ux, uy, uz)``, per component."""
-    return x + t * ux, y + t * uy, z + t * uz
