@@ -467,7 +467,12 @@ def run_patches(func, jobs, workers=None, progress=None):
     progress : callable, optional
         Called as ``progress(done, total)`` after each finished job.
     """
-    jobs = list(jobs)
+    # Here too, wherever the jobs run: scipy's BLAS is loaded by now and stays at one thread.
+    with _solver_blas_thread():
+        return _run_patches(func, list(jobs), workers, progress)
+
+
+def _run_patches(func, jobs, workers, progress):
     workers = default_workers() if workers is None else max(1, int(workers))
     results = []
     executor = _PATCH_EXECUTOR.get()
@@ -479,11 +484,10 @@ def run_patches(func, jobs, workers=None, progress=None):
                 progress(len(results))
         return results
     if workers == 1 or len(jobs) < 2:
-        with _solver_blas_thread():
-            for job in jobs:
-                results.append(func(*job))
-                if progress:
-                    progress(len(results), len(jobs))
+        for job in jobs:
+            results.append(func(*job))
+            if progress:
+                progress(len(results), len(jobs))
         return results
     on_result = None if progress is None else (lambda done: progress(done, len(jobs)))
     return process_pool.ordered_map(func, jobs, workers, initializer=_limit_blas_threads, on_result=on_result)

@@ -15,6 +15,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import spectralc
 from spectralc import transform
 
@@ -62,17 +64,22 @@ threads = set()
 def progress(done, total=None):
     threads.update((i["filepath"], i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas")
 
-codec.decode(open(sys.argv[1], "rb").read(), workers=2, progress=progress)
+codec.decode(open(sys.argv[1], "rb").read(), workers=int(sys.argv[2]), progress=progress)
 print(json.dumps(sorted(n for _, n in threads)))
 """
 
 
-def test_decode_runs_with_one_thread_in_every_blas_even_one_loaded_later(tmp_path):
-    # numpy's and scipy's wheels each carry an OpenBLAS; scipy's loads with the decoder's first solve.
+@pytest.mark.parametrize("workers", [1, 2])
+def test_decode_runs_with_one_thread_in_every_blas_even_one_loaded_later(tmp_path, workers):
+    # numpy's and scipy's wheels each carry an OpenBLAS; scipy's loads with the first solve (the
+    # decoder's own, in process; the pool workers' otherwise), which limits it where it solves.
     mesh = spectralc.read(ROOT / "sample_meshes" / "suzanne.obj")
     path = tmp_path / "suzanne.spc"
     path.write_bytes(spectralc.encode(mesh.vertices, mesh.faces, step=1e-3, patch_size=100))
-    proc = subprocess.run([sys.executable, "-c", _DECODE, str(path)], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-c", _DECODE, str(path), str(workers)], capture_output=True, text=True,
                           env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(proc.stdout) == [1, 1]
+    seen = json.loads(proc.stdout)
+    assert seen and set(seen) == {1}
+    if workers == 1:
+        assert len(seen) == 2  # both BLAS libraries were loaded here, and each ran one thread
