@@ -255,6 +255,9 @@ class EncodeResult:
     mode_sizes : dict
         Bytes of the file each mode tried wrote (``mode="auto"`` under an
         error bound tries both; a predictive try that gave up early is absent).
+        Where one mode's first file, found on its estimate, was more than
+        :data:`rate_control.SEPARATION` larger than the other's, only the
+        other was measured, and this is that unmeasured file's size.
     notes : list of str
         What the attribute coders want said (e.g. that normals are recomputed).
     ordered : analysis.Analysis or analysis.Ordered
@@ -314,7 +317,8 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
                        keep_bases="auto", progress=progress, preserve_order=settings.preserve_order)
     t = time.perf_counter()
     rate = settings.rate
-    searched = None
+    searched = first = None
+    both_modes = settings.mode == "auto" and rate is not None and rate[0] == "error" and settings.progressive
     if rate is None:
         if settings.bits is not None:
             step = Quantizer.from_bits(settings.bits, analysis.vertices).step
@@ -325,9 +329,25 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
     else:
         kind, value = rate
         if kind == "error":
-            searched = rate_control.encode_for_error(analysis, value, settings.error_kind, settings.keep,
-                                                     progress=status,
-                                                     layers=settings.progressive and settings.detail_layers)
+            layers = settings.progressive and settings.detail_layers
+            if both_modes:
+                # Both modes' first files come from their estimates: measure only the smaller when they separate.
+                try:
+                    first = rate_control.encode_predictive_for_error(analysis, value, settings.error_kind,
+                                                                     measure=False)
+                except ParameterError:
+                    first = None  # the spectral search says why, as it did
+            if first is not None:
+                searched = rate_control.encode_for_error(analysis, value, settings.error_kind, settings.keep,
+                                                         progress=status, layers=layers, rival=len(first.blob))
+                if searched.error is None:  # the predictive file is clearly the smaller
+                    chosen = _predictive_result(analysis, value, settings, status, first, t, len(searched.blob))
+                    if chosen is not None:
+                        return chosen
+                    searched = None
+            if searched is None:
+                searched = rate_control.encode_for_error(analysis, value, settings.error_kind, settings.keep,
+                                                         progress=status, layers=layers)
         else:
             max_bytes = int(value * analysis.n_vertices / 8) if kind == "bpv" else int(value)
             searched = rate_control.encode_for_size(analysis, max_bytes, settings.keep, progress=status,
@@ -338,10 +358,13 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
     timings = {**analysis.timings, ("rate control" if rate else "quantize+entropy"): time.perf_counter() - t}
     result = EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched,
                           mode_sizes={"spectral": len(blob)}, ordered=analysis)
-    if settings.mode == "auto" and rate is not None and rate[0] == "error" and settings.progressive:
+    if first is not None and len(first.blob) > (1.0 + rate_control.SEPARATION) * len(blob):
+        result.mode_sizes["predictive"] = len(first.blob)  # clearly larger: not measured
+        return result
+    if both_modes:
         t = time.perf_counter()
         other = rate_control.encode_predictive_for_error(analysis, rate[1], settings.error_kind, status,
-                                                         beat=len(blob))
+                                                         beat=len(blob), start=first)
         result.timings["predictive"] = time.perf_counter() - t
         if other is not None:
             result.mode_sizes["predictive"] = len(other.blob)
@@ -349,6 +372,21 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
             result.blob, result.keep, result.step, result.rate_control = other.blob, None, other.step, other
             result.mode = "predictive"
     return result
+
+
+def _predictive_result(analysis, max_error, settings, status, first, started, spectral_bytes):
+    """:func:`encode`'s result when the predictive file is clearly the smaller: it alone is measured.
+
+    None if the predictive mode cannot reach the bound after all.
+    """
+    try:
+        other = rate_control.encode_predictive_for_error(analysis, max_error, settings.error_kind, status,
+                                                         start=first)
+    except ParameterError:
+        return None
+    timings = {**analysis.timings, "predictive": time.perf_counter() - started}
+    return EncodeResult(other.blob, None, other.step, analysis.vertices, analysis.faces, timings, other,
+                        "predictive", {"spectral": spectral_bytes, "predictive": len(other.blob)}, ordered=analysis)
 
 
 def _encode_predictive(vertices, faces, settings, status):

@@ -92,6 +92,13 @@ VERIFY_SAMPLES = 60000
 #: exact engine (the same samples and closest-point distances as pymeshlab,
 #: without its import and round trip); above, pymeshlab itself.
 FAST_METRIC_VERTICES = 20000
+#: Two modes' first files (found on the estimate, before any measurement)
+#: "separate clearly" when one is more than this fraction larger: only the
+#: smaller is measured, saving the other's measurement. A measurement that
+#: lands in [ACCEPT_BELOW, SAFETY] of the bound keeps the file; on 35 small
+#: and sample meshes the measured search moved a first file down by at most
+#: 0.6 % (up by as much as 9.5 %, which only widens the gap; bench/RESULTS.md, issue 13).
+SEPARATION = 0.02
 #: Kept fractions rate control tries when the caller does not fix one.
 KEEP_CANDIDATES = (1.0, 0.6, 0.4)
 STEP_RANGE = (1e-7, 0.5)
@@ -123,8 +130,10 @@ class RateControlResult:
     step : float
         Quantization step chosen (relative to the diagonal).
     keep : float or int
-    error : dict
-        The metric of the chosen file (:func:`metrics.surface_error`).
+    error : dict or None
+        The metric of the chosen file (:func:`metrics.surface_error`); None
+        for a file found on the estimate alone and not measured (``rival``,
+        ``measure=False``).
     predicted : float
         The predicted error of the chosen step (same kind as the bound), from
         the calibrated ratio before the final measurement.
@@ -299,7 +308,7 @@ def _log_bisect(passes, lo, hi, iterations, rtol=None):
 
 
 @transform.with_one_blas_thread
-def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, layers=True):
+def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, layers=True, rival=None):
     """Smallest container whose measured surface error is at most ``max_error``.
 
     Parameters
@@ -320,6 +329,10 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
         Called with a short status string after each measurement.
     layers : bool
         Try detail layers (:mod:`spectralc.detail`; they need format version 3).
+    rival : int, optional
+        Bytes of another mode's first file for the same bound: when this
+        search's first file is more than :data:`SEPARATION` larger, it is
+        returned unmeasured (``error`` None, no trials).
 
     Returns
     -------
@@ -357,6 +370,9 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
                                      ratio, aim, kind, blobs)
         if chosen is None or chosen[:2] in tried:
             break
+        if rival is not None and not trials and len(chosen[2]) > (1.0 + SEPARATION) * rival:
+            c, step, blob = chosen
+            return RateControlResult(blob, step, c[0], None, ratio[c] * estimates[c].value(step), layer=c[1])
         tried.add(chosen[:2])
         c, step, blob = chosen
         estimate = estimates[c](step)
@@ -570,7 +586,7 @@ GRID_BISECTIONS = 8
 GIVE_UP_BPV = 1.0
 
 
-def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat=None):
+def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat=None, measure=True, start=None):
     """Smallest predictive file whose measured surface error is at most ``max_error``.
 
     The predictive mode (:mod:`spectralc.predictive`) under the same bound
@@ -597,6 +613,12 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
         first search tries, is not smaller than this many bytes less
         :data:`GIVE_UP_BPV` (:func:`predictive.size_lower_bound`: the
         entropy of its residuals, 3-11 % under the file, without coding them).
+    measure : bool
+        False: return the first file the estimate finds, unmeasured
+        (``error`` None, no trials), to compare with another mode's.
+    start : RateControlResult, optional
+        That unmeasured first file, from the same mesh and bound: the search
+        starts from it instead of finding it again.
 
     Returns
     -------
@@ -628,11 +650,16 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
         return None
     best, under, trials = None, None, []
     for _ in range(MAX_MEASUREMENTS):
-        aim = (1.0 - margin - ESTIMATE_SLACK) * max_error / ratio
-        step = _grid_step(lambda s: estimate(s)[metric], aim, step, STEP_RANGE[0])
-        if any(t["step"] == step for t in trials):
-            break
-        blob = predictive.encode(mesh, step=step, plan=plan)
+        if start is not None and not trials:
+            step, blob = start.step, start.blob
+        else:
+            aim = (1.0 - margin - ESTIMATE_SLACK) * max_error / ratio
+            step = _grid_step(lambda s: estimate(s)[metric], aim, step, STEP_RANGE[0])
+            if any(t["step"] == step for t in trials):
+                break
+            blob = predictive.encode(mesh, step=step, plan=plan)
+        if not measure:
+            return RateControlResult(blob, step, None, None, estimate(step)[metric])
         samples, rse = verification_samples(mesh, estimate(step))
         if kind == "rms":
             margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
