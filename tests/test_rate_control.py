@@ -8,7 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 import spectralc
-from spectralc import codec, rate_control
+from spectralc import codec, metrics, rate_control
 from spectralc.analysis import analyse, reconstruct
 from spectralc.encoder import encode_analysis
 from spectralc.cli import main
@@ -100,14 +100,21 @@ def test_default_bound_is_verified_by_one_measurement_with_its_confidence(analys
     r = rate_control.encode_for_error(analysis, codec.DEFAULT_MAX_ERROR, keep=1.0, layers=False)
     assert len(r.trials) == 1  # the estimate found the step; the metric only verified it
     trial = r.trials[0]
-    assert trial["samples"] == rate_control.VERIFY_SAMPLES
-    assert 0 < trial["relative_se"] <= rate_control.TARGET_RELATIVE_SE
+    # As few samples as the target standard error needs (fewer than compare's 60,000), and that error.
+    assert rate_control.MIN_VERIFY_SAMPLES <= trial["samples"] < rate_control.VERIFY_SAMPLES
+    assert trial["relative_se"] == pytest.approx(rate_control.TARGET_RELATIVE_SE, rel=0.01)
     # The closed-form estimate was within a percent of the measurement.
     assert trial["estimate"] == pytest.approx(trial["measured"], rel=0.01)
     # compare's own draw (the decoded file, the input's order) keeps the bound.
     V, F = codec.decode(r.blob)
     m = spectralc.read(SAMPLES / "fandisk.obj")
-    assert surface_error(m.vertices, m.faces, V, F)["rms"] <= codec.DEFAULT_MAX_ERROR
+    compared = surface_error(m.vertices, m.faces, V, F)
+    assert compared["rms"] <= codec.DEFAULT_MAX_ERROR
+    # The reported figure is compare's metric within the two draws' sampling noise (3 standard errors).
+    noise = np.hypot(trial["relative_se"], metrics.rms_relative_se(
+        metrics.displacement_error(analysis.vertices, reconstruct(analysis, r.keep, r.step), analysis.faces),
+        compared["samples"]))
+    assert abs(r.error["rms"] - compared["rms"]) <= 3 * noise * compared["rms"]
 
 
 def test_reported_max_is_compares_max(tmp_path):

@@ -1,0 +1,131 @@
+"""The kernels run in Python or compiled (:mod:`spectralc._kernels`) with the same results.
+
+A small mesh's encode and decode run the kernels in Python without importing
+numba (issue 13: numba's import and cache load were 0.6 s of each process);
+files must not depend on which, and the numpy versions of hot kernels must
+give what the loops give.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import spectralc
+from spectralc import _connectivity_edgebreaker as eb
+from spectralc import metrics
+from spectralc._distance import Grid, point_triangle_sqdist
+
+from meshgen import grid
+
+ROOT = Path(spectralc.__file__).resolve().parent.parent
+SAMPLES = ROOT / "sample_meshes"
+
+
+def _faces_cases():
+    rng = np.random.default_rng(0)
+    suzanne = spectralc.read(SAMPLES / "suzanne.obj").faces
+    cases = [suzanne, np.concatenate([suzanne, suzanne[:40]]),  # duplicated triangles
+             np.concatenate([suzanne, suzanne[:40, ::-1]]),  # flipped copies: edges shared by 3-4 triangles
+             grid(6, 5)[1], np.zeros((0, 3), dtype=np.int64)]
+    for _ in range(150):  # random soups: degenerate corners, non-manifold edges, several components
+        n = int(rng.integers(3, 10))
+        cases.append(rng.integers(0, n, (int(rng.integers(1, 20)), 3)))
+    return cases
+
+
+def test_the_numpy_corner_twins_are_the_loops():
+    for F in _faces_cases():
+        corners = np.ascontiguousarray(F.ravel(), dtype=np.int64)
+        n = int(corners.max(initial=-1)) + 1
+        loops = eb.corner_twins.py_func(corners, n)
+        vectorised = eb._corner_twins_numpy(corners, n)
+        for a, b in zip(loops, vectorised):
+            assert a.dtype == b.dtype and np.array_equal(a, b), F.tolist()
+
+
+def test_the_numpy_distance_search_is_the_kernels_bit_for_bit():
+    m = spectralc.read(SAMPLES / "suzanne.obj")
+    V, F = m.vertices, m.faces
+    rng = np.random.default_rng(1)
+    X = V + rng.normal(scale=2e-4 * metrics.bbox_diagonal(V), size=V.shape)
+    # On the surface, at its vertices and edges, and off it (some far, which the search ends by brute force).
+    P = np.concatenate([metrics.face_samples(V, F, 3000), V, metrics.edge_samples(V, F, 2000),
+                        V[:200] + rng.normal(scale=0.3, size=(200, 3))])
+    in_numpy = Grid(X, F, in_numpy=True).distances(P)
+    compiled = Grid(X, F, in_numpy=False).distances(P)
+    assert np.array_equal(in_numpy, compiled)
+    # and a brute force over every triangle agrees
+    brute = np.sqrt(point_triangle_sqdist(np.repeat(P[:300], len(F), axis=0), X, np.tile(F, (300, 1)))
+                    .reshape(300, len(F)).min(axis=1))
+    assert np.array_equal(in_numpy[:300], brute)
+
+
+_CODE = """
+import hashlib, json, sys
+import numpy as np
+from spectralc import _kernels, codec, mesh_io
+_kernels.PYTHON_SECONDS = float(sys.argv[1])
+out = []
+for path in sys.argv[2:]:
+    m = mesh_io.read(path)
+    for options in ({"step": 3e-4, "mode": "predictive"}, {"step": 1e-3, "mode": "spectral"},
+                    {"step": 1e-3, "preserve_order": True}):
+        blob = codec.encode(m.vertices, m.faces, codec.Settings(**options)).blob
+        V, F = codec.decode(blob)
+        out.append([hashlib.sha1(blob).hexdigest(), hashlib.sha1(V.tobytes() + F.tobytes()).hexdigest()])
+print(json.dumps({"files": out, "compiled": _kernels.compiled(), "numba": "numba" in sys.modules}))
+"""
+
+
+def _code_in_a_process(tmp_path, env, python_seconds):
+    paths = [str(SAMPLES / "suzanne.obj")]
+    V, F = grid(12, 9)  # an open sheet: boundary loops, the hole-filling kernels
+    paths.append(str(tmp_path / "sheet.obj"))
+    spectralc.mesh_io.write(paths[-1], V, F)
+    proc = subprocess.run([sys.executable, "-c", _CODE, str(python_seconds), *paths], capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT), **env), timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+def test_files_are_the_same_bytes_with_python_or_compiled_kernels(tmp_path):
+    python = _code_in_a_process(tmp_path, {}, 1e9)
+    compiled = _code_in_a_process(tmp_path, {"SPECTRALC_COMPILED_KERNELS": "1"}, 1e9)
+    assert not python["numba"] and not python["compiled"]
+    assert compiled["compiled"]
+    assert python["files"] == compiled["files"]
+
+
+_CLI = """
+import runpy, sys
+sys.argv = ["spectralc"] + sys.argv[1:]
+try:
+    runpy.run_module("spectralc", run_name="__main__")
+except SystemExit as exc:
+    assert not exc.code, exc.code
+print(sorted(m for m in ("numba", "scipy.linalg", "scipy.spatial", "pymeshlab") if m in sys.modules))
+"""
+
+
+@pytest.mark.parametrize("mode", ["predictive", "spectral"])
+def test_a_small_mesh_is_coded_without_numba_and_decoded_without_the_solvers_it_does_not_need(tmp_path, mode):
+    V, F = grid(12, 9)
+    source, spc = tmp_path / "sheet.obj", tmp_path / "sheet.spc"
+    spectralc.mesh_io.write(source, V, F)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+
+    def loaded(*args):
+        proc = subprocess.run([sys.executable, "-c", _CLI, *args], capture_output=True, text=True, env=env,
+                              timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        return proc.stdout.strip()
+
+    # No numba, and no pymeshlab or KD-trees for the verifying measurement; the predictive mode solves nothing.
+    solvers = "[]" if mode == "predictive" else "['scipy.linalg']"
+    assert loaded("encode", str(source), "-o", str(spc), "--mode", mode, "-q") == solvers
+    assert loaded("decode", str(spc), "-o", str(tmp_path / "out.ply"), "-q") == solvers
