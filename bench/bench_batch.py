@@ -9,7 +9,9 @@ default settings, ``--runs`` times (medians are reported):
 - one ``spectralc encode``/``decode`` process per file, on ``--single`` files;
 - DracoPy (default settings) per file: in one process, and one process per file.
 
-Writes ``bench/results/batch.md``.
+Wall seconds per file, and the CPU seconds (user + sys) of the spectralc
+processes, which the shared machine's load moves less. Writes
+``bench/results/batch.md``.
 
     python bench/bench_batch.py --files 200 --single 8 --runs 3
 """
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import glob
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -33,23 +36,38 @@ from small_meshes import perturbed_copies  # bench/small_meshes.py, beside this 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from spectralc import mesh_io  # noqa: E402
+from spectralc.codec import DEFAULT_MAX_ERROR  # noqa: E402
 
-ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+# Bytecode as an installed package has it (a session may set PYTHONDONTWRITEBYTECODE).
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+ENV["PYTHONPATH"] = str(ROOT)
 PY = sys.executable
 CLI = [PY, "-m", "spectralc"]
 
 
 FAILURES = []
+#: CPU seconds (user + sys) of the last process :func:`timed` ran.
+LAST_CPU = [0.0]
 
 
 def timed(args, batch=False):
     """Wall seconds of one process; in a batch, inputs that fail (exit 1) are counted, not fatal."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     proc = subprocess.run(args, env=ENV, capture_output=True, text=True, cwd=ROOT)
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    LAST_CPU[0] = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
     if proc.returncode not in ((0, 1) if batch else (0,)):
         raise SystemExit(f"{' '.join(map(str, args[:6]))} ... failed:\n{proc.stderr}")
     FAILURES.extend(line for line in proc.stderr.splitlines() if "error:" in line)
-    return time.perf_counter() - t
+    return wall
+
+
+def timed_cpu(args, batch=False):
+    """``(wall, CPU)`` seconds of one process (see :func:`timed`)."""
+    wall = timed(args, batch)
+    return wall, LAST_CPU[0]
 
 
 DRACO_ONE = """
@@ -74,15 +92,19 @@ def one_run(paths, tmp, n_single):
     for d in (out, dec, one, draco):
         d.mkdir()
     n = len(paths)
-    row = {"batch encode": timed(CLI + ["encode", *map(str, paths), "-d", str(out), "-q"], batch=True) / n}
+    wall, cpu = timed_cpu(CLI + ["encode", *map(str, paths), "-d", str(out), "-q"], batch=True)
+    row = {"batch encode": wall / n, "batch encode cpu": cpu / n}
     spcs = sorted(glob.glob(str(out / "*.spc")))
-    row["batch decode"] = timed(CLI + ["decode", *spcs, "-d", str(dec), "-q"], batch=True) / len(spcs)
+    wall, cpu = timed_cpu(CLI + ["decode", *spcs, "-d", str(dec), "-q"], batch=True)
+    row["batch decode"], row["batch decode cpu"] = wall / len(spcs), cpu / len(spcs)
     subset = [p for p in paths if (out / (p.stem + ".spc")).exists()][:n_single]
-    row["single encode"] = statistics.median(
-        timed(CLI + ["encode", str(p), "-o", str(one / (p.stem + ".spc")), "-q"]) for p in subset)
-    row["single decode"] = statistics.median(
-        timed(CLI + ["decode", str(one / (p.stem + ".spc")), "-o", str(one / (p.stem + ".ply")), "-q"])
-        for p in subset)
+    runs = [timed_cpu(CLI + ["encode", str(p), "-o", str(one / (p.stem + ".spc")), "-q"]) for p in subset]
+    row["single encode"] = statistics.median(w for w, _ in runs)
+    row["single encode cpu"] = statistics.median(c for _, c in runs)
+    runs = [timed_cpu(CLI + ["decode", str(one / (p.stem + ".spc")), "-o", str(one / (p.stem + ".ply")), "-q"])
+            for p in subset]
+    row["single decode"] = statistics.median(w for w, _ in runs)
+    row["single decode cpu"] = statistics.median(c for _, c in runs)
     # DracoPy in one process: read + encode + write per file, like the batch.
     t = time.perf_counter()
     for p in paths:
@@ -147,16 +169,18 @@ def main():
         f"`python bench/bench_batch.py --files {args.files} --single {args.single} --runs {args.runs}"
         f"{'' if args.base == 'spot' else ' --base mixed'}`, run {started} on {os.cpu_count()} cores shared "
         f"with other jobs (load average {load}). {len(paths)} meshes of {min(vertices)}-{max(vertices)} "
-        f"vertices: {kind}. Default settings (rate control to RMS <= 1.9e-4). Seconds per file: the median "
-        f"of {args.runs} runs (their range in the last column); a one-process-per-file figure is, in each run, the median "
-        f"over {n_single} files.",
+        f"vertices: {kind}. Default settings (rate control to RMS <= {DEFAULT_MAX_ERROR:g}). Seconds per file: "
+        f"the median of {args.runs} runs (their range in the third column); a one-process-per-file figure is, in "
+        f"each run, the median over {n_single} files. CPU: user + sys of the spectralc processes.",
         "",
-        "| | seconds per file | runs |",
-        "|---|---|---|",
+        "| | wall seconds per file | runs | CPU seconds per file |",
+        "|---|---|---|---|",
     ]
     for key, label in ROWS:
         values = [r[key] for r in runs]
-        lines.append(f"| {label} | {statistics.median(values):.4f} | {min(values):.4f}-{max(values):.4f} |")
+        cpu = [r[key + " cpu"] for r in runs if key + " cpu" in r]
+        lines.append(f"| {label} | {statistics.median(values):.4f} | {min(values):.4f}-{max(values):.4f} | "
+                     f"{f'{statistics.median(cpu):.4f}' if cpu else ''} |")
     lines += [
         "",
         f"Median file: spectralc {int(sizes['spc'])} bytes, Draco (DracoPy defaults: 14-bit positions, level 1) "

@@ -6,16 +6,19 @@ them alike), among them the issue's floor: ``encode`` plus ``decode`` of a
 ~1,000-vertex mesh (:func:`small_meshes.decimated_spot`) at default settings,
 next to a DracoPy process doing the same. Also the import time of the CLI
 (``python -X importtime``) and the time a fresh process takes to load the
-numba connectivity kernels from their on-disk cache. Writes
-``bench/results/startup.md``.
+numba connectivity kernels from their on-disk cache. With ``--before TREE``
+(a copy of another revision, e.g. ``git archive main | tar -x -C /tmp/before``)
+the small mesh's encode and decode also run from that tree, in the same
+rounds. Wall and CPU (user + sys) seconds. Writes ``bench/results/startup.md``.
 
-    python bench/bench_startup.py --repeats 7
+    python bench/bench_startup.py --repeats 7 [--before /tmp/before]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -26,21 +29,31 @@ from pathlib import Path
 from small_meshes import decimated_spot  # bench/small_meshes.py, beside this script
 
 ROOT = Path(__file__).resolve().parent.parent
-ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+# Bytecode as an installed package has it (a session may set PYTHONDONTWRITEBYTECODE,
+# which makes every process compile every module it imports).
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+ENV["PYTHONPATH"] = str(ROOT)
 PY = sys.executable
 
 
 def walls(cases, repeats):
-    """All wall times (s) of ``repeats`` rounds in which every command of ``cases`` runs once, in turn."""
-    times = {label: [] for label, _ in cases}
+    """Wall and CPU times (s) of ``repeats`` rounds in which every command of ``cases`` runs once, in turn.
+
+    A case is ``(label, args)`` or ``(label, args, env)``.
+    """
+    times = {case[0]: [] for case in cases}
+    cpu = {case[0]: [] for case in cases}
     for _ in range(repeats):
-        for label, args in cases:
+        for label, args, *env in cases:
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
             t = time.perf_counter()
-            proc = subprocess.run(args, env=ENV, capture_output=True, cwd=ROOT)
+            proc = subprocess.run(args, env=env[0] if env else ENV, capture_output=True, cwd=ROOT)
             times[label].append(time.perf_counter() - t)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu[label].append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
             if proc.returncode not in (0, 2):  # 2: the argument-error case
                 raise SystemExit(f"{label} failed:\n{proc.stderr.decode()}")
-    return times
+    return times, cpu
 
 
 def import_time_of(args):
@@ -59,7 +72,7 @@ KERNEL_LOAD = """
 import time
 t = time.perf_counter()
 from spectralc import connectivity
-ready = connectivity.kernels_ready()
+ready = connectivity.kernels_ready()  # imports numba and the kernel modules
 t1 = time.perf_counter()
 connectivity.compile_kernels()
 print(ready, t1 - t, time.perf_counter() - t1)
@@ -86,11 +99,14 @@ DracoPy.decode(open(sys.argv[1], "rb").read())
 #: (encode, decode) labels whose medians are summed in the report.
 PAIRS = [("spectralc encode small.obj (1,002 vertices, default settings)", "spectralc decode small.spc"),
          ("DracoPy encode small.obj (peer: read + encode + write)", "DracoPy decode small.drc (peer)")]
+BEFORE = ("before: spectralc encode small.obj", "before: spectralc decode small.spc")
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--before", type=Path, default=None,
+                        help="another source tree whose small-mesh encode and decode run in the same rounds")
     args = parser.parse_args()
     n = args.repeats
     with tempfile.TemporaryDirectory() as tmp:
@@ -124,34 +140,47 @@ def main():
             (PAIRS[1][0], [PY, "-c", DRACO_ENCODE, str(small), str(drc)]),
             (PAIRS[1][1], [PY, "-c", DRACO_DECODE, str(drc)]),
         ]
+        pairs = list(PAIRS)
+        if args.before is not None:
+            old = dict(ENV, PYTHONPATH=str(args.before.resolve()))
+            old_spc = tmp / "before.spc"
+            subprocess.run([PY, "-m", "spectralc", "encode", str(small), "-o", str(old_spc), "-q"], env=old,
+                           check=True, cwd=ROOT)
+            cases += [(BEFORE[0], [PY, "-m", "spectralc", "encode", str(small), "-o", str(old_spc), "-q", "-f"], old),
+                      (BEFORE[1], [PY, "-m", "spectralc", "decode", str(old_spc), "-o", str(tmp / "before.ply"),
+                                   "-q", "-f"], old)]
+            pairs.append(BEFORE)
         load = os.getloadavg()[0]
-        times = walls(cases, n)
+        times, cpu = walls(cases, n)
         load = f"{load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"
         kernel = []
         for _ in range(n):
             out = subprocess.run([PY, "-c", KERNEL_LOAD], env=ENV, capture_output=True, text=True, check=True,
                                  cwd=ROOT).stdout.split()
             kernel.append((out[0] == "True", float(out[1]), float(out[2])))
-        imports = {label: import_time_of(cmd[1:]) for label, cmd in cases[2:6] + cases[8:10]}
+        imports = {case[0]: import_time_of(case[1][1:]) for case in cases[2:6] + cases[8:10]}
 
     lines = ["# Start-up", "",
              f"`python bench/bench_startup.py --repeats {n}`; {os.cpu_count()} cores, Python "
              f"{sys.version.split()[0]}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average "
              f"{load}. Whole processes started with the interpreter itself (not a pyenv shim); median of {n} "
-             "rounds in which every command runs once, in turn.", "",
-             "| command | median wall s | min | max | imports (s, -X importtime) |", "|---|---|---|---|---|"]
-    for label, _ in cases:
+             "rounds in which every command runs once, in turn; CPU is user + sys of the process.", "",
+             "| command | median wall s | min | max | median CPU s | imports (s, -X importtime) |",
+             "|---|---|---|---|---|---|"]
+    for label, *_ in cases:
         imp = imports.get(label)
         t = times[label]
         lines.append(f"| {label} | {statistics.median(t):.3f} | {min(t):.3f} | {max(t):.3f} | "
-                     f"{'' if imp is None else f'{imp:.3f}'} |")
+                     f"{statistics.median(cpu[label]):.3f} | {'' if imp is None else f'{imp:.3f}'} |")
     lines += [""]
-    for encode, decode in PAIRS:
+    for encode, decode in pairs:
         total = [a + b for a, b in zip(times[encode], times[decode])]
-        lines.append(f"- {encode.split(' small')[0]} + decode, two processes: median {statistics.median(total):.3f} s")
+        total_cpu = [a + b for a, b in zip(cpu[encode], cpu[decode])]
+        lines.append(f"- {encode.split(' small')[0]} + decode, two processes: median {statistics.median(total):.3f} s "
+                     f"wall, {statistics.median(total_cpu):.3f} s CPU")
     ready = all(k[0] for k in kernel)
     lines += ["", "Numba connectivity kernels in a fresh process, from the on-disk cache "
-              f"(cache current in every run: {ready}):", "",
+              f"(cache current in every run: {ready}; a small mesh's encode and decode no longer load them):", "",
               f"- import numba + the kernel modules and check the cache stamp: median "
               f"{statistics.median(k[1] for k in kernel):.3f} s",
               f"- load every kernel from the cache (code and decode a tetrahedron and an open fan): median "
