@@ -370,7 +370,8 @@ def test_a_changed_kernel_source_invalidates_the_whole_kernel_cache(tmp_path):
     shutil.copytree(package, copy)
     check = ("import sys, os; from spectralc import connectivity as c; ok = c.kernels_ready(); "
              "folder = c._kernel_cache_folder(); "
-             "print(ok, sum(n.startswith('_connectivity_symbols.') for n in os.listdir(folder)))")
+             "print(ok, sum(n.startswith('_connectivity_symbols.') and n.endswith(('.nbi', '.nbc')) "
+             "for n in os.listdir(folder)))")
     env = dict(os.environ, PYTHONPATH=str(tmp_path))
 
     def probe():
