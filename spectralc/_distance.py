@@ -22,8 +22,9 @@ import numpy as np
 from . import _kernels
 from ._kernels import kernel
 
-#: Cells per face, about: fewer cells hold more triangles each, more cost memory.
-CELLS_PER_FACE = 1.0
+#: Cells per face, about: fewer cells hold more triangles each, more cost memory (4 rather than 1:
+#: a quarter faster for both searches on the 1,002-vertex spot and fandisk, the same distances).
+CELLS_PER_FACE = 4.0
 #: Up to this many faces a process without numba searches in numpy (:class:`Grid`).
 NUMPY_FACES = 20000
 #: The numpy search visits shells up to this ring around a point's cell, then
