@@ -34,6 +34,9 @@ ROOT = Path(__file__).resolve().parent.parent
 ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 ENV["PYTHONPATH"] = str(ROOT)
 PY = sys.executable
+#: Processes run in a directory without a ``spectralc`` folder: ``python -m`` puts the working directory
+#: first on the path, where a source tree's package would shadow PYTHONPATH (``--before`` ran this tree).
+NEUTRAL = Path(tempfile.gettempdir())
 
 
 def walls(cases, repeats):
@@ -47,7 +50,7 @@ def walls(cases, repeats):
         for label, args, *env in cases:
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
             t = time.perf_counter()
-            proc = subprocess.run(args, env=env[0] if env else ENV, capture_output=True, cwd=ROOT)
+            proc = subprocess.run(args, env=env[0] if env else ENV, capture_output=True, cwd=NEUTRAL)
             times[label].append(time.perf_counter() - t)
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpu[label].append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
@@ -58,7 +61,7 @@ def walls(cases, repeats):
 
 def import_time_of(args):
     """Cumulative import time (s) of the top-level modules, from ``-X importtime``."""
-    proc = subprocess.run([PY, "-X", "importtime", *args], env=ENV, capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run([PY, "-X", "importtime", *args], env=ENV, capture_output=True, text=True, cwd=NEUTRAL)
     total = 0
     for line in proc.stderr.splitlines():
         if line.startswith("import time:") and "|" in line:
@@ -120,9 +123,9 @@ def main():
         mesh_io.write(small, *decimated_spot())
         spc = tmp / "spot.spc"
         subprocess.run([PY, "-m", "spectralc", "encode", str(ROOT / "sample_meshes" / "spot.obj"), "-o", str(spc),
-                        "--step", "1e-3", "-q"], env=ENV, check=True, cwd=ROOT)
+                        "--step", "1e-3", "-q"], env=ENV, check=True, cwd=NEUTRAL)
         small_spc, drc = tmp / "small.spc", tmp / "small.drc"
-        subprocess.run([PY, "-c", DRACO_ENCODE, str(small), str(drc)], env=ENV, check=True, cwd=ROOT)
+        subprocess.run([PY, "-c", DRACO_ENCODE, str(small), str(drc)], env=ENV, check=True, cwd=NEUTRAL)
         cases = [
             ("python -c pass (bare interpreter)", [PY, "-c", "pass"]),
             ("python -c 'import DracoPy' + a 1-triangle round trip (peer)", [PY, "-c", DRACO]),
@@ -145,7 +148,7 @@ def main():
             old = dict(ENV, PYTHONPATH=str(args.before.resolve()))
             old_spc = tmp / "before.spc"
             subprocess.run([PY, "-m", "spectralc", "encode", str(small), "-o", str(old_spc), "-q"], env=old,
-                           check=True, cwd=ROOT)
+                           check=True, cwd=NEUTRAL)
             cases += [(BEFORE[0], [PY, "-m", "spectralc", "encode", str(small), "-o", str(old_spc), "-q", "-f"], old),
                       (BEFORE[1], [PY, "-m", "spectralc", "decode", str(old_spc), "-o", str(tmp / "before.ply"),
                                    "-q", "-f"], old)]
@@ -156,7 +159,7 @@ def main():
         kernel = []
         for _ in range(n):
             out = subprocess.run([PY, "-c", KERNEL_LOAD], env=ENV, capture_output=True, text=True, check=True,
-                                 cwd=ROOT).stdout.split()
+                                 cwd=NEUTRAL).stdout.split()
             kernel.append((out[0] == "True", float(out[1]), float(out[2])))
         imports = {case[0]: import_time_of(case[1][1:]) for case in cases[2:6] + cases[8:10]}
 
