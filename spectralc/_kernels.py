@@ -30,6 +30,7 @@ time otherwise).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib.util
@@ -52,6 +53,9 @@ _KERNELS = []  # every Kernel made so far
 _state = {"compiled": False, "python_seconds": 0.0, "stale": set()}
 _PLAIN_GLOBALS = {}  # module name -> its globals with every Kernel replaced by its plain function
 _GUARDS = []  # (package, module names, stamp file name): kernel caches checked against a source stamp
+_WARM_UPS = {}  # guard -> the function that compiles its kernels
+#: What wraps the compile of a stale guarded cache: a context manager factory (``connectivity.while_compiling``).
+COMPILING = [contextlib.nullcontext]
 
 
 class Kernel:
@@ -168,6 +172,9 @@ def load(write_stamp=True) -> None:
     for guard in _GUARDS:
         _check_stamp(*guard)
         if write_stamp and guard in _state["stale"]:
+            if guard in _WARM_UPS:  # compile them now, at one place the caller can wrap
+                with COMPILING[0]():
+                    _WARM_UPS[guard]()
             write_stamp_of(*guard)
 
 
@@ -188,7 +195,7 @@ def _rebind(module):
 # the compiled kernels' on-disk cache
 
 
-def guard_cache(package, modules, stamp):
+def guard_cache(package, modules, stamp, warm_up=None):
     """Check the cached code of ``modules`` against a stamp of their sources whenever numba loads.
 
     numba keys a cached kernel on its own source file only, so a kernel that
@@ -196,10 +203,13 @@ def guard_cache(package, modules, stamp):
     that module changed. On :func:`load`, when the stamp file ``stamp`` (in
     numba's cache folder) does not hold the fingerprint of every module's
     source (and numba's and Python's versions), every cached kernel of these
-    modules is deleted (see :func:`load` for when the stamp is rewritten).
+    modules is deleted (see :func:`load` for when the stamp is rewritten);
+    ``warm_up``, if given, then compiles them at once, inside :data:`COMPILING`.
     """
     guard = (package, tuple(modules), stamp)
     _GUARDS.append(guard)
+    if warm_up is not None:
+        _WARM_UPS[guard] = warm_up
     if _state["compiled"]:
         _check_stamp(*guard)
 

@@ -251,12 +251,28 @@ def compile_kernels() -> None:
     """
     _import_kernel_modules()
     _kernels.load(write_stamp=False)
+    _warm_up()
+    _kernels.write_stamp_of(__package__, KERNEL_MODULES, KERNEL_STAMP)
+
+
+def while_compiling(hook):
+    """Run a compile of stale connectivity kernels inside ``hook()``, a context manager.
+
+    A process that loads numba for a big input finds a stale or empty cache
+    (after installing or upgrading) and compiles the kernels then, 10-20 s:
+    the CLI says so and holds Ctrl-C there (numba's compiler does not let an
+    interrupt through cleanly).
+    """
+    _kernels.COMPILING[0] = hook
+
+
+def _warm_up():
+    """Code and decode a tetrahedron and an open fan: every kernel, with the argument types real meshes use."""
     closed = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])
     open_fan = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4]])
     for F in (closed, open_fan):
         for preserve_order in (False, True):
             decode(encode(F, int(F.max()) + 1, preserve_order)[0])
-    _kernels.write_stamp_of(__package__, KERNEL_MODULES, KERNEL_STAMP)
 
 
 def _kernel_cache_folder():
@@ -268,7 +284,7 @@ def _import_kernel_modules():
     from . import _connectivity_edgebreaker, _connectivity_symbols  # noqa: F401  (the range coder with them)
 
 
-_kernels.guard_cache(__package__, KERNEL_MODULES, KERNEL_STAMP)
+_kernels.guard_cache(__package__, KERNEL_MODULES, KERNEL_STAMP, warm_up=_warm_up)
 
 
 # --------------------------------------------------------------------------

@@ -96,9 +96,13 @@ def test_a_ctrl_c_held_during_a_compile_is_raised_when_it_ends():
 
 
 def test_ctrl_c_during_the_first_kernel_compile_is_an_interrupt_not_a_bug(tmp_path):
-    """Before: "this is a bug in spectralc" (exit 3), or the Ctrl-C was lost and the file written."""
-    source = tmp_path / "tetra.obj"
-    spectralc.write(source, *meshgen.sphere(1))
+    """Before: "this is a bug in spectralc" (exit 3), or the Ctrl-C was lost and the file written.
+
+    A mesh big enough for numba (a small one runs its kernels in Python and compiles nothing): the compile
+    starts when its first kernel call loads numba (spectralc/_kernels.py), inside the same held Ctrl-C.
+    """
+    source = tmp_path / "sheet.obj"
+    spectralc.write(source, *meshgen.grid(80, 80))  # 12,482 triangles: 37,446 corners, over PYTHON_ROWS
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))  # an empty cache: a fresh install
     proc = subprocess.Popen([sys.executable, "-m", "spectralc", "encode", str(source), "-o", str(tmp_path / "t.spc")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, start_new_session=True)

@@ -188,9 +188,9 @@ def run(command, func, items, settings, jobs, as_json, report, quiet=False, sche
         With code 1 when some of several inputs failed, 3 when one hit a bug.
     """
     if len(items) > 1 or scheduler:
-        # Before the workers start, so that they load, not compile. One input
-        # is left alone: a small mesh runs its kernels in Python, without numba.
-        common.ensure_kernels(quiet)
+        common.ensure_kernels(quiet)  # before the workers start, so that they load, not compile
+    else:
+        common.note_compiles(quiet)  # a small mesh runs its kernels without numba: compile only if it must
     failed = internal = 0
     for (path, target), result in map_inputs(func, items, settings, jobs, scheduler):
         if not isinstance(result, BaseException):

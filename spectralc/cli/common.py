@@ -268,10 +268,24 @@ def ensure_kernels(quiet: bool) -> None:
 
     if connectivity.kernels_ready():
         return
+    with compiling(quiet):
+        connectivity.compile_kernels()
+
+
+@contextlib.contextmanager
+def compiling(quiet: bool):
+    """Around a compile of the kernels: say so unless ``quiet``, and hold Ctrl-C (:func:`interrupts_deferred`)."""
     if not quiet:
         note("compiling the connectivity kernels (once per installation, 10-20 s)...")
     with interrupts_deferred():
-        connectivity.compile_kernels()
+        yield
+
+
+def note_compiles(quiet: bool) -> None:
+    """Have a compile that a big input starts later (a small one runs its kernels without numba) do the same."""
+    from .. import connectivity
+
+    connectivity.while_compiling(lambda: compiling(quiet))
 
 
 @contextlib.contextmanager
