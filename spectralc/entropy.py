@@ -280,7 +280,7 @@ def _median(x):
 
     Examples
     --------
-    >>> _median(np.array([3.0, 1.0, 2.0, 10.0])) == np.median([3.0, 1.0, 2.0, 10.0])
+    >>> bool(_median(np.array([3.0, 1.0, 2.0, 10.0])) == np.median([3.0, 1.0, 2.0, 10.0]))
     True
     """
     n = x.size
@@ -296,7 +296,7 @@ def _quantile_90(x):
     Examples
     --------
     >>> x = np.array([0.0, 4.0, 1.0, 9.0, 2.0, 7.0])
-    >>> _quantile_90(x) == np.quantile(x, 0.9)
+    >>> bool(_quantile_90(x) == np.quantile(x, 0.9))
     True
     """
     n = x.size
