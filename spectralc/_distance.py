@@ -318,7 +318,7 @@ def point_triangle_sqdist(P, V, F):
 
 
 def _sqdist(p, corners):
-    """:func:`point_triangle_sqdist` of coordinate arrays: ``p = [px, py, pz]``, ``corners = [ax, ay, az, bx, ..., cz]``."""
+    """:func:`point_triangle_sqdist` of coordinate arrays: ``p = [px, py, pz]``, ``corners = [ax, ..., cz]``."""
     px, py, pz = p
     ax, ay, az, bx, by, bz, cx, cy, cz = corners
     abx, aby, abz = bx - ax, by - ay, bz - az

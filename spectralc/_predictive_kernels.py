@@ -1,4 +1,4 @@
-"""Parallelogram prediction kernels (numba) for :mod:`spectralc.predictive`.
+"""Parallelogram prediction kernels for :mod:`spectralc.predictive` (numba, or Python: :mod:`spectralc._kernels`).
 
 Both directions run the same :func:`_predict_one`, in integer arithmetic
 only, so the encoder's predictions and the decoder's are identical on every
@@ -62,7 +62,7 @@ def reconstruct(r, term_ptr, term_abc, nb_ptr, nb_idx, choice):
 # --- the prediction-degree traversal and the context-sequential coder (modes 2, 3) ----
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def _grown(pool):
     """``pool`` (2, k) with twice the columns (the stacks' linked entries)."""
     grown = np.empty((2, 2 * pool.shape[1]), np.int64)
@@ -70,7 +70,7 @@ def _grown(pool):
     return grown
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def degree_order(faces, n, cap):
     """Coding order of the vertices: the one with the most parallelograms available first.
 
@@ -171,7 +171,7 @@ def degree_order(faces, n, cap):
     return order
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _spread_bucket(q, v, term_ptr, term_abc, n_buckets):
     """Spread bucket of ``v``: ``min(bit_length(s), n_buckets − 1)``, ``s`` the largest disagreement of its parallelograms.
 
@@ -194,7 +194,7 @@ def _spread_bucket(q, v, term_ptr, term_abc, n_buckets):
     return b
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _vertex_class(q, v, term_ptr, nb_ptr, term_abc, n_buckets):
     """Class of ``v`` before its choice, and its spread bucket (−1 with fewer than two parallelograms)."""
     k = term_ptr[v + 1] - term_ptr[v]
@@ -206,7 +206,7 @@ def _vertex_class(q, v, term_ptr, nb_ptr, term_abc, n_buckets):
     return (1 if nb_ptr[v + 1] > nb_ptr[v] else 0), -1
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def classed_residuals(q, term_ptr, term_abc, nb_ptr, nb_idx, choice, with_choices, n_buckets):
     """The encoder's side of modes 2 and 3: residuals, each vertex's class and its coded choice bucket.
 
@@ -233,7 +233,7 @@ def classed_residuals(q, term_ptr, term_abc, nb_ptr, nb_idx, choice, with_choice
     return r, classes, coded
 
 
-@numba.njit(cache=True)
+@kernel(cache=True)
 def classed_reconstruct(res, res_ptr, choices, choice_ptr, with_choices, term_ptr, term_abc, nb_ptr, nb_idx,
                         n, n_buckets):
     """The decoder's side of modes 2 and 3: levels from residuals grouped by context.
