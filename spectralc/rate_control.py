@@ -47,6 +47,12 @@ MAX_FLIPPED = 1e-3
 #: Draco's about 4; truncated spectra and coarse layers reach 14); it is
 #: chosen only when no candidate keeps within it.
 MAX_TO_RMS = 10.0
+#: A sampled maximum grows with the sample count, and the verifying
+#: measurement may draw fewer samples than ``compare`` does: a candidate whose
+#: max there is above this fraction of :data:`MAX_TO_RMS` times its RMS is
+#: measured again on ``compare``'s count before that rule judges it
+#: (cheburashka at 3e-4: 9.98 times on 32,827 samples, 10.4 on 60,000).
+MAX_TO_RMS_RECHECK = 0.8
 #: Up to this many vertices rate control searches every candidate side by
 #: side; above, plain x/y/z files are searched only when no layer qualifies.
 ALL_CANDIDATES_VERTICES = 20000
@@ -242,12 +248,19 @@ def verification_samples(analysis, estimate):
     more than ``compare`` draws. On the 1,002-vertex spot at the default
     bound that is about 12,000 instead of 60,000 (bench/RESULTS.md, issue 13).
     """
-    from .metrics import MIN_SAMPLES, rms_relative_se
+    from .metrics import rms_relative_se
 
-    ceiling = max(MIN_SAMPLES, analysis.n_vertices)
+    ceiling = _compare_samples(analysis)
     wanted = VERIFY_SAMPLES * (rms_relative_se(estimate, VERIFY_SAMPLES) / TARGET_RELATIVE_SE) ** 2
     samples = int(min(ceiling, max(MIN_VERIFY_SAMPLES, np.ceil(wanted))))
     return samples, rms_relative_se(estimate, samples)
+
+
+def _compare_samples(analysis):
+    """The face samples per direction ``compare`` draws on this mesh."""
+    from .metrics import MIN_SAMPLES
+
+    return max(MIN_SAMPLES, analysis.n_vertices)
 
 
 def _measure(analysis, candidate, step, samplenum, positions=None):
@@ -380,6 +393,10 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
         if kind == "rms":
             margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
         err = _measure(analysis, c, step, samples, estimates[c].positions(step))
+        if kind == "rms" and samples < _compare_samples(analysis) and \
+                err["max"] > MAX_TO_RMS_RECHECK * MAX_TO_RMS * err["rms"]:
+            samples = _compare_samples(analysis)
+            err = _measure(analysis, c, step, samples, estimates[c].positions(step))
         measured = _metric_value(err, kind)
         flipped = c[1] is not None and err["flipped"] > MAX_FLIPPED
         spiky = kind == "rms" and err["max"] > MAX_TO_RMS * err["rms"]

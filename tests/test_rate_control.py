@@ -140,3 +140,27 @@ def test_fast_metric_engine_is_used_on_small_meshes_and_agrees(analysis):
     ref = surface_error(analysis.vertices, analysis.faces, X, analysis.faces)
     for key in ("rms", "mean", "max"):
         assert fast[key] == pytest.approx(ref[key], rel=1e-5)
+
+
+def test_no_file_rate_control_keeps_has_a_max_over_ten_times_its_rms_by_compares_count():
+    """The 10x rule judged on compare's sample count, not on the fewer samples the verification draws.
+
+    Before, cheburashka at 3e-4 kept a truncated spectrum whose max was 9.98
+    times its RMS on the verification's 32,827 samples and 10.4 times on
+    compare's 60,000.
+    """
+    mesh = spectralc.read(SAMPLES / "cheburashka.obj")
+    result = codec.encode(mesh.vertices, mesh.faces, codec.Settings(max_error=3e-4))
+    V, F = spectralc.decode(result.blob)
+    err = surface_error(result.vertices, result.faces, V, F)
+    assert err["rms"] <= 3e-4
+    assert err["max"] <= rate_control.MAX_TO_RMS * err["rms"]
+
+
+def test_a_candidate_near_the_max_to_rms_limit_is_judged_on_compares_count(monkeypatch):
+    monkeypatch.setattr(rate_control, "MAX_TO_RMS", 7.0)  # spot at 3e-4: a layer at 7.4 x on compare's count
+    mesh = spectralc.read(SAMPLES / "spot.obj")
+    result = codec.encode(mesh.vertices, mesh.faces, codec.Settings(max_error=3e-4, mode="spectral"))
+    V, F = spectralc.decode(result.blob)
+    err = surface_error(result.vertices, result.faces, V, F)
+    assert err["max"] <= 7.0 * err["rms"]
