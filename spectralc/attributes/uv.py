@@ -218,14 +218,7 @@ class _Predictor:
         if self.positions is None:
             return self._parallelogram(r, j, a, b, ua, ub, uv)
         P = self.positions[self.faces[r]]
-        e, w = P[b] - P[a], P[j] - P[a]
-        ee = float(e @ e)
-        d = ub - ua
-        if ee == 0.0 or not d.any():
-            return ua
-        s = float(w @ e) / ee
-        h = np.sqrt(max(float(w @ w) / ee - s * s, 0.0))
-        return ua + s * d + self.orientation * h * np.array([-d[1], d[0]])
+        return _projection(ua, ub, P[a], P[b], P[j], self.orientation)
 
     def _parallelogram(self, r, j, a, b, ua, ub, uv):
         """``ua + ub − u_opposite`` across edge (a, b) from an earlier face with the same UVs there."""
@@ -303,7 +296,7 @@ def _signed_area(u):
     return (u[1, 0] - u[0, 0]) * (u[2, 1] - u[0, 1]) - (u[2, 0] - u[0, 0]) * (u[1, 1] - u[0, 1])
 
 
-def _projection(P, ua, ub, pa, pb, pj, orientation):
+def _projection(ua, ub, pa, pb, pj, orientation):
     """Draco's rule: ``pj`` projected on edge ``pa pb``, carried into UV space along ``ua ub``."""
     e, w = pb - pa, pj - pa
     ee = float(e @ e)
@@ -406,7 +399,7 @@ class _SurfaceWalk:
                             return q
                 return ua
             o = self._orientation([cu[r, known[0]]], uv, fallback)
-            return np.mean([_projection(P, uv[cu[g, (k + 1) % 3]], uv[cu[g, (k + 2) % 3]], P[F[g, (k + 1) % 3]],
+            return np.mean([_projection(uv[cu[g, (k + 1) % 3]], uv[cu[g, (k + 2) % 3]], P[F[g, (k + 1) % 3]],
                                         P[F[g, (k + 2) % 3]], P[F[g, k]], o) for g, k in self._others_known(i, r, done)],
                            axis=0)
         a, b = (j + 1) % 3, (j + 2) % 3
@@ -430,9 +423,9 @@ class _SurfaceWalk:
                 q = _affine(P[F[g, order]], uv[cu[g, order]], pj)
                 if q is not None:
                     return q
-        predictions = [_projection(P, ua, ub, P[F[r, a]], P[F[r, b]], pj, o)]
+        predictions = [_projection(ua, ub, P[F[r, a]], P[F[r, b]], pj, o)]
         for g, k in self._others_known(i, r, done):
-            predictions.append(_projection(P, uv[cu[g, (k + 1) % 3]], uv[cu[g, (k + 2) % 3]], P[F[g, (k + 1) % 3]],
+            predictions.append(_projection(uv[cu[g, (k + 1) % 3]], uv[cu[g, (k + 2) % 3]], P[F[g, (k + 1) % 3]],
                                            P[F[g, (k + 2) % 3]], P[F[g, k]], o))
         return np.mean(predictions, axis=0)
 
