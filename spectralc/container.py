@@ -37,6 +37,7 @@ from __future__ import annotations
 import struct
 import zlib
 
+from . import varint
 from .errors import ContainerError
 
 MAGIC = b"\x89SPC\r\n\x1a\n"
@@ -106,28 +107,19 @@ def pack(sections, version=FORMAT_VERSION, checkpoints=()):
 def _pack_compact(sections, checkpoints):
     if not 1 <= len(sections) <= MAX_SECTIONS:
         raise ValueError(f"a version-{COMPACT_VERSION} container holds 1 to {MAX_SECTIONS} sections")
-    out = bytearray(MAGIC + bytes([COMPACT_VERSION]) + _varint(len(sections)))
+    out = bytearray(MAGIC + bytes([COMPACT_VERSION]) + varint.pack([len(sections)]))
     start = 0
     for i, (tag, payload) in enumerate(sections.items()):
         if tag not in SECTION_CODES:
             raise ValueError(f"section tag {tag!r} has no code in container.SECTION_CODES")
         checkpoint = tag in checkpoints or i == len(sections) - 1
         out.append(SECTION_CODES[tag] | (CHECKPOINT_BIT if checkpoint else 0))
-        out += _varint(len(payload))
+        out += varint.pack([len(payload)])
         out += payload
         if checkpoint:
             out += _CRC.pack(zlib.crc32(out[start:]))
             start = len(out)
     return bytes(out)
-
-
-def _varint(value):
-    out = bytearray()
-    while True:
-        byte, value = value & 0x7F, value >> 7
-        out.append(byte | (0x80 if value else 0))
-        if not value:
-            return bytes(out)
 
 
 def version(data):
@@ -355,7 +347,8 @@ def _compact_sections(data, n_sections, pos, verify, partial):
         raise ContainerError(f"{len(data) - pos} unexpected bytes after the last section")
     # A section's framed bytes: its code byte, its length varint and its payload
     # (a checkpoint's CRC covers several sections: it counts as the container's own).
-    return sections, None, {tag: (at, length, 1 + len(_varint(length)) + length) for tag, (at, length) in where.items()}
+    framed = {tag: (at, length, 1 + len(varint.pack([length])) + length) for tag, (at, length) in where.items()}
+    return sections, None, framed
 
 
 def _cut(data, sections, pending, partial):
