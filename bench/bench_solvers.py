@@ -11,8 +11,9 @@ Usage::
     python bench/bench_solvers.py --file big.spc --patches 40   # a file's own patches and kept counts
 
 With ``--file``, every sampled patch of that file is rebuilt by both decoder
-routes (divide and conquer for all pairs; MRRR for the kept ones, as a
-``SOLV`` section allows), alternately, and the table sums their CPU seconds
+routes (divide and conquer for all pairs; MRRR for the kept ones; the
+``SOLV`` route as decoded, shift-invert Lanczos for the patches wanting few
+pairs), alternately, and the table sums their CPU seconds
 (``time.process_time``, which a loaded machine inflates far less than wall time).
 """
 
@@ -25,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.linalg as sla
+import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
 import spectralc
@@ -53,22 +55,39 @@ def file_routes(path, n_patches, repeats):
     sizes = np.array([len(m) for m in members], dtype=np.int64)
     counts = bitstream.unpack_keep(sections["KEEP"], sizes, params.keep)
     chosen = np.linspace(0, len(members) - 1, n_patches).astype(int)
-    cpu = {False: 0.0, True: 0.0}
+    lowest = eigenbasis.lowest_pairs_patches(counts, sizes, eigenbasis.unpack_solver_section(sections.get("SOLV")))
+    # (name, lowest_pairs, SHIFT_INVERT_MAX_PAIRS): the default route, MRRR alone, the SOLV route as decoded.
+    routes = (("divide and conquer, all pairs (no SOLV)", False, 0), ("MRRR, kept pairs (SOLV before shift-invert)",
+              True, 0), ("SOLV route: shift-invert Lanczos up to "
+                         f"{eigenbasis.SHIFT_INVERT_MAX_PAIRS} pairs, else MRRR", True, None))
+    cpu = [0.0] * len(routes)
+    limit = eigenbasis.SHIFT_INVERT_MAX_PAIRS
+    unverified = eligible = 0
     with threadpool_limits(1):
         for _ in range(repeats):
             for p in chosen:
-                for lowest in (False, True):
+                for i, (_, low, pairs) in enumerate(routes):
+                    eigenbasis.SHIFT_INVERT_MAX_PAIRS = limit if pairs is None else pairs
                     t = time.process_time()
                     transform.synthesise_patch(params.laplacian, local_edges[p], int(sizes[p]),
-                                               np.ones((int(counts[p]), 3)), {}, lowest_pairs=lowest)
-                    cpu[lowest] += time.process_time() - t
+                                               np.ones((int(counts[p]), 3)), {}, lowest_pairs=low and lowest[p])
+                    cpu[i] += time.process_time() - t
+                eigenbasis.SHIFT_INVERT_MAX_PAIRS = limit
+        for p in chosen:
+            k = int(counts[p])
+            if lowest[p] and k + 1 <= limit and k + 1 < sizes[p] - 1:
+                K, _, scale = transform.patch_operator(params.laplacian, local_edges[p], int(sizes[p]))
+                eligible += 1
+                unverified += eigenbasis.lowest_sparse_eigenpairs(sp.csr_matrix(K), k + 1, scale) is None
     print(f"Command: `python bench/bench_solvers.py --file {path} --patches {n_patches} --repeats {repeats}` "
           f"(one BLAS thread, load average {os.getloadavg()[0]:.1f}; {len(members)} patches, "
-          f"kept {counts.sum() / sizes.sum():.1%} of the coefficients, the sampled ones {counts[chosen].sum() / sizes[chosen].sum():.1%})\n")
+          f"kept {counts.sum() / sizes.sum():.1%} of the coefficients, the sampled ones "
+          f"{counts[chosen].sum() / sizes[chosen].sum():.1%}; {lowest[chosen].mean():.0%} of the sampled patches "
+          f"in SOLV, {eligible} of them shift-invert's, {unverified} of those failed its inertia check)\n")
     print("| route | CPU ms per patch | ratio |\n|---|---|---|")
-    per = {k: 1e3 * v / (repeats * len(chosen)) for k, v in cpu.items()}
-    print(f"| divide and conquer, all pairs (default) | {per[False]:.1f} | 1 |")
-    print(f"| MRRR, kept pairs (SOLV) | {per[True]:.1f} | {per[True] / per[False]:.2f}× |")
+    per = [1e3 * v / (repeats * len(chosen)) for v in cpu]
+    for (name, _, _), ms in zip(routes, per):
+        print(f"| {name} | {ms:.1f} | {ms / per[0]:.2f}× |")
 
 
 def main():

@@ -40,6 +40,19 @@ LOWEST_PAIRS_TOLERANCE = 1e-11
 #: The encoder writes the section only when the patches it covers hold at
 #: least this many vertices: below that it saves milliseconds and costs 13 bytes.
 LOWEST_PAIRS_MIN_VERTICES = 10_000
+#: A lowest-pairs patch wanting at most this many pairs is solved by
+#: shift-invert Lanczos on the sparse operator (:func:`lowest_sparse_eigenpairs`)
+#: instead of dsytrd + MRRR: 0.66-0.75x their time for 42-71 pairs of 600, but
+#: 1.45x for 112 (bench/RESULTS.md), where ARPACK's reorthogonalisation grows.
+SHIFT_INVERT_MAX_PAIRS = 80
+#: The shift, below the spectrum, relative to the spectrum bound: ``σ = −1e-3 · scale``
+#: keeps ``K − σI`` positive definite (``λ₀ = 0``) and the lowest pairs far apart after inversion.
+SHIFT_INVERT_SHIFT = 1e-3
+#: Probe seed of the Lanczos start vector (fixed: the same start gives the same answer).
+SHIFT_INVERT_SEED = 3
+#: The inertia check counts the eigenvalues below the ``k``-th plus this times the
+#: spectrum bound (a tenth of :data:`CLUSTER_RTOL`, so one the cluster rule would join is seen).
+INERTIA_MARGIN = 1e-8
 
 
 def dense_eigenpairs(L, M=None, k=None):
@@ -177,6 +190,74 @@ def lowest_tridiagonal_eigenpairs(d, e, k):
     if info or m != k:
         raise InternalError(f"dstemr failed (info {info}, {m} of {k} pairs)")
     return lam[:k], Z[:, :k]
+
+
+def lowest_sparse_eigenpairs(K, k, scale):
+    """The lowest ``k`` eigenpairs of a sparse symmetric positive semi-definite matrix, or None.
+
+    Shift-invert Lanczos (ARPACK, ``eigsh``) on a sparse LU of ``K − σI``
+    with ``σ = −`` :data:`SHIFT_INVERT_SHIFT` ``· scale``, started from a fixed
+    probe vector (so the result is deterministic), to machine precision.
+    Lanczos may miss an eigenvalue (a start vector without a component in
+    its eigenspace, a multiple eigenvalue), so the answer is checked by
+    Sylvester's law of inertia: an LDLᵀ of ``K − μI`` (SuperLU without
+    pivoting, symmetric ordering) just above the ``k``-th eigenvalue must
+    have exactly ``k`` negative pivots. When it has not, or ARPACK does not
+    converge, the answer is None and the caller solves densely.
+
+    On the 1M-vertex benchmark's 600-vertex patches keeping ~10 % it took
+    0.7x the time of ``dsytrd`` + MRRR (bench/RESULTS.md); its vectors differ
+    from MRRR's by round-off, as MRRR's differ from divide and conquer's.
+
+    Parameters
+    ----------
+    K : (n, n) scipy.sparse matrix
+    k : int
+        Pairs wanted, ``1 <= k < n - 1``.
+    scale : float
+        A bound on the spectrum (:func:`transform.patch_operator`'s).
+
+    Returns
+    -------
+    (lam, E) with lam (k,) ascending and E (n, k) orthonormal, or None
+
+    Examples
+    --------
+    >>> import scipy.sparse as sp
+    >>> path = sp.diags([[-1.0] * 9, [1.0] + [2.0] * 8 + [1.0], [-1.0] * 9], [-1, 0, 1])
+    >>> lam, E = lowest_sparse_eigenpairs(path, 3, 4.0)
+    >>> np.round(lam, 12).tolist()[0], E.shape
+    (0.0, (10, 3))
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    n, k = K.shape[0], int(k)
+    if not 1 <= k < n - 1:
+        raise InternalError(f"asked for {k} of {n} eigenpairs by shift-invert")
+    K = sp.csc_matrix(K)
+    eye = sp.identity(n, format="csc")
+    sigma = -SHIFT_INVERT_SHIFT * scale
+    shifted = spla.splu((K - sigma * eye).tocsc(), permc_spec="MMD_AT_PLUS_A")
+    inverse = spla.LinearOperator((n, n), matvec=shifted.solve, dtype=np.float64)
+    try:
+        lam, E = spla.eigsh(K, k=k, sigma=sigma, which="LM", OPinv=inverse, tol=0,
+                            v0=probe_vectors(n, 1, SHIFT_INVERT_SEED)[:, 0])
+    except spla.ArpackError:  # includes ArpackNoConvergence
+        return None
+    order = np.argsort(lam)
+    lam, E = lam[order], E[:, order]
+    # Exactly k eigenvalues below mu, or some were missed (or mu met the next one: solve densely).
+    mu = lam[-1] + INERTIA_MARGIN * scale
+    try:
+        factor = spla.splu((K - mu * eye).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                           options=dict(SymmetricMode=True))
+    except RuntimeError:  # exactly singular: mu is an eigenvalue
+        return None
+    pivots = factor.U.diagonal()
+    if not np.array_equal(factor.perm_r, factor.perm_c) or np.count_nonzero(pivots < 0) != k:
+        return None
+    return lam, E
 
 
 def lowest_pairs_patches(counts, sizes, limit=LOWEST_PAIRS_MAX_256THS):

@@ -153,8 +153,13 @@ def patch_operator(kind, local_edges, n):
     """
     K, mass = graph_operator_pair(kind, local_edges, n)
     if mass is None:
-        return K.toarray(), None, 2.0 * max(K.diagonal().max(initial=0.0), 1.0)
+        return K.toarray(), None, _kirchhoff_bound(K)
     return K.toarray(), np.diag(mass), 2.0
+
+
+def _kirchhoff_bound(K):
+    """Gershgorin's bound on a Kirchhoff operator's spectrum, ``2·max degree`` (at least 2)."""
+    return 2.0 * max(K.diagonal().max(initial=0.0), 1.0)
 
 
 def _probe_seeds(lam, E, scale, M):
@@ -230,8 +235,11 @@ def synthesise_patch(kind, local_edges, n, coefficients, seeds, lowest_pairs=Fal
         Dequantized coefficients of the lowest ``k`` canonical basis vectors.
     seeds : dict {cluster start: probe seed}
     lowest_pairs : bool
-        Solve for the lowest ``k + 1`` pairs only (MRRR; one more eigenvalue
-        to see that ``k`` ends a cluster), as a ``SOLV`` section allows.
+        Solve for the lowest ``k + 1`` pairs only (one more eigenvalue to see
+        that ``k`` ends a cluster), as a ``SOLV`` section allows: by
+        shift-invert Lanczos on the sparse operator for at most
+        :data:`eigenbasis.SHIFT_INVERT_MAX_PAIRS` pairs when its answer passes
+        the inertia check, else by MRRR after the dense reduction.
         Positions then differ from the default route by round-off (at most
         :data:`eigenbasis.LOWEST_PAIRS_TOLERANCE` of the diagonal in the tests).
 
@@ -241,23 +249,34 @@ def synthesise_patch(kind, local_edges, n, coefficients, seeds, lowest_pairs=Fal
     eigenvalues : (k,) float array
     """
     k = len(coefficients)
-    K, M, scale = patch_operator(kind, local_edges, n)
-    if M is None:
-        # The encoder's solver (eigh, driver evd) is dsytrd + dstedc + forming
-        # Q Z; the decoder needs Q applied to a few vectors only, which skips
-        # a quarter of the work and rounds the same up to the last products.
-        # MRRR for only the kept pairs (dstemr) is faster at low rates but
-        # rounds differently (up to 8e-13 of the diagonal on horse), so only
-        # files that ask for it (a SOLV section) get it.
-        t = eigenbasis.Tridiagonalisation(K)
-        if lowest_pairs and k < n:
-            lam, E = eigenbasis.lowest_tridiagonal_eigenpairs(t.d, t.e, k + 1)
-        else:
-            lam, E = eigenbasis.tridiagonal_eigenpairs(t.d, t.e)
-        to_coordinates, back = t.apply_transpose, t.apply
-    else:
-        lam, E = eigenbasis.dense_eigenpairs(K, M)
+    pairs, M = None, None
+    if lowest_pairs and kind == "kirchhoff" and k + 1 <= eigenbasis.SHIFT_INVERT_MAX_PAIRS and k + 1 < n - 1:
+        # Few pairs: shift-invert Lanczos on the sparse operator, no dense
+        # reduction; None when its answer is not verified (then as below).
+        K_sparse, _ = graph_operator_pair(kind, local_edges, n)
+        scale = _kirchhoff_bound(K_sparse)
+        pairs = eigenbasis.lowest_sparse_eigenpairs(K_sparse, k + 1, scale)
+    if pairs is not None:
+        lam, E = pairs
         to_coordinates, back = None, (lambda Y: Y)
+    else:
+        K, M, scale = patch_operator(kind, local_edges, n)
+        if M is None:
+            # The encoder's solver (eigh, driver evd) is dsytrd + dstedc + forming
+            # Q Z; the decoder needs Q applied to a few vectors only, which skips
+            # a quarter of the work and rounds the same up to the last products.
+            # MRRR for only the kept pairs (dstemr) is faster at low rates but
+            # rounds differently (up to 8e-13 of the diagonal on horse), so only
+            # files that ask for it (a SOLV section) get it.
+            t = eigenbasis.Tridiagonalisation(K)
+            if lowest_pairs and k < n:
+                lam, E = eigenbasis.lowest_tridiagonal_eigenpairs(t.d, t.e, k + 1)
+            else:
+                lam, E = eigenbasis.tridiagonal_eigenpairs(t.d, t.e)
+            to_coordinates, back = t.apply_transpose, t.apply
+        else:
+            lam, E = eigenbasis.dense_eigenpairs(K, M)
+            to_coordinates, back = None, (lambda Y: Y)
     # The encoder only cuts at cluster boundaries, so k must be one here too.
     if k not in eigenbasis.eigenvalue_clusters(lam, scale):
         raise ContainerError("basis mismatch: a kept coefficient count cuts an eigenvalue cluster")
@@ -270,6 +289,10 @@ def basis_mass(kind, members, local_edges):
 
     Parseval's ``Σ c² = ‖X‖²_M`` divided by it is a mean squared displacement per vertex.
     """
+    if graph_operator_pair(kind, np.zeros((0, 2), dtype=np.int64), 1)[1] is None:
+        # The identity mass is the operator's, not the patch's: no operator per patch (0.59 s of
+        # serial CPU in a 1,712-patch decode, bench/RESULTS.md).
+        return float(sum(len(idx) for idx in members))
     total = 0.0
     for idx, e in zip(members, local_edges):
         mass = graph_operator_pair(kind, e, len(idx))[1]

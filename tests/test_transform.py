@@ -106,6 +106,51 @@ def test_mrrr_gives_divide_and_conquers_lowest_pairs(spot_analysis):
     assert np.abs(np.abs(np.sum(Z_k * Z[:, :k], axis=0)) - 1).max() < 1e-10
 
 
+def _spot_patch(a):
+    edges = transform.patch_edges(a.faces, patch_ids(a), a.members)[0]
+    K, _, scale = transform.patch_operator("kirchhoff", edges, len(a.members[0]))
+    return edges, K, scale
+
+
+def test_shift_invert_gives_the_dense_lowest_pairs(spot_analysis):
+    import scipy.sparse as sp
+
+    _, K, scale = _spot_patch(spot_analysis)
+    lam, E = sla.eigh(K, driver="evd")
+    k = 40
+    lam_k, E_k = eigenbasis.lowest_sparse_eigenpairs(sp.csr_matrix(K), k, scale)
+    assert np.abs(lam_k - lam[:k]).max() <= 1e-12 * scale
+    assert np.abs(E_k.T @ E_k - np.eye(k)).max() < 1e-12
+    # Same canonical basis (signs and cluster rotations fixed by the probes).
+    bounds = eigenbasis.eigenvalue_clusters(lam, scale)
+    kept = int(bounds[bounds <= k - 1][-1])
+    B, _, _ = eigenbasis.canonical_basis(lam, E, kept, scale)
+    B_k, _, _ = eigenbasis.canonical_basis(lam_k, E_k, kept, scale)
+    assert np.abs(B - B_k).max() < 1e-10
+
+
+def test_shift_invert_refuses_an_answer_that_misses_an_eigenvalue(spot_analysis, monkeypatch):
+    """Lanczos can miss an eigenvalue; the inertia count must see it, and the patch is then solved densely."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    edges, K, scale = _spot_patch(spot_analysis)
+    solve = spla.eigsh
+
+    def missing_one(A, k, **kwargs):  # the true lowest k + 1 pairs without the third one
+        lam, E = solve(A, k=k + 1, **kwargs)
+        order = np.argsort(lam)
+        keep = np.delete(order, 2)
+        return lam[keep], E[:, keep]
+
+    n = len(K)
+    X0, _ = transform.synthesise_patch("kirchhoff", edges, n, np.ones((20, 3)), {}, lowest_pairs=True)
+    monkeypatch.setattr(spla, "eigsh", missing_one)
+    assert eigenbasis.lowest_sparse_eigenpairs(sp.csr_matrix(K), 21, scale) is None
+    X, _ = transform.synthesise_patch("kirchhoff", edges, n, np.ones((20, 3)), {}, lowest_pairs=True)
+    assert np.abs(X - X0).max() < 1e-11
+
+
 @pytest.fixture(scope="module")
 def low_rate_file():
     """A 12,000-vertex grid at a coarse step: 90 % of its patches keep < 15 % (a SOLV section)."""
@@ -121,7 +166,10 @@ def test_low_rate_files_let_the_decoder_solve_only_the_kept_pairs(low_rate_file)
                                         params.patch_size)
     sizes = np.array([len(m) for m in members])
     counts = bitstream.unpack_keep(sections["KEEP"], sizes, params.keep)
-    assert eigenbasis.lowest_pairs_patches(counts, sizes).mean() > 0.5
+    low = eigenbasis.lowest_pairs_patches(counts, sizes)
+    assert low.mean() > 0.5
+    by_lanczos = counts[low] + 1 <= eigenbasis.SHIFT_INVERT_MAX_PAIRS
+    assert 0.5 < by_lanczos.mean() < 1  # both lowest-pairs routes decode some of its patches
     # The same file without the section (one-byte tag, one-byte length, one-byte payload): divide and conquer.
     plain = bitstream.assemble({t: p for t, p in sections.items() if t != eigenbasis.SOLVER_TAG})
     assert eigenbasis.SOLVER_TAG not in container.unpack(plain) and len(plain) == len(low_rate_file) - 3
