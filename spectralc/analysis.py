@@ -17,7 +17,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from . import bitstream, connectivity, outliers, transform
-from .eigenbasis import cluster_aligned_count, parse_count, resolve_count
+from .eigenbasis import cluster_aligned_count, lowest_pairs_patches, parse_count, resolve_count
 from .mesh_io import validate
 from .quantization import Quantizer, step_unit
 
@@ -331,10 +331,16 @@ def _local_edges(analysis):
 
 
 def _synthesise_unsolved(analysis, patches, coeffs, X, workers):
-    """Fill ``X`` on ``patches`` from their coefficients by rebuilding each basis as the decoder does."""
+    """Fill ``X`` on ``patches`` from their coefficients by rebuilding each basis as the decoder does.
+
+    A patch keeping few coefficients is solved for its kept pairs only, as
+    a file's ``SOLV`` section lets the decoder (the same positions up to
+    round-off, in 0.6-0.75x the time).
+    """
     local_edges = _local_edges(analysis)
-    jobs = [(analysis.laplacian, local_edges[i], len(analysis.members[i]), coeffs[i], analysis.patches[i].seeds)
-            for i in patches]
+    low = lowest_pairs_patches([len(c) for c in coeffs], [len(idx) for idx in analysis.members])
+    jobs = [(analysis.laplacian, local_edges[i], len(analysis.members[i]), coeffs[i], analysis.patches[i].seeds,
+             bool(low[i])) for i in patches]
     for i, (Xp, _) in zip(patches, transform.run_patches(transform.synthesise_patch, jobs, workers)):
         X[analysis.members[i]] = Xp
 

@@ -80,6 +80,20 @@ def test_rounded_and_partly_kept_bases_reconstruct_like_the_decoder(spot_analysi
         assert np.abs(exact[idx] - decoded[idx]).max() <= 1e-13 * a.diagonal
 
 
+def test_patches_without_a_kept_basis_are_solved_again_by_the_decoders_route(monkeypatch):
+    """At a low rate the decoder solves for the kept pairs (SOLV); so does the encoder's reconstruction."""
+    V, F = meshgen.grid(120, 100, noise=0.05)
+    monkeypatch.setattr(analysis, "KEEP_BASES_LIMIT", 0)
+    lean = analysis.analyse(V, F)
+    assert all(p.basis is None for p in lean.patches)
+    step = 1e-2
+    blob = encoder.encode_analysis(lean, 1.0, step, outlier_factor=0)
+    assert eigenbasis.SOLVER_TAG in container.unpack(blob)
+    decoded, _ = spectralc.decode(blob)
+    rebuilt = analysis.reconstruct(lean, 1.0, step, outlier_factor=0)
+    assert np.abs(rebuilt - decoded).max() <= 1e-13 * lean.diagonal
+
+
 def test_float16_basis_in_error_form_beats_it_in_direct_form(spot_analysis):
     p = spot_analysis.patches[0]
     X = p.basis @ p.coefficients
