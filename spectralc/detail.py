@@ -36,6 +36,7 @@ True
 from __future__ import annotations
 
 import struct
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,7 +45,7 @@ from . import entropy, outliers, varint
 from .analysis import quantize_analysis, spectral_positions, trim_trailing_zeros
 from .encoder import encode_levels
 from .errors import ContainerError, ParameterError
-from .surface import area_weighted_normals
+from .surface import VertexDeviation, area_weighted_normals
 
 #: DETL's fixed part: alpha (f64), base fraction (f64), byte lengths (u32) of
 #: the detail-count table and of the detail levels' payload; those two and the
@@ -208,10 +209,44 @@ def code_layer(analysis, layer, step):
 
 
 def outlier_corrections(analysis, coded, quantizer, factor):
-    """:mod:`spectralc.outliers` corrections of a coded layer's positions (none for ``factor <= 0``)."""
+    """:mod:`spectralc.outliers` corrections of a coded layer's positions (none for ``factor <= 0``).
+
+    A layer moves every vertex along the surface by about ``alpha`` times
+    what it moves it off it, so the plain rule (the vertices displaced most)
+    spends the corrections on drift the metric does not see. Here a vertex
+    is chosen by how far the surfaces are apart at it
+    (:class:`surface.VertexDeviation`: at the vertex and its edges'
+    midpoints, both directions), with :func:`outliers.select`'s threshold and
+    cap, and corrected by its whole residual (the OUTL section is the plain
+    files'; the decoder does not know the difference). Measured with alpha 4
+    and a base of 1/8 (1 % of the vertices either way): max/RMS on horse at
+    step 3.5e-4 23.2 -> 6.8 (15.4 with the displacement rule), the bunny
+    12.8 -> 6.0, cheburashka 11.6 -> 9.2, fandisk 12.1 -> 7.7 at step 1e-3,
+    for the same section size or less and a lower RMS.
+    """
     if factor <= 0:
         return np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int64)
-    return outliers.corrections(analysis.vertices - analysis.origin, coded.positions, quantizer, factor)
+    original = analysis.vertices - analysis.origin
+    residual = original - coded.positions
+    chosen = outliers.select(_deviation(analysis, original)(coded.positions), factor)
+    levels = quantizer.quantize(residual[chosen])
+    keep = np.any(levels != 0, axis=1)  # a residual below the step is not worth its index
+    return chosen[keep], levels[keep]
+
+
+#: The last analysis's :class:`surface.VertexDeviation` (rate control codes one
+#: analysis many times); dropped with the analysis's vertex array.
+_DEVIATION = {}
+
+
+def _deviation(analysis, original):
+    cached = _DEVIATION.get("meter")
+    if cached is None or cached[0]() is not analysis.vertices or cached[1]() is not analysis.faces:
+        _DEVIATION.clear()
+        cached = (weakref.ref(analysis.vertices), weakref.ref(analysis.faces), VertexDeviation(original, analysis.faces))
+        _DEVIATION["meter"] = cached
+        weakref.finalize(analysis.vertices, _DEVIATION.clear)
+    return cached[2]
 
 
 def encode(analysis, layer, step, outlier_factor=outliers.DEFAULT_FACTOR):

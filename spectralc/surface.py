@@ -41,3 +41,67 @@ def area_weighted_normals(vertices, faces):
         for axis in range(3):
             N[:, axis] += np.bincount(F[:, corner], cross[:, axis], minlength=n)
     return N
+
+
+def unique_edges(faces, n_vertices):
+    """The edges of ``faces`` once each, as ``(e, 2)`` vertex pairs (smaller index first, sorted).
+
+    Examples
+    --------
+    >>> unique_edges(np.array([[0, 1, 2], [2, 1, 3]]), 4).tolist()
+    [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]]
+    """
+    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    key = np.unique(E[:, 0] * max(int(n_vertices), 1) + E[:, 1])
+    return np.stack([key // max(int(n_vertices), 1), key % max(int(n_vertices), 1)], axis=1)
+
+
+
+class VertexDeviation:
+    """Per vertex, the largest distance seen at it between a reference mesh and test meshes of its connectivity.
+
+    Both directions, at the vertices and at the edge midpoints: the distance
+    of the test vertex (and of the test midpoints of its edges) to the
+    reference surface, and of the reference vertex (and midpoints) to the
+    test surface. The metric (:func:`spectralc.metrics.surface_error`) takes
+    its maximum over vertex, edge and face samples of both directions, so
+    these are where a vertex's error shows; a displacement along the surface
+    costs nothing here, unlike its length.
+
+    Parameters
+    ----------
+    reference : (n, 3) float array
+    faces : (m, 3) int array
+        The reference's grid and edges are built once, for any number of tests.
+
+    Examples
+    --------
+    >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]])
+    >>> F = np.array([[0, 1, 2], [2, 1, 3]])
+    >>> deviation = VertexDeviation(V, F)
+    >>> deviation(V + [[0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0.2]]).round(3).tolist()  # one corner lifted
+    [0.0, 0.1, 0.1, 0.2]
+    """
+
+    def __init__(self, reference, faces):
+        # Imported here: the distance kernels are for encoders that measure, not for every user of the normals.
+        from ._distance import Grid
+
+        self.reference = np.ascontiguousarray(reference, dtype=np.float64)
+        self.faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        self.edges = unique_edges(self.faces, len(self.reference))
+        self.grid = Grid(self.reference, self.faces)
+
+    def __call__(self, test):
+        from ._distance import Grid
+
+        test = np.ascontiguousarray(test, dtype=np.float64)
+        test_grid = Grid(test, self.faces)
+        ref, a, b = self.reference, self.edges[:, 0], self.edges[:, 1]
+        at_vertices = np.maximum(self.grid.distances(test), test_grid.distances(ref))
+        at_edges = np.maximum(self.grid.distances(0.5 * (test[a] + test[b])),
+                              test_grid.distances(0.5 * (ref[a] + ref[b])))
+        np.maximum.at(at_vertices, a, at_edges)
+        np.maximum.at(at_vertices, b, at_edges)
+        return at_vertices

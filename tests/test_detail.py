@@ -7,7 +7,7 @@ import pytest
 
 import meshgen
 import spectralc
-from spectralc import bitstream, codec, container, detail, rate_control
+from spectralc import bitstream, codec, container, detail, outliers, rate_control
 from spectralc.analysis import analyse
 from spectralc.encoder import encode_analysis
 from spectralc.errors import ContainerError
@@ -84,6 +84,30 @@ def test_rate_control_with_layers_meets_the_rms_bound_and_keeps_the_maximum_near
     assert flipped_fraction(spot.vertices, V, F) < rate_control.MAX_FLIPPED
     plain = rate_control.encode_for_error(spot, bound, layers=False)
     assert len(r.blob) <= len(plain.blob)
+
+
+def test_a_layer_corrects_the_vertices_that_leave_the_surface_not_those_that_drift_along_it(spot):
+    # Every vertex drifts 4 steps along the surface, as a layer's tangential
+    # slack lets it; five are also lifted 3 steps off it. The displacement
+    # rule (plain files') sees five slightly longer residuals among equals;
+    # the layer's rule must correct the five, which is where the metric's max is.
+    step = 3e-4
+    quantizer = spot.quantizer(step)
+    original = spot.vertices - spot.origin
+    N, T1, _ = detail.vertex_frames(original, spot.faces)
+    lifted = np.array([40, 300, 555, 700, 901])
+    positions = original + 4 * quantizer.absolute_step * T1
+    positions[lifted] += 3 * quantizer.absolute_step * N[lifted]
+    coded = detail.CodedLayer(None, None, None, None, None, positions)
+    chosen, levels = detail.outlier_corrections(spot, coded, quantizer, outliers.DEFAULT_FACTOR)
+    assert set(lifted) <= set(chosen.tolist())
+    assert not set(lifted) <= set(outliers.corrections(original, positions, quantizer)[0].tolist())
+    fixed = outliers.apply(positions.copy(), chosen, levels, quantizer)
+    before = surface_error(spot.vertices, spot.faces, positions + spot.origin, spot.faces)
+    after = surface_error(spot.vertices, spot.faces, fixed + spot.origin, spot.faces)
+    assert after["max"] < 0.8 * before["max"]
+    off = np.abs(np.einsum("ij,ij->i", fixed - original, N))
+    assert off[lifted].max() <= quantizer.absolute_step
 
 
 def test_the_vertex_bound_keeps_vertices_put(spot):
