@@ -57,10 +57,16 @@ DEGENERATE_NORMAL = 1e-12
 #: The tangent's reference axis is x unless the normal is within this cosine of ±x, then y.
 AXIS_SWITCH_COSINE = 0.9
 #: Layers rate control tries (base fraction, alpha), in this order, the next
-#: only once the previous was set aside (flips, or max > 10x RMS). Measured on
-#: the shared meshes at 7e-5: alpha 8 and a base of 1/16 were within ±2 % of
-#: these, a base of 1/4 was 2-5 % larger.
-CANDIDATES = ((0.125, 4.0), (0.125, 2.0))
+#: only once the previous was set aside (flips, or max > 10x RMS). With the
+#: outliers chosen by surface deviation (:func:`outlier_corrections`) the max
+#: no longer holds alpha 8 back on dense meshes: at equal RMS near 1e-4 it
+#: was 9 % smaller than alpha 4 on the bunny, 12 % on horse, 3 % on spot
+#: (cheburashka: 5 %, but its max reached 14x the RMS, so alpha 4 there); near
+#: 3e-4 within 1 % on bunny and horse.
+#: Alpha 16 was within 2 % of alpha 8 on bunny and horse and broke 10x on
+#: cheburashka; a base of 1/16 was 8 % smaller on the bunny at 3e-4 but 5 %
+#: larger at 1e-4, and flipped more; a base of 1/4 was 3-9 % larger.
+CANDIDATES = ((0.125, 8.0), (0.125, 4.0), (0.125, 2.0))
 #: Tangential step factors a file may hold (alpha = 1 is plain x/y/z accuracy).
 ALPHA_RANGE = (1.0, 64.0)
 
