@@ -67,6 +67,12 @@ AXIS_SWITCH_COSINE = 0.9
 #: cheburashka; a base of 1/16 was 8 % smaller on the bunny at 3e-4 but 5 %
 #: larger at 1e-4, and flipped more; a base of 1/4 was 3-9 % larger.
 CANDIDATES = ((0.125, 8.0), (0.125, 4.0), (0.125, 2.0))
+#: Dead-zone rounding offset of the layer's own levels (detail, boundary and
+#: outlier corrections; the base keeps :data:`quantization.ROUNDING_OFFSET`).
+#: The decoder only multiplies by the step, so this is the encoder's choice.
+#: Against 0.25 at equal RMS with alpha 8: bunny -1.5 % near 1e-4 (0.38 -1.2 %,
+#: 0.5 +3 %) and -1.1 % near 3e-4, horse -1.2 %, spot -1.5 % near 1e-4.
+DETAIL_ROUNDING_OFFSET = 0.32
 #: Tangential step factors a file may hold (alpha = 1 is plain x/y/z accuracy).
 ALPHA_RANGE = (1.0, 64.0)
 
@@ -201,7 +207,7 @@ def code_layer(analysis, layer, step):
     residual = analysis.vertices - analysis.origin - base
     fields = np.stack([np.einsum("ij,ij->i", residual, T) for T in frames], axis=1)
     scales = _scales(layer.alpha)
-    levels = [quantizer.quantize((p.basis.T @ fields[idx]) / scales)
+    levels = [quantizer.quantize((p.basis.T @ fields[idx]) / scales, DETAIL_ROUNDING_OFFSET)
               for idx, p in zip(analysis.members, analysis.patches)]
     detail_counts, detail_levels = trim_trailing_zeros(analysis, levels)
     decoded = np.empty_like(fields)
@@ -235,7 +241,7 @@ def outlier_corrections(analysis, coded, quantizer, factor):
     original = analysis.vertices - analysis.origin
     residual = original - coded.positions
     chosen = outliers.select(_deviation(analysis, original)(coded.positions), factor)
-    levels = quantizer.quantize(residual[chosen])
+    levels = quantizer.quantize(residual[chosen], DETAIL_ROUNDING_OFFSET)
     keep = np.any(levels != 0, axis=1)  # a residual below the step is not worth its index
     return chosen[keep], levels[keep]
 
@@ -284,7 +290,8 @@ def _boundary_levels(residual, frames, boundary, quantizer):
     """Tangential residual of the boundary vertices, quantized at the step: ``(b, 2)`` levels."""
     _, T1, T2 = frames
     r = residual[boundary]
-    return quantizer.quantize(np.stack([np.einsum("ij,ij->i", r, T[boundary]) for T in (T1, T2)], axis=1))
+    return quantizer.quantize(np.stack([np.einsum("ij,ij->i", r, T[boundary]) for T in (T1, T2)], axis=1),
+                              DETAIL_ROUNDING_OFFSET)
 
 
 def _apply_boundary(X, frames, boundary, levels, quantizer):
