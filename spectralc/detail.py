@@ -227,14 +227,16 @@ def outlier_corrections(analysis, coded, quantizer, factor):
     what it moves it off it, so the plain rule (the vertices displaced most)
     spends the corrections on drift the metric does not see. Here a vertex
     is chosen by how far the surfaces are apart at it
-    (:class:`surface.VertexDeviation`: at the vertex and its edges'
-    midpoints, both directions), with :func:`outliers.select`'s threshold and
-    cap, and corrected by its whole residual (the OUTL section is the plain
-    files'; the decoder does not know the difference). Measured with alpha 4
-    and a base of 1/8 (1 % of the vertices either way): max/RMS on horse at
-    step 3.5e-4 23.2 -> 6.8 (15.4 with the displacement rule), the bunny
-    12.8 -> 6.0, cheburashka 11.6 -> 9.2, fandisk 12.1 -> 7.7 at step 1e-3,
-    for the same section size or less and a lower RMS.
+    (:class:`surface.VertexDeviation`: at the vertex, its edges' midpoints
+    and its faces' centroids, both directions), with :func:`outliers.select`'s
+    threshold and cap, and corrected by its whole residual (the OUTL section
+    is the plain files'; the decoder does not know the difference). Measured
+    with alpha 4 and a base of 1/8 (1 % of the vertices either way, vertices
+    and edges only): max/RMS on horse at step 3.5e-4 23.2 -> 6.8 (15.4 with
+    the displacement rule), the bunny 12.8 -> 6.0, cheburashka 11.6 -> 9.2,
+    fandisk 12.1 -> 7.7 at step 1e-3, for the same section size or less and
+    a lower RMS. The centroids: cheburashka's rate-controlled file at 1e-4,
+    max/RMS on ``compare``'s samples 10.25 -> 8.8.
     """
     if factor <= 0:
         return np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int64)

@@ -61,10 +61,10 @@ def unique_edges(faces, n_vertices):
 class VertexDeviation:
     """Per vertex, the largest distance seen at it between a reference mesh and test meshes of its connectivity.
 
-    Both directions, at the vertices and at the edge midpoints: the distance
-    of the test vertex (and of the test midpoints of its edges) to the
-    reference surface, and of the reference vertex (and midpoints) to the
-    test surface. The metric (:func:`spectralc.metrics.surface_error`) takes
+    Both directions, at the vertices, the edge midpoints and the face
+    centroids: the distance of the test vertex (and of the test midpoints
+    of its edges and centroids of its faces) to the reference surface, and
+    of the reference vertex (midpoints, centroids) to the test surface. The metric (:func:`spectralc.metrics.surface_error`) takes
     its maximum over vertex, edge and face samples of both directions, so
     these are where a vertex's error shows; a displacement along the surface
     costs nothing here, unlike its length.
@@ -104,4 +104,8 @@ class VertexDeviation:
                               test_grid.distances(0.5 * (ref[a] + ref[b])))
         np.maximum.at(at_vertices, a, at_edges)
         np.maximum.at(at_vertices, b, at_edges)
+        F = self.faces
+        at_faces = np.maximum(self.grid.distances(test[F].mean(axis=1)), test_grid.distances(ref[F].mean(axis=1)))
+        for corner in range(3):
+            np.maximum.at(at_vertices, F[:, corner], at_faces)
         return at_vertices
