@@ -43,7 +43,7 @@ LOWEST_PAIRS_MIN_VERTICES = 10_000
 #: A lowest-pairs patch wanting at most this many pairs is solved by
 #: shift-invert Lanczos on the sparse operator (:func:`lowest_sparse_eigenpairs`)
 #: instead of dsytrd + MRRR: 0.66-0.75x their time for 42-71 pairs of 600, but
-#: 1.45x for 112 (bench/RESULTS.md), where ARPACK's reorthogonalisation grows.
+#: 1.44x for 112 (bench/RESULTS.md), where ARPACK's reorthogonalisation grows.
 SHIFT_INVERT_MAX_PAIRS = 80
 #: The shift, below the spectrum, relative to the spectrum bound: ``σ = −1e-3 · scale``
 #: keeps ``K − σI`` positive definite (``λ₀ = 0``) and the lowest pairs far apart after inversion.
