@@ -48,6 +48,41 @@ def residuals(q, term_ptr, term_abc, nb_ptr, nb_idx, choice):
     return r
 
 
+def _segment_sums(values, ptr):
+    """Sums of ``values[ptr[v]:ptr[v + 1]]`` for every ``v`` (int64; a cumulative sum's wrap-around cancels)."""
+    total = np.zeros((len(values) + 1,) + values.shape[1:], np.int64)
+    np.cumsum(values, axis=0, out=total[1:])
+    return total[ptr[1:]] - total[ptr[:-1]]
+
+
+def _predictions(q, term_ptr, term_abc, nb_ptr, nb_idx, choice):
+    """Every vertex's :func:`_predict_one`, ``(n, 3)`` int64, from levels all known (the encoder's side) in numpy."""
+    n = q.shape[0]
+    term_abc = term_abc.reshape(-1, 3)
+    parallelogram = q[term_abc[:, 0]] + q[term_abc[:, 1]] - q[term_abc[:, 2]]
+    k = np.diff(term_ptr)
+    k_nb = np.diff(nb_ptr)
+    pred = np.zeros_like(q)
+    pred[1:] = q[:-1]  # the first vertex of a component: the one before it (0 for vertex 0)
+    mean = (k == 0) & (k_nb > 0)
+    if mean.any():
+        sums = _segment_sums(q[nb_idx], nb_ptr)[mean]
+        pred[mean] = (sums + (k_nb[mean] // 2)[:, None]) // k_nb[mean][:, None]
+    averaged = k > 0
+    if averaged.any():
+        sums = _segment_sums(parallelogram, term_ptr)[averaged]
+        pred[averaged] = (sums + (k[averaged] // 2)[:, None]) // k[averaged][:, None]
+    chosen = np.flatnonzero(choice > 0)
+    pred[chosen] = parallelogram[term_ptr[chosen] + choice[chosen] - 1]
+    return pred
+
+
+@residuals.vectorised
+def _residuals_numpy(q, term_ptr, term_abc, nb_ptr, nb_idx, choice):
+    """:func:`residuals` in numpy, for Python runs (the loops cost 0.04 s on 1,000 vertices)."""
+    return q - _predictions(q, term_ptr, term_abc, nb_ptr, nb_idx, choice)
+
+
 @kernel(cache=True)
 def reconstruct(r, term_ptr, term_abc, nb_ptr, nb_idx, choice):
     """Levels from residuals, vertex by vertex in index order (the decoder's side)."""
@@ -171,6 +206,76 @@ def degree_order(faces, n, cap):
     return order
 
 
+@degree_order.vectorised
+def _degree_order_lists(faces, n, cap):
+    """:func:`degree_order` on Python lists, for Python runs (the loops on numpy scalars cost 0.1 s on 2,000 triangles).
+
+    The same traversal step by step (it is sequential: each vertex's buckets
+    depend on every vertex before it): a vertex's faces in ascending order,
+    each bucket's stack a list (last pushed popped first).
+    """
+    corners = np.asarray(faces, dtype=np.int64).tolist()
+    n_buckets = cap + 3
+    vertex_faces = [[] for _ in range(n)]
+    for f, face in enumerate(corners):
+        for x in face:
+            vertex_faces[x].append(f)
+    visited = [False] * n
+    degree = [0] * n
+    contacts = [0] * n
+    stacks = [[] for _ in range(n_buckets)]
+    order = []
+    lowest = 0
+    for _ in range(n):
+        v = -1
+        for b in range(n_buckets - 1, 0, -1):
+            stack = stacks[b]
+            while stack:
+                u = stack.pop()
+                if not visited[u] and b == (min(contacts[u], 2) if degree[u] == 0 else 2 + min(degree[u], cap)):
+                    v = u
+                    break
+            if v >= 0:
+                break
+        if v < 0:
+            while visited[lowest]:
+                lowest += 1
+            v = lowest
+        visited[v] = True
+        order.append(v)
+        around = vertex_faces[v]
+        for f in around:
+            face = corners[f]
+            corner_sum = face[0] + face[1] + face[2]
+            for x in face:
+                if x == v or not visited[x]:
+                    continue
+                y = corner_sum - v - x
+                if not visited[y]:
+                    # New visited edge (v, x): y gains one parallelogram per other face on it with a visited corner.
+                    for g in around:
+                        other = corners[g]
+                        if g != f and x in other and visited[other[0] + other[1] + other[2] - v - x]:
+                            degree[y] += 1
+                            stacks[2 + min(degree[y], cap)].append(y)
+                elif x < y:
+                    # f is now whole: every other face on its edge (x, y) gives its third corner w one.
+                    for g in vertex_faces[x]:
+                        other = corners[g]
+                        if g != f and y in other:
+                            w = other[0] + other[1] + other[2] - x - y
+                            if not visited[w]:
+                                degree[w] += 1
+                                stacks[2 + min(degree[w], cap)].append(w)
+        for f in around:
+            for u in corners[f]:
+                if u != v and not visited[u]:
+                    contacts[u] += 1
+                    if degree[u] == 0 and contacts[u] <= 2:
+                        stacks[contacts[u]].append(u)
+    return np.array(order, dtype=np.int64)
+
+
 @kernel(cache=True, inline="always")
 def _spread_bucket(q, v, term_ptr, term_abc, n_buckets):
     """Spread bucket of ``v``: ``min(bit_length(s), n_buckets − 1)``, ``s`` the largest disagreement of its parallelograms.
@@ -231,6 +336,44 @@ def classed_residuals(q, term_ptr, term_abc, nb_ptr, nb_idx, choice, with_choice
         for axis in range(3):
             r[v, axis] = q[v, axis] - _predict_one(q, v, axis, term_ptr, term_abc, nb_ptr, nb_idx, effective)
     return r, classes, coded
+
+
+def _spread_buckets(q, term_ptr, term_abc, n_buckets):
+    """Every vertex's :func:`_spread_bucket`, in numpy (−1 for a vertex with fewer than two parallelograms)."""
+    term_abc = term_abc.reshape(-1, 3)
+    k = np.diff(term_ptr)
+    bucket = np.full(len(k), -1, np.int64)
+    several = k >= 2
+    if not several.any():
+        return bucket
+    parallelogram = q[term_abc[:, 0]] + q[term_abc[:, 1]] - q[term_abc[:, 2]]
+    starts = term_ptr[:-1][k > 0]  # every non-empty segment, so that each ends where the next starts
+    spread = (np.maximum.reduceat(parallelogram, starts) - np.minimum.reduceat(parallelogram, starts)).max(axis=1)
+    spread = spread[several[k > 0]]
+    b = np.zeros(len(spread), np.int64)
+    for _ in range(n_buckets - 1):  # min(bit_length(spread), n_buckets - 1)
+        b += spread > 0
+        spread = spread >> 1
+    bucket[several] = b
+    return bucket
+
+
+@classed_residuals.vectorised
+def _classed_residuals_numpy(q, term_ptr, term_abc, nb_ptr, nb_idx, choice, with_choices, n_buckets):
+    """:func:`classed_residuals` in numpy, for Python runs (the loops cost 0.05 s on 1,000 vertices)."""
+    k = np.diff(term_ptr)
+    b = _spread_buckets(q, term_ptr, term_abc, n_buckets)
+    classes = np.where(k >= 2, 3 + b, np.where(k == 1, 2, (np.diff(nb_ptr) > 0).astype(np.int64)))
+    coded = np.full(len(k), -1, np.int64)
+    effective = np.zeros(len(k), np.int64)
+    if with_choices:
+        disagree = b > 0
+        coded[disagree] = b[disagree]
+        chosen = disagree & (choice > 0)
+        effective[chosen] = choice[chosen]
+        classes[chosen] = 3 + n_buckets + b[chosen]
+    r = q - _predictions(q, term_ptr, term_abc, nb_ptr, nb_idx, effective)
+    return r, classes.astype(np.int64), coded
 
 
 @kernel(cache=True)

@@ -48,6 +48,45 @@ def test_the_numpy_corner_twins_are_the_loops():
             assert a.dtype == b.dtype and np.array_equal(a, b), F.tolist()
 
 
+def _prediction_cases():
+    """(vertices, faces) of real, synthetic and random meshes: creases, boundaries, several components, soups."""
+    rng = np.random.default_rng(3)
+    suzanne = spectralc.read(SAMPLES / "suzanne.obj")
+    cases = [(suzanne.vertices, suzanne.faces), grid(6, 5), grid(9, 7, noise=0.2)]
+    for _ in range(60):
+        n = int(rng.integers(3, 12))
+        cases.append((rng.normal(size=(n, 3)), rng.integers(0, n, (int(rng.integers(1, 25)), 3))))
+    return cases
+
+
+def test_the_python_prediction_kernels_are_the_loops():
+    # degree_order on lists, the encoder's residuals in numpy: the same orders, residuals, classes and buckets.
+    from spectralc import _predictive_kernels as pk
+    from spectralc import predictive
+
+    rng = np.random.default_rng(4)
+    for V, F in _prediction_cases():
+        n = len(V)
+        faces = np.ascontiguousarray(predictive.canonical_faces(F))
+        loops = pk.degree_order.py_func(faces, n, predictive.DEGREE_CAP)
+        lists = pk._degree_order_lists(faces, n, predictive.DEGREE_CAP)
+        assert lists.dtype == loops.dtype and np.array_equal(lists, loops), F.tolist()
+        for traversal in ("degree", "index"):
+            plan = predictive.prediction_plan(F, n, traversal)
+            q = np.round(V / 1e-3).astype(np.int64)
+            q = np.ascontiguousarray(q if plan.order is None else q[plan.order])
+            counts = np.diff(plan.term_ptr)
+            for choice in (np.zeros(n, dtype=np.int64), np.minimum(rng.integers(0, 4, n), counts) * (counts > 1)):
+                args = (q, plan.term_ptr, plan.term_abc, plan.nb_ptr, plan.nb_idx, choice)
+                r = pk._residuals_numpy(*args)
+                assert r.dtype == np.int64 and np.array_equal(r, pk.residuals.py_func(*args))
+                for with_choices in (False, True):
+                    expected = pk.classed_residuals.py_func(*args, with_choices, predictive.SPREAD_BUCKETS)
+                    got = pk._classed_residuals_numpy(*args, with_choices, predictive.SPREAD_BUCKETS)
+                    for a, b in zip(got, expected):
+                        assert a.dtype == b.dtype and np.array_equal(a, b), (traversal, with_choices)
+
+
 def test_the_numpy_distance_search_is_the_kernels_bit_for_bit():
     m = spectralc.read(SAMPLES / "suzanne.obj")
     V, F = m.vertices, m.faces
