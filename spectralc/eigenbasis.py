@@ -82,12 +82,12 @@ def dense_eigenpairs(L, M=None, k=None):
     [0.0, 3.0, 3.0]
     """
     import scipy.linalg as sla
-    import scipy.sparse as sp
 
-    A = L.toarray() if sp.issparse(L) else np.asarray(L, dtype=np.float64)
+    # A sparse matrix has toarray(); a dense patch operator needs no scipy.sparse import to tell.
+    A = L.toarray() if hasattr(L, "toarray") else np.asarray(L, dtype=np.float64)
     B = None
     if M is not None:
-        B = M.toarray() if sp.issparse(M) else np.asarray(M, dtype=np.float64)
+        B = M.toarray() if hasattr(M, "toarray") else np.asarray(M, dtype=np.float64)
     n = A.shape[0]
     if k is None or k >= n:
         lam, E = sla.eigh(A, B, driver="evd" if B is None else "gvd", check_finite=False)

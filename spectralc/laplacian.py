@@ -1,4 +1,4 @@
-"""Sparse mesh Laplacians, built with vectorised scipy code.
+"""Sparse mesh Laplacians, built with vectorised scipy code (a patch's graph operator also dense, in numpy).
 
 Sign convention: every operator returned here is positive semi-definite
 (``L = D - W``), so its eigenvalues are ``0 = λ_1 <= λ_2 <= ...`` and the
@@ -278,7 +278,27 @@ def operator(name):
         raise ParameterError(f"unknown Laplacian {name!r} (use {', '.join(OPERATORS)})") from None
 
 
-def graph_operator_pair(name, edge_list, n_vertices):
+def _graph_degrees(name, E, n_vertices):
+    """Row sums of the 0/1 adjacency ``W`` of edge list ``E`` (float64), for a connectivity-only operator ``name``."""
+    if operator(name).needs_geometry:
+        raise ParameterError(f"the {name} Laplacian needs vertex positions")
+    # W's entries are the edges' 1s (summed where an edge repeats), so a count is its row sum exactly.
+    return np.bincount(E.ravel(), minlength=n_vertices).astype(np.float64)
+
+
+def graph_mass(name, edge_list, n_vertices):
+    """The ``mass`` of :func:`graph_operator_pair` alone, without building ``K``.
+
+    Examples
+    --------
+    >>> graph_mass("tutte", np.array([[0, 1], [1, 2]]), 4).tolist(), graph_mass("kirchhoff", [[0, 1]], 2)
+    ([1.0, 2.0, 1.0, 1.0], None)
+    """
+    d = _graph_degrees(name, np.asarray(edge_list, dtype=np.int64).reshape(-1, 2), n_vertices)
+    return None if name == "kirchhoff" else np.maximum(d, 1.0)
+
+
+def graph_operator_pair(name, edge_list, n_vertices, dense=False):
     """``(K, mass)`` of a connectivity-only operator from a unique undirected edge list.
 
     Parameters
@@ -287,10 +307,14 @@ def graph_operator_pair(name, edge_list, n_vertices):
     edge_list : (e, 2) int array
         Each edge once (as :func:`edges` returns them).
     n_vertices : int
+    dense : bool
+        Return ``K`` as a dense array, built in numpy: the same values as
+        the sparse matrix's ``toarray()`` (a patch is solved dense; this
+        spares a small mesh's encode and decode the import of scipy.sparse).
 
     Returns
     -------
-    K : (n, n) scipy.sparse.csr_matrix
+    K : (n, n) scipy.sparse.csr_matrix, or float array with ``dense``
         ``D - W``.
     mass : (n,) float array or None
         None for Kirchhoff (the identity); the degrees for Tutte, with 1 for
@@ -302,19 +326,21 @@ def graph_operator_pair(name, edge_list, n_vertices):
     >>> K, m = graph_operator_pair("tutte", np.array([[0, 1], [1, 2]]), 3)
     >>> K.toarray()[1].tolist(), m.tolist()
     ([-1.0, 2.0, -1.0], [1.0, 2.0, 1.0])
+    >>> graph_operator_pair("kirchhoff", np.array([[0, 1], [1, 2]]), 3, dense=True)[0][1].tolist()
+    [-1.0, 2.0, -1.0]
     """
-    import scipy.sparse as sp
-
-    op = operator(name)
-    if op.needs_geometry:
-        raise ParameterError(f"the {name} Laplacian needs vertex positions")
     E = np.asarray(edge_list, dtype=np.int64).reshape(-1, 2)
     i = np.concatenate([E[:, 0], E[:, 1]])
     j = np.concatenate([E[:, 1], E[:, 0]])
+    d = _graph_degrees(name, E, n_vertices)
+    mass = None if name == "kirchhoff" else np.maximum(d, 1.0)
+    if dense:
+        W = np.bincount(i * n_vertices + j, minlength=n_vertices * n_vertices).astype(np.float64)
+        return np.diag(d) - W.reshape(n_vertices, n_vertices), mass
+    import scipy.sparse as sp
+
     W = sp.csr_matrix((np.ones(i.size), (i, j)), shape=(n_vertices, n_vertices))
-    d = np.asarray(W.sum(axis=1)).ravel()
-    K = (sp.diags(d) - W).tocsr()
-    return K, (None if name == "kirchhoff" else np.maximum(d, 1.0))
+    return (sp.diags(d) - W).tocsr(), mass
 
 
 def operator_pair(name, vertices, faces):

@@ -13,9 +13,6 @@ import importlib.metadata
 
 import numpy as np
 
-# scipy is imported inside the functions that use it, so that importing the codec
-# (``spectralc encode --help``, ``info``) does not cost scipy's ~0.2 s.
-
 from .laplacian import edges
 
 METIS_SEED = 20001
@@ -46,6 +43,50 @@ def _metis_labels(E, n_vertices, n_parts):
     return np.asarray(labels, dtype=np.int64)
 
 
+def connected_components(E, n_vertices):
+    """Connected component of every vertex, labelled by the component's smallest vertex.
+
+    Label propagation in numpy (no scipy.sparse.csgraph, whose import loads
+    the sparse eigensolvers: 0.03 s of a small mesh's encode): every edge
+    hooks the larger of its endpoints' labels onto the smaller, then the
+    labels are shortcut to their roots, until no edge joins two labels
+    (as fast as scipy's on horse and the bunny's patches, 2x slower on a
+    1,000,000-vertex grid numbered at random: 0.2 s). A
+    label only ever decreases and stays in its vertex's component, so each
+    component ends at its smallest vertex.
+
+    Parameters
+    ----------
+    E : (e, 2) int array
+        Undirected edges.
+    n_vertices : int
+
+    Returns
+    -------
+    (n,) int64 array
+
+    Examples
+    --------
+    >>> connected_components(np.array([[3, 1], [1, 4], [0, 2]]), 6).tolist()
+    [0, 1, 0, 1, 1, 5]
+    """
+    label = np.arange(n_vertices, dtype=np.int64)
+    i, j = np.asarray(E, dtype=np.int64).reshape(-1, 2).T
+    while True:
+        a, b = label[i], label[j]
+        joins = a != b
+        if not joins.any():
+            return label
+        # An edge within one label stays so (labels merge, never split): only the others are looked at again.
+        i, j, a, b = i[joins], j[joins], a[joins], b[joins]
+        np.minimum.at(label, np.maximum(a, b), np.minimum(a, b))
+        while True:  # shortcut every label to its root
+            root = label[label]
+            if np.array_equal(root, label):
+                break
+            label = root
+
+
 def connected_patches(labels, E, n_vertices):
     """Split each labelled part into its connected components.
 
@@ -63,18 +104,12 @@ def connected_patches(labels, E, n_vertices):
         Patch id per vertex, numbered in order of each patch's lowest vertex,
         so the numbering depends on the graph only.
     """
-    import scipy.sparse as sp
-    import scipy.sparse.csgraph as csgraph  # it loads the sparse eigensolvers: not at import time
-
     intra = E[labels[E[:, 0]] == labels[E[:, 1]]]
-    A = sp.coo_matrix((np.ones(len(intra)), (intra[:, 0], intra[:, 1])), shape=(n_vertices, n_vertices))
-    _, comp = csgraph.connected_components(A, directed=False)
-    # Renumber components by their smallest vertex index (a canonical order).
-    first = np.full(comp.max() + 1 if comp.size else 0, n_vertices, dtype=np.int64)
-    np.minimum.at(first, comp, np.arange(n_vertices))
-    rank = np.empty_like(first)
-    rank[np.argsort(first, kind="stable")] = np.arange(first.size)
-    return rank[comp]
+    lowest = connected_components(intra, n_vertices)
+    # Number the components in the order of their smallest vertex (a canonical order).
+    roots = lowest == np.arange(n_vertices)
+    rank = np.cumsum(roots) - 1
+    return rank[lowest]
 
 
 def partition(faces, n_vertices, patch_size, mesh_edges=None):

@@ -24,8 +24,9 @@ and they lose no more volume than MeshLab's default Laplacian smoothing (see
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+
+# scipy is imported inside the functions that use it: the detail layer's rate
+# control takes boundary_vertices from here on every small encode.
 
 from . import laplacian as lap
 from .errors import ParameterError
@@ -91,6 +92,8 @@ def umbrella_operator(vertices, faces, weights="uniform", fixed=None):
     >>> U.toarray()[0].tolist()
     [1.0, -0.5, -0.5]
     """
+    import scipy.sparse as sp
+
     n = len(vertices)
     if weights == "uniform":
         U = lap.tutte_laplacian(faces, n)
@@ -270,6 +273,8 @@ def implicit_fairing(vertices, faces, time=DEFAULT_FAIRING_TIME, iterations=DEFA
     >>> bool(0.99 < np.linalg.norm(V, axis=1).mean() < 1)
     True
     """
+    import scipy.sparse.linalg as spla
+
     V, F = validate(vertices, faces)
     iterations = _check_iterations(iterations)
     relative = float(time)

@@ -24,7 +24,7 @@ import numpy as np
 
 from . import eigenbasis, partition, process_pool
 from .errors import ContainerError
-from .laplacian import edges, graph_operator_pair
+from .laplacian import edges, graph_mass, graph_operator_pair
 
 # Seeds tried for a cluster whose default probes have a thin margin.
 MAX_PROBE_SEED = 15
@@ -151,10 +151,10 @@ def patch_operator(kind, local_edges, n):
         A bound on the spectrum, known to both encoder and decoder:
         Gershgorin's ``2·max degree`` for ``K``, 2 for the normalised ``D⁻¹K``.
     """
-    K, mass = graph_operator_pair(kind, local_edges, n)
+    K, mass = graph_operator_pair(kind, local_edges, n, dense=True)
     if mass is None:
-        return K.toarray(), None, _kirchhoff_bound(K)
-    return K.toarray(), np.diag(mass), 2.0
+        return K, None, _kirchhoff_bound(K)
+    return K, np.diag(mass), 2.0
 
 
 def _kirchhoff_bound(K):
@@ -289,13 +289,13 @@ def basis_mass(kind, members, local_edges):
 
     Parseval's ``Σ c² = ‖X‖²_M`` divided by it is a mean squared displacement per vertex.
     """
-    if graph_operator_pair(kind, np.zeros((0, 2), dtype=np.int64), 1)[1] is None:
+    if graph_mass(kind, np.zeros((0, 2), dtype=np.int64), 1) is None:
         # The identity mass is the operator's, not the patch's: no operator per patch (0.59 s of
         # serial CPU in a 1,712-patch decode, bench/RESULTS.md).
         return float(sum(len(idx) for idx in members))
     total = 0.0
     for idx, e in zip(members, local_edges):
-        mass = graph_operator_pair(kind, e, len(idx))[1]
+        mass = graph_mass(kind, e, len(idx))
         total += len(idx) if mass is None else float(mass.sum())
     return total
 

@@ -147,11 +147,11 @@ try:
     runpy.run_module("spectralc", run_name="__main__")
 except SystemExit as exc:
     assert not exc.code, exc.code
-print(sorted(m for m in ("numba", "scipy.linalg", "scipy.spatial", "pymeshlab") if m in sys.modules))
+print(sorted(m for m in ("numba", "scipy.linalg", "scipy.sparse", "scipy.spatial", "pymeshlab") if m in sys.modules))
 """
 
 
-@pytest.mark.parametrize("mode", ["predictive", "spectral"])
+@pytest.mark.parametrize("mode", ["predictive", "spectral", "auto"])
 def test_a_small_mesh_is_coded_without_numba_and_decoded_without_the_solvers_it_does_not_need(tmp_path, mode):
     V, F = grid(12, 9)
     source, spc = tmp_path / "sheet.obj", tmp_path / "sheet.spc"
@@ -164,7 +164,10 @@ def test_a_small_mesh_is_coded_without_numba_and_decoded_without_the_solvers_it_
         assert proc.returncode == 0, proc.stderr
         return proc.stdout.strip()
 
-    # No numba, and no pymeshlab or KD-trees for the verifying measurement; the predictive mode solves nothing.
+    # No numba, and no pymeshlab or KD-trees for the verifying measurement; the predictive mode solves nothing;
+    # no scipy.sparse (patch operators are built dense, components found in numpy: 0.03 s of start-up).
     solvers = "[]" if mode == "predictive" else "['scipy.linalg']"
     assert loaded("encode", str(source), "-o", str(spc), "--mode", mode, "-q") == solvers
-    assert loaded("decode", str(spc), "-o", str(tmp_path / "out.ply"), "-q") == solvers
+    # auto (the default) tries both modes; its file decodes as the mode it chose
+    decoded = ("[]", solvers) if mode == "auto" else (solvers,)
+    assert loaded("decode", str(spc), "-o", str(tmp_path / "out.ply"), "-q") in decoded

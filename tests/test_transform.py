@@ -208,3 +208,21 @@ def test_a_malformed_solver_section_is_refused(low_rate_file):
     sections[eigenbasis.SOLVER_TAG] = b"\x26\x00"
     with pytest.raises(ContainerError, match="SOLV"):
         spectralc.decode(bitstream.assemble(sections))
+
+
+@pytest.mark.parametrize("kind", ["kirchhoff", "tutte"])
+def test_a_patch_operator_built_dense_is_the_sparse_one(spot_analysis, kind):
+    # patch_operator builds K in numpy (no scipy.sparse on a small mesh's path): the same bits as toarray().
+    from spectralc import laplacian
+
+    a = spot_analysis
+    rng = np.random.default_rng(5)
+    cases = [(e, len(idx)) for e, idx in zip(transform.patch_edges(a.faces, patch_ids(a), a.members), a.members)]
+    cases += [(rng.integers(0, n, (int(rng.integers(0, 30)), 2)), n) for n in rng.integers(1, 12, 40)]
+    cases.append((np.zeros((0, 2), dtype=np.int64), 3))
+    for E, n in cases:
+        K, mass = laplacian.graph_operator_pair(kind, E, n, dense=True)
+        S, sparse_mass = laplacian.graph_operator_pair(kind, E, n)
+        assert K.dtype == np.float64 and np.array_equal(K, S.toarray())
+        assert np.array_equal(np.signbit(K), np.signbit(S.toarray()))  # no -0.0 where toarray has 0.0
+        assert (mass is None) == (sparse_mass is None) and (mass is None or np.array_equal(mass, sparse_mass))
