@@ -9,8 +9,6 @@ pinned (``pyproject.toml``) and recorded in the container.
 
 from __future__ import annotations
 
-import importlib.metadata
-
 import numpy as np
 
 from .laplacian import edges
@@ -20,6 +18,10 @@ METIS_SEED = 20001
 
 def metis_version() -> str:
     """Version string of the installed pymetis (recorded in containers)."""
+    # Imported here: importlib.metadata loads email, zipfile and more (0.015 s), which a decode without METIS
+    # (one patch, or a predictive file) does not need.
+    import importlib.metadata
+
     try:
         return importlib.metadata.version("pymetis")
     except importlib.metadata.PackageNotFoundError:  # pragma: no cover

@@ -83,3 +83,50 @@ def test_decode_runs_with_one_thread_in_every_blas_even_one_loaded_later(tmp_pat
     assert seen and set(seen) == {1}
     if workers == 1:
         assert len(seen) == 2  # both BLAS libraries were loaded here, and each ran one thread
+
+
+# A fresh CLI process: its OS threads (OpenBLAS starts its pool when numpy or scipy loads it) and the setting.
+_THREADS = """
+import os, runpy, sys
+sys.argv = ["spectralc"] + sys.argv[1:]
+try:
+    runpy.run_module("spectralc", run_name="__main__")
+except SystemExit as exc:
+    assert not exc.code, exc.code
+threads = next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("Threads:"))
+print(threads, os.environ.get("OPENBLAS_NUM_THREADS"))
+"""
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="counts threads in /proc")
+def test_encode_and_decode_processes_start_no_blas_threads_unless_asked(tmp_path):
+    # Every BLAS call of encode and decode runs on one thread (transform.one_blas_thread); OpenBLAS's pool of
+    # idle threads cost 0.03-0.06 s of CPU per process at start-up (bench/RESULTS.md, issue 13).
+    source, spc = tmp_path / "suzanne.obj", tmp_path / "suzanne.spc"
+    source.write_bytes((ROOT / "sample_meshes" / "suzanne.obj").read_bytes())
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    env["PYTHONPATH"] = str(ROOT)
+
+    def run(*args, **extra):
+        proc = subprocess.run([sys.executable, "-c", _THREADS, *args], capture_output=True, text=True,
+                              env=dict(env, **extra), timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        threads, setting = proc.stdout.split()
+        return int(threads), setting
+
+    assert run("encode", str(source), "-o", str(spc), "--mode", "spectral", "-q") == (1, "1")
+    assert run("decode", str(spc), "-o", str(tmp_path / "out.ply"), "-q") == (1, "1")
+    # A count the user set is kept (and OpenBLAS starts its threads then).
+    threads, setting = run("decode", str(spc), "-o", str(tmp_path / "out.ply"), "-q", "-f", OPENBLAS_NUM_THREADS="2")
+    assert setting == "2" and threads > 1
+
+
+def test_the_cli_leaves_the_blas_setting_alone_once_numpy_is_loaded(monkeypatch):
+    # In a Python caller (numpy loaded, OpenBLAS started) the environment that worker processes inherit is not changed.
+    import numpy  # noqa: F401
+
+    from spectralc import cli
+
+    monkeypatch.delenv(cli.BLAS_THREADS_ENV, raising=False)
+    cli.start_blas_single_threaded()
+    assert cli.BLAS_THREADS_ENV not in os.environ

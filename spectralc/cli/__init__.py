@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import sys
 
 import click
 
@@ -35,6 +36,25 @@ COMMANDS = {
 }
 
 
+#: Subcommands whose every BLAS call runs on one thread (info makes none; the codec and decoder run under
+#: :func:`spectralc.transform.one_blas_thread`, patch solves too): their processes start OpenBLAS
+#: without its thread pool, which cost 0.03-0.06 s of CPU at start-up (numpy's and scipy's each start
+#: one; bench/RESULTS.md, issue 13). Same results: the limit was one thread already.
+SINGLE_THREADED_BLAS = ("encode", "decode", "info")
+#: The thread count OpenBLAS reads when numpy or scipy first loads it (a value the user set is kept).
+BLAS_THREADS_ENV = "OPENBLAS_NUM_THREADS"
+
+
+def start_blas_single_threaded():
+    """Have OpenBLAS start with one thread, unless the user chose a count or numpy is already loaded.
+
+    With numpy loaded (a Python caller, the tests) its OpenBLAS has started
+    already, and the environment, which worker processes inherit, is left alone.
+    """
+    if "numpy" not in sys.modules:
+        os.environ.setdefault(BLAS_THREADS_ENV, "1")
+
+
 class LazyGroup(click.Group):
     """A group that imports a subcommand's module only when the subcommand is used."""
 
@@ -44,6 +64,8 @@ class LazyGroup(click.Group):
     def get_command(self, ctx, name):
         if name not in COMMANDS:
             return None
+        if name in SINGLE_THREADED_BLAS:
+            start_blas_single_threaded()
         module = importlib.import_module(f"{__name__}.{COMMANDS[name][0]}")
         return module.command
 

@@ -15,9 +15,12 @@ import time
 import click
 import numpy as np
 
-from .. import container, curve_codec, curve_filtering, curve_io
+from .. import container, curve_io
 from ..errors import ContainerError, SpectralcError
 from . import common
+
+# The curve codec and filters are imported where a command takes the curve path: every mesh encode
+# and decode comes through here (is_curve_input, is_curve_blob) and needs neither.
 
 open_option = click.option("--open", "open_curve", is_flag=True,
                            help="Text curve input (.xy/.xyz/.txt): the polylines are open [closed].")
@@ -30,6 +33,8 @@ def is_curve_input(path) -> bool:
 
 def is_curve_blob(data) -> bool:
     """True when container bytes hold polylines; False for meshes and for bytes that are no container."""
+    from .. import curve_codec
+
     try:
         return curve_codec.is_curve_container(container.unpack(data))
     except ContainerError:
@@ -59,6 +64,8 @@ def _record(command, fields):
 
 def describe(path, data):
     """The ``info`` record of a curve container (:func:`curve_codec.describe` plus the input's name)."""
+    from .. import curve_codec
+
     return _record("info", {"input": path, **curve_codec.describe(data)})
 
 
@@ -91,6 +98,7 @@ def _summary(curves):
 
 def encode_file(path, target, settings, open_curve=False, metrics=False, force=False):
     """``encode`` of a curve file with :class:`spectralc.codec.Settings`; returns the report."""
+    from .. import curve_codec
     from ..quantization import Quantizer
 
     t0 = time.perf_counter()
@@ -141,6 +149,8 @@ def report_line(r):
 
 def decode_file(path, target, fmt, data, force=False):
     """``decode`` of one curve container to ``target`` (OBJ polylines or text); returns its record."""
+    from .. import curve_codec
+
     t0 = time.perf_counter()
     curves = curve_codec.decode(data)
     common.write_atomic(target, curve_io.to_bytes(curves, output_format(target, fmt)), force=force)
@@ -156,6 +166,8 @@ def filter_curves(input_path, output_path, response, plot_path, open_curve, outp
     ``--plot`` draws the first polyline's spectrum with ``spectrum_png``
     (``filter_cmd``'s, the mesh plot's, handed in by the command).
     """
+    from .. import curve_filtering
+
     fmt = output_format(output_path, output_format_name)
     common.check_writable(output_path, force)
     if plot_path:
@@ -184,6 +196,8 @@ def filter_curves(input_path, output_path, response, plot_path, open_curve, outp
 def smooth_curves(input_path, output_path, method, iterations, lam, mu, fix_boundary, open_curve, output_format_name,
            force, as_json, quiet):
     """``smooth`` of a curve file: the chapter's Laplacian smoothing (or Taubin's) along each polyline."""
+    from .. import curve_filtering
+
     fmt = output_format(output_path, output_format_name)
     common.check_writable(output_path, force)
     curves = read(input_path, open_curve)
