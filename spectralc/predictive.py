@@ -52,6 +52,7 @@ True
 
 from __future__ import annotations
 
+import hashlib
 import struct
 from dataclasses import dataclass
 
@@ -271,12 +272,26 @@ def prediction_plan(faces, n_vertices, traversal="degree"):
 def coding_plans(faces, n_vertices):
     """The plans the encoder tries (:func:`pack`).
 
-    The degree order, and the index order too below :data:`INDEX_MODES_BELOW` vertices.
+    The degree order, and the index order too below :data:`INDEX_MODES_BELOW`
+    vertices. Those small meshes' plans are remembered per process by the
+    faces' bytes (the last mesh only): auto mode's two predictive searches
+    ask for the same plans (0.016 s each on 1,002 vertices).
     """
+    small = n_vertices < INDEX_MODES_BELOW
+    if small:
+        F = np.ascontiguousarray(faces, dtype=np.int64)
+        key = (int(n_vertices), F.shape, hashlib.blake2b(F.tobytes(), digest_size=16).digest())
+        if _LAST_PLANS.get("key") == key:
+            return list(_LAST_PLANS["plans"])
     plans = [prediction_plan(faces, n_vertices, "degree")]
-    if n_vertices < INDEX_MODES_BELOW:
+    if small:
         plans.append(prediction_plan(faces, n_vertices, "index"))
+        _LAST_PLANS.update(key=key, plans=tuple(plans))
     return plans
+
+
+#: :func:`coding_plans`' last small mesh: ``key`` (vertex count, faces' shape and digest) and its ``plans``.
+_LAST_PLANS = {}
 
 
 def grid_levels(vertices, quantizer, origin):

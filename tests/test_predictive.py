@@ -283,3 +283,20 @@ def test_a_corrupted_pnts_is_refused():
     for bad in (pnts[:3], bytes([9]) + pnts[1:], pnts[:-2]):
         with pytest.raises(ContainerError):
             spectralc.decode(_with_section(blob, "PNTS", bad))
+
+
+def test_coding_plans_are_remembered_by_the_faces_bytes():
+    # Auto mode's two predictive searches ask for the same small mesh's plans; another mesh of the same
+    # shape (here the faces renumbered) must get its own.
+    V, F = torus(12, 8)
+    renumbered = np.random.default_rng(0).permutation(len(V))[F]
+
+    def fields(plans):
+        return [[getattr(p, f) for f in ("term_ptr", "term_abc", "nb_ptr", "nb_idx", "kinds", "order")] for p in plans]
+
+    for faces in (F, renumbered, F):
+        plans = predictive.coding_plans(faces, len(V))
+        fresh = [predictive.prediction_plan(faces, len(V), t) for t in ("degree", "index")]
+        for got, expected in zip(fields(plans), fields(fresh)):
+            assert all(np.array_equal(a, b) for a, b in zip(got, expected))
+    assert predictive.coding_plans(F, len(V))[0] is predictive.coding_plans(F.copy(), len(V))[0]
