@@ -344,6 +344,44 @@ def vertex_orbits(O):
     return vid, nv
 
 
+@is_complete_involution.vectorised
+def _is_complete_involution_numpy(O):
+    """:func:`is_complete_involution` in numpy, for Python runs."""
+    O = np.asarray(O, dtype=np.int64)
+    n = O.shape[0]
+    if n == 0:
+        return True
+    if O.min() < 0 or O.max() >= n:
+        return False
+    c = np.arange(n)
+    return bool(np.all((O != c) & (O[O] == c) & (O // 3 != c // 3)))
+
+
+@vertex_orbits.vectorised
+def _vertex_orbits_numpy(O):
+    """:func:`vertex_orbits` in numpy, for Python runs (the loops cost 3 ms per 1,000 vertices).
+
+    A vertex is an orbit of ``d -> nxt(O[nxt(d)])``; the loops number them in
+    the order of their first corner. Here every corner takes the smallest
+    corner of its orbit by doubling (after ``k`` rounds, the smallest of the
+    next ``2^k`` along it) until no label changes: then the labels agree
+    along each orbit, and their windows cover it.
+    """
+    O = np.asarray(O, dtype=np.int64)
+    n = O.shape[0]
+    corner = np.arange(n)
+    step = corner - corner % 3 + (corner + 1) % 3  # nxt
+    step = step[O[step]]
+    label = corner.copy()
+    while True:
+        lower = np.minimum(label, label[step])
+        if np.array_equal(lower, label):
+            break
+        label, step = lower, step[step]
+    first = label == corner
+    return (np.cumsum(first) - 1)[label], int(first.sum())
+
+
 @kernel(cache=True)
 def boundary_loops(start, end, n_vertices):
     """Chain boundary half-edges ``start[i] -> end[i]`` into loops.

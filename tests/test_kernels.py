@@ -48,6 +48,39 @@ def test_the_numpy_corner_twins_are_the_loops():
             assert a.dtype == b.dtype and np.array_equal(a, b), F.tolist()
 
 
+def test_the_numpy_corner_table_checks_and_vertex_orbits_are_the_loops():
+    from spectralc import connectivity
+
+    import meshgen
+
+    rng = np.random.default_rng(2)
+    tables = []
+    closed = [meshgen.sphere(2)[1], meshgen.torus(12, 8)[1], meshgen.components()[1]]
+    for F in _faces_cases() + closed:
+        F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+        n = int(F.max(initial=-1)) + 1
+        O, bad, _ = eb.corner_twins(F.ravel(), n)
+        tables.append(O)  # open: -1 on boundaries
+        if len(F) and not bad.any():
+            tables.append(connectivity._fill_holes(F, O, n)[1])  # closed with dummy fans: complete
+    for O in list(tables):
+        if len(O) > 3:  # corrupted copies: a swapped pair, a partner in its own triangle, an index past the end
+            broken = O.copy()
+            broken[rng.integers(0, len(O))] = rng.integers(-1, len(O) + 1)
+            tables.append(broken)
+    complete = 0
+    for O in tables:
+        O = np.ascontiguousarray(O, dtype=np.int64)
+        expected = eb.is_complete_involution.py_func(O)
+        assert eb._is_complete_involution_numpy(O) == expected
+        if expected:
+            complete += 1
+            vid, n = eb.vertex_orbits.py_func(O)
+            got, got_n = eb._vertex_orbits_numpy(O)
+            assert got.dtype == vid.dtype and np.array_equal(got, vid) and got_n == n
+    assert complete >= 8  # suzanne, its copies with flipped triangles, the grid, sphere, torus, three parts...
+
+
 def _prediction_cases():
     """(vertices, faces) of real, synthetic and random meshes: creases, boundaries, several components, soups."""
     rng = np.random.default_rng(3)
