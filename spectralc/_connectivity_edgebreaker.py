@@ -478,6 +478,32 @@ def check_reconstruction(orig, dec_of_orig, O, O_dec):
     return wrong_tri, pairs[:n_pairs]
 
 
+@decoded_corner_map.vectorised
+def _decoded_corner_map_numpy(tips):
+    """:func:`decoded_corner_map` in numpy, for Python runs."""
+    tips = np.asarray(tips, dtype=np.int64)
+    n = 3 * tips.shape[0]
+    orig = (tips - tips % 3)[:, None] + (tips[:, None] % 3 + np.arange(3)) % 3
+    orig = orig.ravel()
+    dec_of_orig = np.empty(n, dtype=np.int64)
+    dec_of_orig[orig] = np.arange(n)
+    return orig, dec_of_orig
+
+
+@check_reconstruction.vectorised
+def _check_reconstruction_numpy(orig, dec_of_orig, O, O_dec):
+    """:func:`check_reconstruction` in numpy, for Python runs (the same triangles and pairs, in the same order)."""
+    n = orig.shape[0]
+    d = np.arange(n)
+    truth = dec_of_orig[O[orig]]
+    glued = O_dec >= 0
+    twin_glued = O_dec[truth] >= 0
+    wrong_tri = np.zeros(n // 3, dtype=np.bool_)
+    wrong_tri[orig[np.where(glued, O_dec != truth, twin_glued)] // 3] = True
+    open_pair = ~glued & ~twin_glued & (d < truth)
+    return wrong_tri, np.stack([d[open_pair], truth[open_pair]], axis=1)
+
+
 @kernel(cache=True)
 def corner_twins(V, n_vertices):
     """Opposite corners of a triangle list, with manifoldness checks.

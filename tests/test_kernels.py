@@ -78,7 +78,34 @@ def test_the_numpy_corner_table_checks_and_vertex_orbits_are_the_loops():
             vid, n = eb.vertex_orbits.py_func(O)
             got, got_n = eb._vertex_orbits_numpy(O)
             assert got.dtype == vid.dtype and np.array_equal(got, vid) and got_n == n
+            _check_the_replay_kernels(O, vid, n, rng)
     assert complete >= 8  # suzanne, its copies with flipped triangles, the grid, sphere, torus, three parts...
+
+
+def _check_the_replay_kernels(O, fan_vertex, n_fans, rng):
+    """The numpy corner map and reconstruction check against the loops, on the encoder's own replay."""
+    symbols, tips, n_comp, skipped = eb.traverse(fan_vertex, O, n_fans)
+    orig, dec_of_orig = eb.decoded_corner_map.py_func(tips)
+    got = eb._decoded_corner_map_numpy(tips)
+    assert all(a.dtype == b.dtype and np.array_equal(a, b) for a, b in zip(got, (orig, dec_of_orig)))
+    skipped[:, 1] = dec_of_orig[skipped[:, 1]]
+    status, O_dec, _ = eb.replay(symbols, n_comp, len(tips), skipped)
+    if status != eb.STATUS_OK or not len(O_dec):
+        return
+    cases = [O_dec]
+    for _ in range(3):  # open pairs (handles) and wrongly glued corners
+        broken = O_dec.copy()
+        at = rng.integers(0, len(broken), 3)
+        broken[at] = np.where(rng.random(3) < 0.5, -1, rng.integers(0, len(broken), 3))
+        cases.append(broken)
+    opened = O_dec.copy()
+    d = rng.integers(0, len(opened), 2)
+    opened[np.concatenate([d, O_dec[d]])] = -1  # both corners of two glued pairs left open: a handle's pairs
+    cases.append(opened)
+    for table in cases:
+        expected = eb.check_reconstruction.py_func(orig, dec_of_orig, O, table)
+        got = eb._check_reconstruction_numpy(orig, dec_of_orig, O, table)
+        assert all(a.dtype == b.dtype and np.array_equal(a, b) for a, b in zip(got, expected))
 
 
 def _prediction_cases():
