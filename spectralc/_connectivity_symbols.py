@@ -226,3 +226,143 @@ def code_symbols(decoding, symbols, n_symbols, data, probs):
     if decoding:
         return out, min(dec[2], data.shape[0]), True
     return out, encoder_finish(enc, data), True
+
+
+#: The binary decisions (node, bit) that code each symbol: C? then R? then L? then E? (S: none of them).
+_DECISIONS = {SYM_C: ((0, 0),), SYM_R: ((0, 1), (1, 0)), SYM_L: ((0, 1), (1, 1), (2, 0)),
+              SYM_E: ((0, 1), (1, 1), (2, 1), (3, 0)), SYM_S: ((0, 1), (1, 1), (2, 1), (3, 1))}
+#: A decoded symbol by how many decisions said "no" first (the order of :data:`_DECISIONS`).
+_BY_NOES = (SYM_C, SYM_R, SYM_L, SYM_E, SYM_S)
+
+
+@code_symbols.vectorised
+def _code_symbols_lists(decoding, symbols, n_symbols, data, probs):
+    """:func:`code_symbols` on Python ints and lists, for Python runs (the loops on numpy scalars cost 0.01 s on 2,000 triangles).
+
+    The same steps as the kernel and its range coder, inlined: every value
+    stays below 2^49, so Python's integers round as the kernel's int64 do.
+    ``probs`` is left as the kernel leaves it and, encoding, ``data`` holds the bytes.
+    """
+    from ._connectivity_rangecoder import (_MASK32, _P_MASK, _TOP, ADAPT_LIMIT, PROB_BITS, PROB_MIN,
+                                           PROB_ONE)
+
+    n = int(n_symbols)
+    model = probs.tolist()
+    out = [SYM_C] * n
+    next_slot, count, stack = [0] * (3 * n + 3), [0] * (3 * n + 3), [0] * (n + 1)
+    next_slot[0:3], count[0:3] = [1, 2, 0], [1, 1, 1]  # the dummy loop of _new_loops
+    gate, n_slots, depth = 0, 3, 0
+    n_data = data.shape[0]
+    if decoding:
+        stream = data.tolist()
+        code, span, at, overrun = 0, _MASK32, 0, 0
+        for _ in range(5):
+            byte = stream[at] if at < n_data else 0
+            overrun += at >= n_data
+            at += 1
+            code = ((code << 8) | byte) & _MASK32
+    else:
+        low, span, cache, cache_size, written = 0, _MASK32, 0, 1, []
+
+        def shift_low(low, cache, cache_size):
+            if low < 0xFF000000 or low > _MASK32:
+                carry, temp = low >> 32, cache
+                while True:
+                    written.append((temp + carry) & 0xFF)
+                    temp = 0xFF
+                    cache_size -= 1
+                    if cache_size == 0:
+                        break
+                cache = (low >> 24) & 0xFF
+            return (low & 0x00FFFFFF) << 8, cache, cache_size + 1
+
+    history = SYM_E * 6
+    for k in range(n - 1, -1, -1):
+        ctx = ((history * _COUNT_CAP + min(count[gate], _COUNT_CAP - 1)) * _COUNT_CAP
+               + min(count[next_slot[gate]], _COUNT_CAP - 1)) * _N_NODES
+        decisions = range(_N_NODES) if decoding else _DECISIONS.get(int(symbols[k]), _DECISIONS[SYM_S])
+        noes = 0
+        for decision in decisions:
+            node, bit = (decision, None) if decoding else decision
+            m = model[ctx + node]
+            bound = (span >> PROB_BITS) * (m & _P_MASK)
+            if decoding:
+                bit = int(code >= bound)
+                if bit:
+                    code -= bound
+                    span -= bound
+                else:
+                    span = bound
+            elif bit:
+                low += bound
+                span -= bound
+            else:
+                span = bound
+            p, seen = m & _P_MASK, m >> 16
+            rate = min(seen + 2, ADAPT_LIMIT)
+            p = p - p // rate if bit else p + (PROB_ONE - p) // rate
+            model[ctx + node] = min(max(p, PROB_MIN), PROB_ONE - PROB_MIN) | (min(seen + 1, ADAPT_LIMIT) << 16)
+            while span < _TOP:
+                span = (span << 8) & _MASK32
+                if decoding:
+                    byte = stream[at] if at < n_data else 0
+                    overrun += at >= n_data
+                    at += 1
+                    code = ((code << 8) | byte) & _MASK32
+                else:
+                    low, cache, cache_size = shift_low(low, cache, cache_size)
+            if decoding:
+                if not bit:
+                    break
+                noes += 1
+        if decoding:
+            sym = _BY_NOES[noes]
+            if overrun > 8:
+                probs[:] = model
+                return np.array(out, dtype=np.int8), min(at, n_data), False
+        else:
+            sym = int(symbols[k])
+        out[k] = sym
+        history = (history * 5 + sym) % 25
+        # _add_triangle
+        p, tip = gate, next_slot[gate]
+        if sym == SYM_S and depth == 0:
+            sym = SYM_L  # no loop to merge with (not a valid traversal)
+        if sym == SYM_C:
+            after = next_slot[tip]
+            count[p] += 1
+            count[after] += 1
+            next_slot[p] = after
+        elif sym == SYM_L or sym == SYM_R:
+            x = n_slots
+            n_slots += 1
+            count[x] = 1
+            count[p] += 1
+            count[tip] += 1
+            next_slot[p] = x
+            next_slot[x] = tip
+            if sym == SYM_R:
+                gate = x
+        elif sym == SYM_E:
+            stack[depth] = p
+            depth += 1
+            gate = n_slots
+            next_slot[gate : gate + 3] = [gate + 1, gate + 2, gate]
+            count[gate : gate + 3] = [1, 1, 1]
+            n_slots += 3
+        else:
+            depth -= 1
+            other = stack[depth]
+            left = next_slot[other]
+            count[other] += count[tip] + 1
+            count[p] += 1
+            count[left] += 1
+            next_slot[other] = next_slot[tip]
+            next_slot[p] = left
+    probs[:] = model
+    if decoding:
+        return np.array(out, dtype=np.int8), min(at, n_data), True
+    for _ in range(5):  # encoder_finish
+        low, cache, cache_size = shift_low(low, cache, cache_size)
+    data[: len(written)] = written
+    return np.array(out, dtype=np.int8), len(written), True

@@ -108,6 +108,38 @@ def _check_the_replay_kernels(O, fan_vertex, n_fans, rng):
         assert all(a.dtype == b.dtype and np.array_equal(a, b) for a, b in zip(got, expected))
 
 
+def test_the_python_symbol_coder_is_the_loops():
+    # code_symbols on Python ints: the same bytes, symbols, byte counts and models, also on corrupted streams.
+    from spectralc import _connectivity_symbols as cs
+    from spectralc import connectivity
+    from spectralc._connectivity_rangecoder import new_probs
+
+    rng = np.random.default_rng(6)
+    strings = []  # the traversals of a closed and an open mesh, and random strings (no valid traversal)
+    for F in (spectralc.read(SAMPLES / "suzanne.obj").faces, grid(6, 5)[1]):
+        O, _, _ = eb.corner_twins(np.ascontiguousarray(F.ravel(), dtype=np.int64), int(F.max()) + 1)
+        closed = connectivity._fill_holes(np.asarray(F, dtype=np.int64), O, int(F.max()) + 1)[1]
+        fan_vertex, n_fans = eb.vertex_orbits(closed)
+        strings.append(eb.traverse(fan_vertex, closed, n_fans)[0])
+    strings += [rng.integers(0, 5, int(rng.integers(1, 300))).astype(np.int8) for _ in range(30)]
+    for symbols in strings:
+        runs = []
+        for coder in (cs.code_symbols.py_func, cs._code_symbols_lists):
+            buf, probs = np.zeros(6 * len(symbols) + 64, dtype=np.uint8), new_probs(cs.N_CONTEXTS)
+            out, n_bytes, ok = coder(False, symbols, len(symbols), buf, probs)
+            runs.append((out.tolist(), int(n_bytes), ok, buf.tobytes(), probs.tolist()))
+        assert runs[0] == runs[1]
+        coded = np.frombuffer(runs[0][3][: runs[0][1]], dtype=np.uint8)
+        for data in (coded, coded[: len(coded) // 2], rng.integers(0, 256, len(coded)).astype(np.uint8)):
+            decoded = []
+            for coder in (cs.code_symbols.py_func, cs._code_symbols_lists):
+                probs = new_probs(cs.N_CONTEXTS)
+                out, n_bytes, ok = coder(True, symbols[:0], len(symbols), data.copy(), probs)
+                decoded.append((out.tolist() if ok else None, int(n_bytes), ok, probs.tolist()))
+            assert decoded[0] == decoded[1]
+        assert decoded[0][0] is None or len(decoded[0][0]) == len(symbols)
+
+
 def _prediction_cases():
     """(vertices, faces) of real, synthetic and random meshes: creases, boundaries, several components, soups."""
     rng = np.random.default_rng(3)
