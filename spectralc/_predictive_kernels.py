@@ -208,25 +208,28 @@ def degree_order(faces, n, cap):
 
 @degree_order.vectorised
 def _degree_order_lists(faces, n, cap):
-    """:func:`degree_order` on Python lists, for Python runs (the loops on numpy scalars cost 0.1 s on 2,000 triangles).
+    """:func:`degree_order` on flat Python lists, for Python runs (the loops on numpy scalars cost 0.04 s on 2,000 triangles).
 
     The same traversal step by step (it is sequential: each vertex's buckets
     depend on every vertex before it): a vertex's faces in ascending order,
-    each bucket's stack a list (last pushed popped first).
+    each bucket's stack a list (last pushed popped first). Flat lists of
+    ints only, so that the traversal allocates no containers for the
+    garbage collector to sweep (a full collection in a CLI process that
+    has imported scipy tripled its time).
     """
-    corners = np.asarray(faces, dtype=np.int64).tolist()
+    corners = np.asarray(faces, dtype=np.int64).reshape(-1)
     n_buckets = cap + 3
-    vertex_faces = [[] for _ in range(n)]
-    for f, face in enumerate(corners):
-        for x in face:
-            vertex_faces[x].append(f)
+    # Each vertex's faces, ascending: its corners sorted stably by vertex.
+    vf = (np.argsort(corners, kind="stable") // 3).tolist()
+    ptr = np.concatenate([[0], np.cumsum(np.bincount(corners, minlength=n))]).tolist()
+    c = corners.tolist()
     visited = [False] * n
     degree = [0] * n
     contacts = [0] * n
     stacks = [[] for _ in range(n_buckets)]
-    order = []
+    order = [0] * n
     lowest = 0
-    for _ in range(n):
+    for it in range(n):
         v = -1
         for b in range(n_buckets - 1, 0, -1):
             stack = stacks[b]
@@ -242,33 +245,35 @@ def _degree_order_lists(faces, n, cap):
                 lowest += 1
             v = lowest
         visited[v] = True
-        order.append(v)
-        around = vertex_faces[v]
-        for f in around:
-            face = corners[f]
-            corner_sum = face[0] + face[1] + face[2]
-            for x in face:
+        order[it] = v
+        first, last = ptr[v], ptr[v + 1]
+        for j in range(first, last):
+            f3 = 3 * vf[j]
+            corner_sum = c[f3] + c[f3 + 1] + c[f3 + 2]
+            for x in (c[f3], c[f3 + 1], c[f3 + 2]):
                 if x == v or not visited[x]:
                     continue
                 y = corner_sum - v - x
                 if not visited[y]:
                     # New visited edge (v, x): y gains one parallelogram per other face on it with a visited corner.
-                    for g in around:
-                        other = corners[g]
-                        if g != f and x in other and visited[other[0] + other[1] + other[2] - v - x]:
+                    for jj in range(first, last):
+                        g3 = 3 * vf[jj]
+                        if g3 != f3 and (c[g3] == x or c[g3 + 1] == x or c[g3 + 2] == x) and \
+                                visited[c[g3] + c[g3 + 1] + c[g3 + 2] - v - x]:
                             degree[y] += 1
                             stacks[2 + min(degree[y], cap)].append(y)
                 elif x < y:
                     # f is now whole: every other face on its edge (x, y) gives its third corner w one.
-                    for g in vertex_faces[x]:
-                        other = corners[g]
-                        if g != f and y in other:
-                            w = other[0] + other[1] + other[2] - x - y
+                    for jj in range(ptr[x], ptr[x + 1]):
+                        g3 = 3 * vf[jj]
+                        if g3 != f3 and (c[g3] == y or c[g3 + 1] == y or c[g3 + 2] == y):
+                            w = c[g3] + c[g3 + 1] + c[g3 + 2] - x - y
                             if not visited[w]:
                                 degree[w] += 1
                                 stacks[2 + min(degree[w], cap)].append(w)
-        for f in around:
-            for u in corners[f]:
+        for j in range(first, last):
+            f3 = 3 * vf[j]
+            for u in (c[f3], c[f3 + 1], c[f3 + 2]):
                 if u != v and not visited[u]:
                     contacts[u] += 1
                     if degree[u] == 0 and contacts[u] <= 2:
