@@ -93,8 +93,9 @@ try:
     runpy.run_module("spectralc", run_name="__main__")
 except SystemExit as exc:
     assert not exc.code, exc.code
+import gc
 threads = next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("Threads:"))
-print(threads, os.environ.get("OPENBLAS_NUM_THREADS"))
+print(threads, os.environ.get("OPENBLAS_NUM_THREADS"), gc.get_freeze_count() > 0)
 """
 
 
@@ -111,7 +112,8 @@ def test_encode_and_decode_processes_start_no_blas_threads_unless_asked(tmp_path
         proc = subprocess.run([sys.executable, "-c", _THREADS, *args], capture_output=True, text=True,
                               env=dict(env, **extra), timeout=300)
         assert proc.returncode == 0, proc.stderr
-        threads, setting = proc.stdout.split()
+        threads, setting, frozen = proc.stdout.split()
+        assert frozen == "True"  # the import graph sits in the collector's permanent generation
         return int(threads), setting
 
     assert run("encode", str(source), "-o", str(spc), "--mode", "spectral", "-q") == (1, "1")
@@ -121,12 +123,18 @@ def test_encode_and_decode_processes_start_no_blas_threads_unless_asked(tmp_path
     assert setting == "2" and threads > 1
 
 
-def test_the_cli_leaves_the_blas_setting_alone_once_numpy_is_loaded(monkeypatch):
-    # In a Python caller (numpy loaded, OpenBLAS started) the environment that worker processes inherit is not changed.
+def test_the_cli_leaves_the_blas_setting_and_the_collector_alone_in_a_python_caller(monkeypatch):
+    # In a Python caller (numpy loaded, OpenBLAS started) the environment that worker processes inherit is not
+    # changed, and the caller's objects are not frozen.
+    import gc
+
     import numpy  # noqa: F401
+    from click.testing import CliRunner
 
     from spectralc import cli
 
     monkeypatch.delenv(cli.BLAS_THREADS_ENV, raising=False)
-    cli.start_blas_single_threaded()
+    frozen = gc.get_freeze_count()
+    assert CliRunner().invoke(cli.main, ["decode", "--help"]).exit_code == 0
     assert cli.BLAS_THREADS_ENV not in os.environ
+    assert gc.get_freeze_count() == frozen

@@ -9,6 +9,7 @@ than click itself.
 
 from __future__ import annotations
 
+import gc
 import importlib
 import os
 import sys
@@ -45,13 +46,23 @@ SINGLE_THREADED_BLAS = ("encode", "decode", "info")
 BLAS_THREADS_ENV = "OPENBLAS_NUM_THREADS"
 
 
-def start_blas_single_threaded():
-    """Have OpenBLAS start with one thread, unless the user chose a count or numpy is already loaded.
+def own_process() -> bool:
+    """Whether this process runs the command line alone: numpy is not loaded yet when a subcommand is chosen.
 
-    With numpy loaded (a Python caller, the tests) its OpenBLAS has started
-    already, and the environment, which worker processes inherit, is left alone.
+    A Python caller (the tests, ``CliRunner``) has loaded it, and the process-wide
+    settings below (:func:`start_blas_single_threaded`, the frozen garbage
+    collector) are left alone for it.
     """
-    if "numpy" not in sys.modules:
+    return "numpy" not in sys.modules
+
+
+def start_blas_single_threaded():
+    """Have OpenBLAS start with one thread, unless the user chose a count or this is not :func:`own_process`.
+
+    With numpy loaded its OpenBLAS has started already, and the environment,
+    which worker processes inherit, is left alone.
+    """
+    if own_process():
         os.environ.setdefault(BLAS_THREADS_ENV, "1")
 
 
@@ -64,9 +75,15 @@ class LazyGroup(click.Group):
     def get_command(self, ctx, name):
         if name not in COMMANDS:
             return None
+        own = own_process()
         if name in SINGLE_THREADED_BLAS:
             start_blas_single_threaded()
         module = importlib.import_module(f"{__name__}.{COMMANDS[name][0]}")
+        if own:
+            # The import graph's objects live as long as the process: in the collector's permanent
+            # generation, later full collections do not sweep them again (one was 0.015 s of a
+            # 1,002-vertex encode; bench/RESULTS.md, issue 13).
+            gc.freeze()
         return module.command
 
     def format_commands(self, ctx, formatter):
