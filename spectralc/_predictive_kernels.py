@@ -94,6 +94,65 @@ def reconstruct(r, term_ptr, term_abc, nb_ptr, nb_idx, choice):
     return q
 
 
+@reconstruct.vectorised
+def _reconstruct_lists(r, term_ptr, term_abc, nb_ptr, nb_idx, choice):
+    """:func:`reconstruct` on Python ints and lists, for Python runs (the loops on numpy scalars cost 3x more).
+
+    Python's integers do not wrap where int64 does: unless every level,
+    residual and sum of a vertex's terms provably stays inside int64 (the
+    largest magnitude times ``3 k + 1`` for the most terms ``k`` a vertex
+    averages), as every valid file's do, the loops decide instead.
+    """
+    n = r.shape[0]
+    residual = r.tolist()
+    ptr, abc = term_ptr.tolist(), term_abc.reshape(-1, 3).tolist()
+    nbp, nbi, chosen = nb_ptr.tolist(), nb_idx.tolist(), choice.tolist()
+    q = [(0, 0, 0)] * n
+    largest = 0
+    for v in range(n):
+        rx, ry, rz = residual[v]
+        c, first, last = chosen[v], ptr[v], ptr[v + 1]
+        if c > 0:
+            a, b, o = abc[first + c - 1]
+            qa, qb, qo = q[a], q[b], q[o]
+            level = (rx + qa[0] + qb[0] - qo[0], ry + qa[1] + qb[1] - qo[1], rz + qa[2] + qb[2] - qo[2])
+        elif last > first:
+            k = last - first
+            sx = sy = sz = 0
+            for t in range(first, last):
+                a, b, o = abc[t]
+                qa, qb, qo = q[a], q[b], q[o]
+                sx += qa[0] + qb[0] - qo[0]
+                sy += qa[1] + qb[1] - qo[1]
+                sz += qa[2] + qb[2] - qo[2]
+            level = (rx + (sx + k // 2) // k, ry + (sy + k // 2) // k, rz + (sz + k // 2) // k)
+            largest = max(largest, k)
+        elif nbp[v + 1] > nbp[v]:
+            k = nbp[v + 1] - nbp[v]
+            sx = sy = sz = 0
+            for t in range(nbp[v], nbp[v + 1]):
+                qa = q[nbi[t]]
+                sx += qa[0]
+                sy += qa[1]
+                sz += qa[2]
+            level = (rx + (sx + k // 2) // k, ry + (sy + k // 2) // k, rz + (sz + k // 2) // k)
+            largest = max(largest, k)
+        else:
+            qp = q[v - 1] if v > 0 else (0, 0, 0)
+            level = (rx + qp[0], ry + qp[1], rz + qp[2])
+        q[v] = level
+    try:
+        levels = np.array(q, dtype=np.int64).reshape(n, 3)
+        exact = not n or (max(-int(levels.min()), int(levels.max()), -int(r.min()), int(r.max()))
+                          * (3 * max(largest, 1) + 1) < 1 << 63)
+    except OverflowError:
+        exact = False
+    if exact:
+        return levels
+    with np.errstate(over="ignore"):  # int64 wraps, silently as in numba
+        return reconstruct.py_func(r, term_ptr, term_abc, nb_ptr, nb_idx, choice)
+
+
 # --- the prediction-degree traversal and the context-sequential coder (modes 2, 3) ----
 
 

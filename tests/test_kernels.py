@@ -152,7 +152,8 @@ def _prediction_cases():
 
 
 def test_the_python_prediction_kernels_are_the_loops():
-    # degree_order on lists, the encoder's residuals in numpy: the same orders, residuals, classes and buckets.
+    # degree_order and the decoder's reconstruct on lists, the encoder's residuals in numpy: the same orders,
+    # residuals, classes, buckets and levels.
     from spectralc import _predictive_kernels as pk
     from spectralc import predictive
 
@@ -172,6 +173,14 @@ def test_the_python_prediction_kernels_are_the_loops():
                 args = (q, plan.term_ptr, plan.term_abc, plan.nb_ptr, plan.nb_idx, choice)
                 r = pk._residuals_numpy(*args)
                 assert r.dtype == np.int64 and np.array_equal(r, pk.residuals.py_func(*args))
+                # the decoder's side: the levels back, also from random and huge (wrapping) residuals
+                for res in (r, rng.integers(-50, 50, r.shape), np.full(r.shape, 1 << 61, dtype=np.int64)):
+                    plan_args = (plan.term_ptr, plan.term_abc, plan.nb_ptr, plan.nb_idx, choice)
+                    levels = pk._reconstruct_lists(np.ascontiguousarray(res, dtype=np.int64), *plan_args)
+                    with np.errstate(over="ignore"):  # the loops' int64 scalars wrap on the huge ones
+                        expected = pk.reconstruct.py_func(np.ascontiguousarray(res, dtype=np.int64), *plan_args)
+                    assert levels.dtype == np.int64 and np.array_equal(levels, expected)
+                assert np.array_equal(pk._reconstruct_lists(r, *plan_args), q)
                 for with_choices in (False, True):
                     expected = pk.classed_residuals.py_func(*args, with_choices, predictive.SPREAD_BUCKETS)
                     got = pk._classed_residuals_numpy(*args, with_choices, predictive.SPREAD_BUCKETS)
