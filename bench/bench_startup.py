@@ -164,7 +164,8 @@ def main():
         imports = {case[0]: import_time_of(case[1][1:]) for case in cases[2:6] + cases[8:10]}
 
     lines = ["# Start-up", "",
-             f"`python bench/bench_startup.py --repeats {n}`; {os.cpu_count()} cores, Python "
+             f"`python bench/bench_startup.py --repeats {n}"
+             f"{'' if args.before is None else f' --before {args.before}'}`; {os.cpu_count()} cores, Python "
              f"{sys.version.split()[0]}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average "
              f"{load}. Whole processes started with the interpreter itself (not a pyenv shim); median of {n} "
              "rounds in which every command runs once, in turn; CPU is user + sys of the process.", "",
