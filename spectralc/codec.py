@@ -257,7 +257,9 @@ class EncodeResult:
         error bound tries both; a predictive try that gave up early is absent).
         Where one mode's first file, found on its estimate, was more than
         :data:`rate_control.SEPARATION` larger than the other's, only the
-        other was measured, and this is that unmeasured file's size.
+        other was measured, and this is that unmeasured file's size; absent
+        when the predictive size floor alone showed it
+        (:class:`rate_control.PredictiveRival`).
     notes : list of str
         What the attribute coders want said (e.g. that normals are recomputed).
     ordered : analysis.Analysis or analysis.Ordered
@@ -317,7 +319,7 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
                        keep_bases="auto", progress=progress, preserve_order=settings.preserve_order)
     t = time.perf_counter()
     rate = settings.rate
-    searched = first = None
+    searched = rival = None
     both_modes = settings.mode == "auto" and rate is not None and rate[0] == "error" and settings.progressive
     if rate is None:
         if settings.bits is not None:
@@ -331,17 +333,13 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
         if kind == "error":
             layers = settings.progressive and settings.detail_layers
             if both_modes:
-                # Both modes' first files come from their estimates: measure only the smaller when they separate.
-                try:
-                    first = rate_control.encode_predictive_for_error(analysis, value, settings.error_kind,
-                                                                     measure=False)
-                except ParameterError:
-                    first = None  # the spectral search says why, as it did
-            if first is not None:
+                # Both modes' first files come from their estimates: measure only the smaller when they
+                # separate. The predictive one is found only when its size floor cannot tell.
+                rival = rate_control.PredictiveRival(analysis, value, settings.error_kind)
                 searched = rate_control.encode_for_error(analysis, value, settings.error_kind, settings.keep,
-                                                         progress=status, layers=layers, rival=len(first.blob))
+                                                         progress=status, layers=layers, rival=rival.bytes_to_beat)
                 if searched.error is None:  # the predictive file is clearly the smaller
-                    chosen = _predictive_result(analysis, value, settings, status, first, t, len(searched.blob))
+                    chosen = _predictive_result(analysis, value, settings, status, rival, t, len(searched.blob))
                     if chosen is not None:
                         return chosen
                     searched = None
@@ -358,13 +356,14 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
     timings = {**analysis.timings, ("rate control" if rate else "quantize+entropy"): time.perf_counter() - t}
     result = EncodeResult(blob, keep, step, analysis.vertices, analysis.faces, timings, searched,
                           mode_sizes={"spectral": len(blob)}, ordered=analysis)
-    if first is not None and len(first.blob) > (1.0 + rate_control.SEPARATION) * len(blob):
-        result.mode_sizes["predictive"] = len(first.blob)  # clearly larger: not measured
+    if rival is not None and rival.clearly_larger(len(blob)):
+        if rival.found is not None:  # clearly larger: not measured (nor found, if its floor told)
+            result.mode_sizes["predictive"] = len(rival.found.blob)
         return result
     if both_modes:
         t = time.perf_counter()
         other = rate_control.encode_predictive_for_error(analysis, rate[1], settings.error_kind, status,
-                                                         beat=len(blob), start=first)
+                                                         beat=len(blob), start=rival.first(), plan=rival.plan)
         result.timings["predictive"] = time.perf_counter() - t
         if other is not None:
             result.mode_sizes["predictive"] = len(other.blob)
@@ -374,14 +373,14 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
     return result
 
 
-def _predictive_result(analysis, max_error, settings, status, first, started, spectral_bytes):
+def _predictive_result(analysis, max_error, settings, status, rival, started, spectral_bytes):
     """:func:`encode`'s result when the predictive file is clearly the smaller: it alone is measured.
 
     None if the predictive mode cannot reach the bound after all.
     """
     try:
         other = rate_control.encode_predictive_for_error(analysis, max_error, settings.error_kind, status,
-                                                         start=first)
+                                                         start=rival.first(), plan=rival.plan)
     except ParameterError:
         return None
     timings = {**analysis.timings, "predictive": time.perf_counter() - started}

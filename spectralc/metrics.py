@@ -163,7 +163,55 @@ def edge_samples(vertices, faces, count):
     return (1.0 - t) * V[E[edge, 0]] + t * V[E[edge, 1]]
 
 
-def displacement_error(V_ref, V_test, faces):
+class FaceGeometry:
+    """A mesh's face normals, areas and bounding-box diagonal, computed once.
+
+    Rate control compares many reconstructions with one original: its
+    normals and areas (half of :func:`displacement_error`'s work, and of
+    :func:`flipped_fraction`'s), and the distance grid of :func:`vertex_max`,
+    are the same every time.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64 array
+    faces : (m, 3) int array
+    cross : (m, 3) float array
+        Each face's ``(b - a) x (c - a)``.
+    area2 : (m,) float array
+        Its length, twice the face's area.
+    unit : (m, 3) float array
+        The unit normal (zero for a degenerate face).
+    diag : float
+        :func:`bbox_diagonal` of the vertices.
+
+    Examples
+    --------
+    >>> g = FaceGeometry(np.array([[0., 0, 0], [2, 0, 0], [0, 2, 0]]), np.array([[0, 1, 2]]))
+    >>> g.area2.tolist(), g.unit.tolist()
+    ([4.0], [[0.0, 0.0, 1.0]])
+    """
+
+    def __init__(self, vertices, faces):
+        self.vertices = np.asarray(vertices, dtype=np.float64)
+        self.faces = np.asarray(faces)
+        T = self.vertices[self.faces]
+        self.cross = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+        self.area2 = np.linalg.norm(self.cross, axis=1)
+        self.unit = self.cross / np.where(self.area2 > 0, self.area2, 1.0)[:, None]
+        self.diag = bbox_diagonal(self.vertices)
+        self._grid = None
+
+    @property
+    def grid(self):
+        """The :class:`spectralc._distance.Grid` of the surface, made on first use."""
+        if self._grid is None:
+            from ._distance import Grid
+
+            self._grid = Grid(self.vertices, self.faces)
+        return self._grid
+
+
+def displacement_error(V_ref, V_test, faces, reference=None):
     """First-order surface error of a displaced copy of a mesh, in closed form.
 
     For two meshes with the same faces (a decoded mesh and its original), a
@@ -186,6 +234,10 @@ def displacement_error(V_ref, V_test, faces):
     V_ref, V_test : (n, 3) float arrays
         Positions of the same vertices; ``V_ref``'s bbox diagonal normalises.
     faces : (m, 3) int array
+    reference : FaceGeometry, optional
+        ``FaceGeometry(V_ref, faces)``, made once when many test meshes are
+        compared with one reference (rate control's candidates): the same
+        result, without recomputing the reference's normals.
 
     Returns
     -------
@@ -203,16 +255,13 @@ def displacement_error(V_ref, V_test, faces):
     >>> round(e["rms"] * e["diag"], 12), round(e["max"] * e["diag"], 12)
     (0.1, 0.1)
     """
-    V_ref = np.asarray(V_ref, dtype=np.float64)
+    ref = reference if reference is not None else FaceGeometry(V_ref, faces)
     V_test = np.asarray(V_test, dtype=np.float64)
-    F = np.asarray(faces)
-    delta = (V_test - V_ref)[F]  # (m, 3 corners, 3)
+    F = ref.faces
+    delta = (V_test - ref.vertices)[F]  # (m, 3 corners, 3)
     mean_sq, cv2, peak = [], [], 0.0
-    for V in (V_ref, V_test):
-        T = V[F]
-        n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
-        area2 = np.linalg.norm(n, axis=1)
-        unit = n / np.where(area2 > 0, area2, 1.0)[:, None]
+    test = FaceGeometry(V_test, F)
+    for area2, unit in ((ref.area2, ref.unit), (test.area2, test.unit)):
         a = np.einsum("fij,fj->fi", delta, unit)
         a2 = a * a  # products, not a ** k: float powers were half of this function's time
         power = [a.sum(axis=1), a2.sum(axis=1), (a2 * a).sum(axis=1), (a2 * a2).sum(axis=1)]
@@ -225,7 +274,7 @@ def displacement_error(V_ref, V_test, faces):
         mean_sq.append(m2)
         cv2.append(float(np.sqrt(max(m4 - m2 * m2, 0.0))) / m2 if m2 > 0 else 0.0)
         peak = max(peak, float(np.abs(a).max(initial=0.0)))
-    diag = bbox_diagonal(V_ref)
+    diag = ref.diag
     scale = 1.0 / diag if diag > 0 else float("nan")
     return {"rms": float(np.sqrt(sum(mean_sq) / 2)) * scale, "max": peak * scale,
             "mean_sq": mean_sq, "cv2": cv2, "diag": diag}
@@ -249,11 +298,13 @@ def vertex_rms(V_ref, V_test):
     return float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d)))) / diag if len(d) else 0.0
 
 
-def flipped_fraction(V_ref, V_test, faces, angle=np.pi / 2):
+def flipped_fraction(V_ref, V_test, faces, angle=np.pi / 2, reference=None):
     """Fraction of the non-degenerate faces whose normal turns by more than ``angle`` (default 90°).
 
     A flipped triangle is the visible failure of a reconstruction that
     moves vertices along the surface (:mod:`spectralc.detail`).
+    ``reference``, a :class:`FaceGeometry` of ``(V_ref, faces)``, saves
+    recomputing the reference's normals.
 
     Examples
     --------
@@ -262,17 +313,70 @@ def flipped_fraction(V_ref, V_test, faces, angle=np.pi / 2):
     1.0
     """
     F = np.asarray(faces, dtype=np.int64)
-    normals = []
-    for V in (V_ref, V_test):
-        T = np.asarray(V, dtype=np.float64)[F]
-        normals.append(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]))
-    a, b = normals
-    la, lb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+    ref = reference if reference is not None else FaceGeometry(V_ref, F)
+    T = np.asarray(V_test, dtype=np.float64)[F]
+    a, b = ref.cross, np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    la, lb = ref.area2, np.linalg.norm(b, axis=1)
     valid = la > 0
     if not valid.any():
         return 0.0
     cos = np.einsum("ij,ij->i", a[valid], b[valid]) / np.maximum(la[valid] * lb[valid], np.finfo(float).tiny)
     return float(np.count_nonzero(cos < np.cos(angle))) / int(valid.sum())
+
+
+#: :func:`vertex_max` measures the vertices in batches, the most displaced
+#: first: this many, doubling, until no vertex left can be farther.
+VERTEX_MAX_BATCH = 256
+
+
+def vertex_max(V_ref, V_test, faces, reference=None):
+    """The largest distance of a vertex of either mesh to the other surface, exactly, relative to the diagonal.
+
+    For two meshes with the same faces: the vertex samples of
+    :func:`surface_error`'s ``max`` (which also samples edges and faces, so
+    this is a lower bound of it, usually equal: the maximum sits on a
+    vertex). A vertex's distance to the other surface is at most its
+    displacement, since its image lies on that surface, so the vertices are
+    measured in order of displacement until the next cannot beat the
+    largest distance found: a few hundred exact queries instead of all.
+
+    Parameters
+    ----------
+    V_ref, V_test : (n, 3) float arrays
+        Positions of the same vertices; ``V_ref``'s bbox diagonal normalises.
+    faces : (m, 3) int array
+    reference : FaceGeometry, optional
+        ``FaceGeometry(V_ref, faces)``, whose distance grid is then built once.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> F = np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]])
+    >>> W = V.copy(); W[3, 2] += 0.5
+    >>> round(vertex_max(V, W, F) * bbox_diagonal(V), 12)
+    0.5
+    """
+    ref = reference if reference is not None else FaceGeometry(V_ref, faces)
+    V_ref, F = ref.vertices, ref.faces
+    V_test = np.asarray(V_test, dtype=np.float64)
+    used = np.unique(F)
+    moved = np.linalg.norm(V_test[used] - V_ref[used], axis=1)
+    order = np.argsort(-moved, kind="stable")
+    used, moved = used[order], moved[order]
+    peak = 0.0
+    # Each mesh's vertices against the other surface (the test's grid only if one is needed).
+    for points, other in ((V_ref, lambda: FaceGeometry(V_test, F).grid), (V_test, lambda: ref.grid)):
+        start, batch, grid = 0, VERTEX_MAX_BATCH, None
+        while start < len(used) and moved[start] > peak:
+            grid = grid or other()
+            d = grid.distances(points[used[start : start + batch]])
+            peak = max(peak, float(d.max(initial=0.0)))
+            start, batch = start + batch, 2 * batch
+    return peak / ref.diag if ref.diag > 0 else float("nan")
 
 
 def rms_relative_se(estimate, samples):

@@ -12,9 +12,11 @@ measures the real metric once, to verify:
   O(n)): within about 1 % of the metric's RMS. Secant steps on it find the
   coarsest step under the bound.
 * One measurement with :func:`metrics.surface_error` (vertex, edge and face
-  samples, so its ``max`` is ``compare``'s; on small meshes with its exact
-  engine, which measures the same samples without pymeshlab) verifies the
-  chosen step. The estimate's own moments give the relative standard error
+  samples, so its ``max`` is ``compare``'s; with its exact engine, which
+  measures the same samples without pymeshlab, :data:`EXACT_REACH_EDGES`)
+  verifies the chosen step. A candidate whose vertices alone already break
+  the max/RMS rule (:func:`metrics.vertex_max`, exact and a few hundred
+  queries) is set aside without one (:data:`PRUNE_SLACK`). The estimate's own moments give the relative standard error
   of the measured RMS for any sample count: it draws the fewest samples whose
   error is :data:`TARGET_RELATIVE_SE` (``compare`` draws 60,000, or one per
   vertex on bigger meshes), and the bound is kept with :data:`CONFIDENCE_Z`
@@ -94,10 +96,34 @@ MIN_VERIFY_SAMPLES = 4000
 #: The sample count the verifying measurement used before it followed the
 #: statistics (the project's standard, ``compare``'s); a reference for tests.
 VERIFY_SAMPLES = 60000
-#: Up to this many vertices the verifying measurement uses the metric's
-#: exact engine (the same samples and closest-point distances as pymeshlab,
-#: without its import and round trip); above, pymeshlab itself.
-FAST_METRIC_VERTICES = 20000
+#: The measurements use the metric's exact engine (the same samples and
+#: closest-point distances as pymeshlab, to its float32 rounding, without its
+#: import and round trip: on horse 0.9 s of CPU against 1.6 s at 60,000
+#: samples, bench/RESULTS.md) while no vertex moved by more than this many
+#: median edge lengths: the exact search runs every query to its end, which
+#: crawls on a reconstruction far from its original, where pymeshlab's
+#: engine bounds its search (:data:`metrics.SEARCH_EDGES`).
+EXACT_REACH_EDGES = 4.0
+#: Under an RMS bound, a candidate whose vertices alone (:func:`metrics.vertex_max`,
+#: exact and a lower bound of the measured max) are farther than
+#: :data:`MAX_TO_RMS` times its calibrated RMS estimate, with this fraction to
+#: spare for the estimate's error (about 1 %) and sampling noise, is set aside
+#: without a measurement (horse at 7e-5: alpha 4's layer, 14 times).
+PRUNE_SLACK = 0.05
+#: A candidate is set aside during its search already when an estimate within
+#: :data:`EARLY_PRUNE_BAND` of the aim has a closed-form max above
+#: :data:`MAX_TO_RMS` times its RMS and a vertex maximum above it with
+#: :data:`EARLY_PRUNE_SLACK` to spare (the ratio moves little over a few
+#: percent of step: horse's alpha-4 layer at 7e-5 was 14.3 times its RMS at
+#: the step found, 15.1 by the estimate, three evaluations earlier).
+EARLY_PRUNE_BAND = 0.05
+EARLY_PRUNE_SLACK = 0.15
+#: The vertex maximum is computed only for candidates whose closed-form
+#: max/RMS ratio (the largest normal displacement at a corner, within 6 % of
+#: the measured ratio near the default and up to 45 % above it at 1e-3) is above
+#: this fraction of :data:`MAX_TO_RMS`: below, neither the 10x rule nor its
+#: recheck can apply.
+VERTEX_MAX_FROM = 0.55
 #: Two modes' first files (found on the estimate, before any measurement)
 #: "separate clearly" when one is more than this fraction larger: only the
 #: smaller is measured, saving the other's measurement. A measurement that
@@ -209,8 +235,12 @@ class _Estimate:
     infinitely wrong, so the search moves to finer steps.
     """
 
-    def __init__(self, analysis, candidate, kind):
+    def __init__(self, analysis, candidate, kind, reference=None):
+        from .metrics import FaceGeometry
+
         self.analysis, self.candidate, self.kind = analysis, candidate, kind
+        #: :class:`metrics.FaceGeometry` of the original, shared by the candidates.
+        self.reference = FaceGeometry(analysis.vertices, analysis.faces) if reference is None else reference
         self.evaluations = {}
         self.last = None  # (step, positions): the verification usually measures the last one
 
@@ -218,13 +248,30 @@ class _Estimate:
         if step not in self.evaluations:
             from .metrics import displacement_error, flipped_fraction, vertex_rms
 
-            a = self.analysis
+            a, ref = self.analysis, self.reference
             X = _reconstruct(a, self.candidate, step)
-            self.evaluations[step] = {**displacement_error(a.vertices, X, a.faces),
+            self.evaluations[step] = {**displacement_error(a.vertices, X, a.faces, reference=ref),
                                       "vertex_rms": vertex_rms(a.vertices, X),
-                                      "flipped": flipped_fraction(a.vertices, X, a.faces)}
+                                      "flipped": flipped_fraction(a.vertices, X, a.faces, reference=ref)}
             self.last = (step, X)
         return self.evaluations[step]
+
+    def vertex_max(self, step):
+        """:func:`metrics.vertex_max` of ``step``'s reconstruction (memoised); None where it is not worth it.
+
+        Not computed (None) when the closed-form max/RMS ratio is under
+        :data:`VERTEX_MAX_FROM` of :data:`MAX_TO_RMS`, or a vertex moved too
+        far for the exact search (:func:`_engine`).
+        """
+        from .metrics import vertex_max
+
+        estimate = self(step)
+        if "vertex_max" not in estimate:
+            X = self.positions(step)
+            plausible = estimate["max"] > VERTEX_MAX_FROM * MAX_TO_RMS * estimate["rms"]
+            estimate["vertex_max"] = (vertex_max(self.analysis.vertices, X, self.analysis.faces, self.reference)
+                                      if plausible and _engine(self.analysis, X) == "exact" else None)
+        return estimate["vertex_max"]
 
     def positions(self, step):
         """The reconstruction of ``step`` (kept from the last estimate when it is that step)."""
@@ -239,20 +286,21 @@ class _Estimate:
         return _metric_value(estimate, self.kind)
 
 
-def verification_samples(analysis, estimate):
+def verification_samples(analysis, estimate, at_least=0):
     """Face samples per direction for the verifying measurement, and the RMS's relative standard error there.
 
     The fewest whose relative standard error (:func:`metrics.rms_relative_se`
     of the estimated distribution of squared distances) is at most
     :data:`TARGET_RELATIVE_SE`, at least :data:`MIN_VERIFY_SAMPLES`; never
-    more than ``compare`` draws. On the 1,002-vertex spot at the default
-    bound that is about 12,000 instead of 60,000 (bench/RESULTS.md, issue 13).
+    more than ``compare`` draws (nor fewer than ``at_least``). On the
+    1,002-vertex spot at the default bound that is about 12,000 instead of
+    60,000 (bench/RESULTS.md, issue 13).
     """
     from .metrics import rms_relative_se
 
     ceiling = _compare_samples(analysis)
     wanted = VERIFY_SAMPLES * (rms_relative_se(estimate, VERIFY_SAMPLES) / TARGET_RELATIVE_SE) ** 2
-    samples = int(min(ceiling, max(MIN_VERIFY_SAMPLES, np.ceil(wanted))))
+    samples = int(min(ceiling, max(MIN_VERIFY_SAMPLES, at_least, np.ceil(wanted))))
     return samples, rms_relative_se(estimate, samples)
 
 
@@ -263,14 +311,22 @@ def _compare_samples(analysis):
     return max(MIN_SAMPLES, analysis.n_vertices)
 
 
+def _engine(mesh, X):
+    """The metric engine that measures ``X`` against ``mesh``: "exact" unless a vertex moved too far (:data:`EXACT_REACH_EDGES`)."""
+    from .metrics import _median_edge
+
+    reach = EXACT_REACH_EDGES * _median_edge(mesh.vertices, mesh.faces)
+    moved = np.einsum("ij,ij->i", X - mesh.vertices, X - mesh.vertices).max(initial=0.0)
+    return "exact" if moved <= reach * reach else "pymeshlab"
+
+
 def _measure(analysis, candidate, step, samplenum, positions=None):
     from .metrics import flipped_fraction, surface_error, vertex_rms
 
     V = _reconstruct(analysis, candidate, step) if positions is None else positions
     # Vertex and edge samples too, so the reported max is ``compare``'s.
-    engine = "exact" if analysis.n_vertices <= FAST_METRIC_VERTICES else "pymeshlab"
     err = surface_error(analysis.vertices, analysis.faces, V, analysis.faces, samplenum=samplenum,
-                        with_max=True, engine=engine)
+                        with_max=True, engine=_engine(analysis, V))
     return {**err, "vertex_rms": vertex_rms(analysis.vertices, V),
             "flipped": flipped_fraction(analysis.vertices, V, analysis.faces)}
 
@@ -342,10 +398,13 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
         Called with a short status string after each measurement.
     layers : bool
         Try detail layers (:mod:`spectralc.detail`; they need format version 3).
-    rival : int, optional
+    rival : int or callable, optional
         Bytes of another mode's first file for the same bound: when this
         search's first file is more than :data:`SEPARATION` larger, it is
-        returned unmeasured (``error`` None, no trials).
+        returned unmeasured (``error`` None, no trials). A callable is asked
+        with this search's first file's bytes, and returns those bytes or
+        None (nothing to compare: measure as usual), as
+        :meth:`PredictiveRival.bytes_to_beat` does.
 
     Returns
     -------
@@ -364,8 +423,11 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
         raise ParameterError(f"unknown error kind {kind!r} (use {', '.join(ERROR_KINDS)})")
     if not (np.isfinite(max_error) and 0 < max_error < 1):
         raise ParameterError(f"--max-error must be in (0, 1) (a fraction of the bbox diagonal), got {max_error}")
+    from .metrics import FaceGeometry
+
     keeps = candidates(analysis, kind, keep, layers)
-    estimates = {c: _Estimate(analysis, c, kind) for c in keeps}
+    reference = FaceGeometry(analysis.vertices, analysis.faces)
+    estimates = {c: _Estimate(analysis, c, kind, reference) for c in keeps}
     # A layer's Parseval proxy is the plain file's: it only places the first step.
     proxies = {c: ParsevalError(analysis, c[0]) for c in keeps}
     ratio = {c: 1.0 for c in keeps}  # measured / estimated, learnt per candidate
@@ -376,14 +438,22 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
     blobs = {}  # (candidate, step) -> container, as the search revisits steps
     rejected = set()  # candidates whose measurement flipped faces or broke MAX_TO_RMS
     spare = None  # the smallest of those within the bound, if nothing else is
+    # Candidates whose vertices already break MAX_TO_RMS (set aside unmeasured; None: that rule is off).
+    pruned = set() if kind == "rms" else None
     # More measurements only while none has met the bound (a mis-estimated maximum).
     while len(trials) < MAX_MEASUREMENTS or (best is None and len(trials) < 2 * MAX_MEASUREMENTS):
         aim = (1.0 - margin - ESTIMATE_SLACK) * max_error
-        chosen = _smallest_candidate(analysis, _active(analysis, keeps, rejected), estimates, proxies,
-                                     ratio, aim, kind, blobs)
+        active = _active(analysis, keeps, rejected | (pruned or set()))
+        chosen = _smallest_candidate(analysis, active, estimates, proxies, ratio, aim, kind, blobs, pruned)
+        if chosen is None and pruned and pruned & set(active):
+            continue  # the active ones were set aside: the next ones
+        if chosen is None and pruned and best is None and under is None and spare is None:
+            pruned = None  # nothing else qualifies: measure them after all, as spares
+            continue
         if chosen is None or chosen[:2] in tried:
             break
-        if rival is not None and not trials and len(chosen[2]) > (1.0 + SEPARATION) * rival:
+        against = rival(len(chosen[2])) if callable(rival) and not trials else rival
+        if against is not None and not trials and len(chosen[2]) > (1.0 + SEPARATION) * against:
             c, step, blob = chosen
             return RateControlResult(blob, step, c[0], None, ratio[c] * estimates[c].value(step), layer=c[1])
         tried.add(chosen[:2])
@@ -391,6 +461,10 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
         estimate = estimates[c](step)
         samples, rse = verification_samples(analysis, estimate)
         if kind == "rms":
+            peak = estimates[c].vertex_max(step)
+            if peak is not None and peak > MAX_TO_RMS_RECHECK * MAX_TO_RMS * ratio[c] * estimate["rms"]:
+                # The max/RMS rule will be judged on compare's count: draw that at once, not after.
+                samples, rse = verification_samples(analysis, estimate, _compare_samples(analysis))
             margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
         err = _measure(analysis, c, step, samples, estimates[c].positions(step))
         if kind == "rms" and samples < _compare_samples(analysis) and \
@@ -449,25 +523,54 @@ def _active(analysis, keeps, rejected):
     return plain + layers
 
 
-def _smallest_candidate(analysis, keeps, estimates, proxies, ratio, aim, kind, blobs):
-    """``((keep, layer), step, blob)`` of the smallest file whose calibrated estimate is at most ``aim``, or None."""
+def _smallest_candidate(analysis, keeps, estimates, proxies, ratio, aim, kind, blobs, pruned=None):
+    """``((keep, layer), step, blob)`` of the smallest file whose calibrated estimate is at most ``aim``, or None.
+
+    The smallest file's candidate, if its vertex maximum breaks
+    :data:`MAX_TO_RMS` (with :data:`PRUNE_SLACK`) against its calibrated
+    RMS, is added to ``pruned`` (a set, or None to prune nothing) and the
+    next smallest is looked at, as a measurement of it would have set it
+    aside; a candidate searched alone may be set aside during its search
+    (:data:`EARLY_PRUNE_BAND`), before it is coded.
+    """
+    def spiky(c, slack):
+        def test(step):
+            peak = estimates[c].vertex_max(step)
+            return peak is not None and peak > (1.0 + slack) * MAX_TO_RMS * ratio[c] * estimates[c](step)["rms"]
+        return test
+
     found = []
     for c in keeps:
-        step = _search_estimate(estimates[c], proxies[c], aim / ratio[c], kind)
-        if step is not None:
+        # Alone, a candidate is the one chosen: it may be set aside before its search ends.
+        early = spiky(c, EARLY_PRUNE_SLACK) if pruned is not None and len(keeps) == 1 else None
+        step = _search_estimate(estimates[c], proxies[c], aim / ratio[c], kind, early)
+        if step is _SET_ASIDE:
+            pruned.add(c)
+        elif step is not None:
             if (c, step) not in blobs:
                 blobs[c, step] = (encode_analysis(analysis, c[0], step) if c[1] is None
                                   else detail.encode(analysis, c[1], step))
             found.append((c, step, blobs[c, step]))
-    return min(found, key=lambda c: len(c[2]), default=None)
+    # The smallest is the one a measurement would set aside: the next one is chosen as it then would be.
+    found.sort(key=lambda c: len(c[2]))
+    while found and pruned is not None and spiky(found[0][0], PRUNE_SLACK)(found[0][1]):
+        pruned.add(found.pop(0)[0])
+    return found[0] if found else None
 
 
-def _search_estimate(estimate, proxy, target, kind):
+#: What :func:`_search_estimate` returns for a candidate its ``spiky`` test set aside.
+_SET_ASIDE = "set aside"
+
+
+def _search_estimate(estimate, proxy, target, kind, spiky=None):
     """Coarsest step whose estimated error is at most ``target``; None if unreachable.
 
     Each step comes from the Parseval error calibrated by the last estimate
     (their ratio varies slowly with the step, so this converges in one or
     two reconstructions), or from regula falsi when that leaves the bracket.
+    ``spiky(step)``, if given, is asked once, at the first estimate within
+    :data:`EARLY_PRUNE_BAND` of ``target`` whose closed-form max is above
+    :data:`MAX_TO_RMS` times its RMS: True ends the search (``_SET_ASIDE``).
     """
     # Below the step where quantization adds 2 % to the truncation error,
     # a finer step only costs bits: no search goes there.
@@ -477,6 +580,10 @@ def _search_estimate(estimate, proxy, target, kind):
     points = []
     for _ in range(MAX_ESTIMATES):
         value = estimate.value(step)
+        if spiky is not None and abs(value - target) <= EARLY_PRUNE_BAND * target:
+            if estimate(step)["max"] > MAX_TO_RMS * estimate(step)["rms"] and spiky(step):
+                return _SET_ASIDE
+            spiky = None  # asked once
         points.append((np.log(step), np.log(max(value, MIN_PROXY))))
         if value <= target:
             below = (step, value) if below is None or step > below[0] else below
@@ -603,7 +710,144 @@ GRID_BISECTIONS = 8
 GIVE_UP_BPV = 1.0
 
 
-def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat=None, measure=True, start=None):
+#: Secant steps on the closed-form estimate that :func:`predictive_size_floor` takes
+#: from the theory's grid (the predictive error is about proportional to the step).
+FLOOR_SECANTS = 2
+#: ... and how much coarser than the last secant step it codes its file: the
+#: search's bisection lands within a fraction of a percent of the secant (the
+#: estimate is not quite monotone in the step), and a coarser grid's file is smaller.
+FLOOR_STEP_SLACK = 0.01
+#: ... unless the last secant step missed its aim by more than this fraction:
+#: then the grid error is not proportional to the step (fandisk, whose flat,
+#: axis-aligned faces fall on some grids: misses of 13-28 % at 5e-5..1e-3,
+#: where the bunny, horse and spot miss by 3.4 % at most), and no floor is given.
+FLOOR_LINEARITY = 0.05
+#: The floor is within this fraction above the first file where it is given
+#: (at most 0.7 % over six shared meshes at 5e-5..1e-3): the margin of the
+#: comparison that skips the search.
+FLOOR_TOLERANCE = 0.01
+
+
+def predictive_size_floor(mesh, max_error, kind="rms", plan=None):
+    """About the smallest first file :func:`encode_predictive_for_error` can find, for a fraction of its work.
+
+    The first predictive search bisects its grid step on the closed-form
+    estimate (about ten reconstructions and estimates). The estimate is about
+    proportional to the step, so :data:`FLOOR_SECANTS` secant steps from the
+    theory's grid find that step within a fraction of a percent; the file on
+    a grid :data:`FLOOR_STEP_SLACK` coarser is then no larger than the first
+    file, up to the estimate's wiggle. :func:`codec.encode` skips the
+    predictive search when this floor is clearly larger than the spectral
+    file (horse at the default bound: 1.0 s of CPU of the encode's 2.2 s).
+
+    Parameters
+    ----------
+    mesh : analysis.Analysis or analysis.Ordered
+    max_error : float
+    kind : {"rms", "hausdorff", "vertex"}
+    plan : Plan or sequence of Plan, optional
+        :func:`predictive.coding_plans` of the mesh, when already made.
+
+    Returns
+    -------
+    int or None
+        Bytes; None where the estimate is zero (a lossless grid) or not
+        proportional to the step (:data:`FLOOR_LINEARITY`).
+    """
+    from .metrics import FaceGeometry, displacement_error, vertex_rms
+
+    metric = {"rms": "rms", "hausdorff": "max", "vertex": "vertex_rms"}[kind]
+    reference = FaceGeometry(mesh.vertices, mesh.faces)
+    margin = 1.0 - SAFETY  # the first search's aim and first step
+    aim = (1.0 - margin - ESTIMATE_SLACK) * max_error
+    step = (1.0 - margin - ESTIMATE_SLACK) * _theory_step(max_error, kind)
+    for i in range(FLOOR_SECANTS):
+        X = predictive.positions(mesh, step)
+        estimate = {**displacement_error(mesh.vertices, X, mesh.faces, reference=reference),
+                    "vertex_rms": vertex_rms(mesh.vertices, X)}[metric]
+        if not estimate > 0:
+            return None
+        if i and abs(estimate / aim - 1.0) > FLOOR_LINEARITY:
+            return None  # the error is not proportional to the step here: only the search knows
+        step *= aim / estimate
+    return len(predictive.encode(mesh, step=(1.0 + FLOOR_STEP_SLACK) * step, plan=plan))
+
+
+class PredictiveRival:
+    """The predictive mode's side of the choice between modes, worked out only as far as the choice needs.
+
+    :func:`codec.encode` compares the spectral file with the predictive
+    mode's first file (:func:`encode_predictive_for_error` with
+    ``measure=False``). :func:`predictive_size_floor` answers most of those
+    comparisons for a third of that search's work; the first file is found
+    only when the floor cannot tell.
+
+    Parameters
+    ----------
+    mesh : analysis.Analysis
+    max_error : float
+    kind : {"rms", "hausdorff", "vertex"}
+    """
+
+    def __init__(self, mesh, max_error, kind="rms"):
+        self.mesh, self.max_error, self.kind = mesh, max_error, kind
+        #: :func:`predictive.coding_plans` of the mesh, made once for every predictive search.
+        self.plan = predictive.coding_plans(mesh.faces, mesh.n_vertices)
+        #: :func:`predictive_size_floor`, or None.
+        self.floor = predictive_size_floor(mesh, max_error, kind, self.plan)
+        self._first = []
+
+    def first(self):
+        """The unmeasured first file (a :class:`RateControlResult`), or None if the mode cannot reach the bound."""
+        if not self._first:
+            try:
+                self._first.append(encode_predictive_for_error(self.mesh, self.max_error, self.kind, measure=False,
+                                                               plan=self.plan))
+            except ParameterError:
+                self._first.append(None)  # the spectral search says why, as it did
+        return self._first[0]
+
+    @property
+    def found(self):
+        """The first file if :meth:`first` found it already (else None, without searching)."""
+        return self._first[0] if self._first else None
+
+    def known_smaller_than(self, spectral_bytes):
+        """Whether the first file is known, from the floor, to be at least ``spectral_bytes / (1 + SEPARATION)`` bytes.
+
+        True means a spectral file of ``spectral_bytes`` is not
+        :data:`SEPARATION` larger than the first predictive file: the floor
+        is at most :data:`FLOOR_TOLERANCE` above that file.
+        """
+        return self.floor is not None and spectral_bytes <= (1.0 + SEPARATION) * self.floor / (1.0 + FLOOR_TOLERANCE)
+
+    def clearly_larger(self, spectral_bytes):
+        """Whether the first file is more than :data:`SEPARATION` larger than ``spectral_bytes``.
+
+        From the floor when it is that much larger with
+        :data:`FLOOR_TOLERANCE` to spare, else from the first file itself.
+        """
+        if self.floor is not None and self.floor > (1.0 + SEPARATION) * (1.0 + FLOOR_TOLERANCE) * spectral_bytes:
+            return True
+        first = self.first()
+        return first is not None and len(first.blob) > (1.0 + SEPARATION) * spectral_bytes
+
+    def bytes_to_beat(self, spectral_bytes):
+        """``encode_for_error``'s ``rival``: the first file's bytes, or None when the floor says the spectral one is not clearly larger."""
+        if self.known_smaller_than(spectral_bytes):
+            return None
+        first = self.first()
+        return None if first is None else len(first.blob)
+
+
+def _theory_step(max_error, kind):
+    """The grid step whose rounding alone has error ``max_error`` of ``kind``, in theory."""
+    # A grid rounded to nearest moves a vertex by step/2 in RMS (three axes of step/√12).
+    return {"rms": max_error / predictive.RMS_PER_STEP, "hausdorff": max_error, "vertex": 2.0 * max_error}[kind]
+
+
+def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat=None, measure=True, start=None,
+                                plan=None):
     """Smallest predictive file whose measured surface error is at most ``max_error``.
 
     The predictive mode (:mod:`spectralc.predictive`) under the same bound
@@ -636,31 +880,32 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     start : RateControlResult, optional
         That unmeasured first file, from the same mesh and bound: the search
         starts from it instead of finding it again.
+    plan : Plan or sequence of Plan, optional
+        :func:`predictive.coding_plans` of the mesh, when already made.
 
     Returns
     -------
     RateControlResult or None
         With ``keep`` None (no coefficients) and ``step`` the grid step.
     """
-    from .metrics import displacement_error, surface_error, vertex_rms
+    from .metrics import FaceGeometry, displacement_error, surface_error, vertex_rms
 
     if kind not in ERROR_KINDS:
         raise ParameterError(f"unknown error kind {kind!r} (use {', '.join(ERROR_KINDS)})")
     metric = {"rms": "rms", "hausdorff": "max", "vertex": "vertex_rms"}[kind]
-    plan = predictive.coding_plans(mesh.faces, mesh.n_vertices)
+    plan = predictive.coding_plans(mesh.faces, mesh.n_vertices) if plan is None else plan
+    reference = FaceGeometry(mesh.vertices, mesh.faces)
     estimates = {}
 
     def estimate(step):
         if step not in estimates:
             X = predictive.positions(mesh, step)
-            estimates[step] = {**displacement_error(mesh.vertices, X, mesh.faces),
+            estimates[step] = {**displacement_error(mesh.vertices, X, mesh.faces, reference=reference),
                                "vertex_rms": vertex_rms(mesh.vertices, X)}
         return estimates[step]
 
     ratio, margin = 1.0, 1.0 - SAFETY
-    # A grid rounded to nearest moves a vertex by step/2 in RMS (three axes of step/√12).
-    first = {"rms": max_error / predictive.RMS_PER_STEP, "hausdorff": max_error, "vertex": 2.0 * max_error}[kind]
-    step = (1.0 - margin - ESTIMATE_SLACK) * first
+    step = (1.0 - margin - ESTIMATE_SLACK) * _theory_step(max_error, kind)
     # The first search stays within [step / 2, 2 step] (:func:`_grid_step`): no file it finds is smaller than 2 step's.
     if beat is not None and (predictive.size_lower_bound(mesh, 2 * step, plan)
                              >= beat - GIVE_UP_BPV * mesh.n_vertices / 8):
@@ -680,10 +925,9 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
         samples, rse = verification_samples(mesh, estimate(step))
         if kind == "rms":
             margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
-        engine = "exact" if mesh.n_vertices <= FAST_METRIC_VERTICES else "pymeshlab"
         X = predictive.positions(mesh, step)
         err = {**surface_error(mesh.vertices, mesh.faces, X, mesh.faces, samplenum=samples, with_max=True,
-                               engine=engine), "vertex_rms": vertex_rms(mesh.vertices, X)}
+                               engine=_engine(mesh, X)), "vertex_rms": vertex_rms(mesh.vertices, X)}
         measured, predicted = err[metric], ratio * estimate(step)[metric]
         trials.append({"keep": None, "step": step, "bytes": len(blob), "estimate": estimate(step)[metric],
                        "predicted": predicted, "measured": measured, "samples": samples, "relative_se": rse})

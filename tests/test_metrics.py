@@ -348,3 +348,30 @@ def test_rms_standard_error_matches_the_spread_over_seeds(spot):
     spread = np.std(draws, ddof=1) / np.mean(draws)
     # 24 draws pin a standard deviation to about ±30 %.
     assert 0.6 * predicted <= spread <= 1.5 * predicted
+
+
+def test_vertex_max_is_the_exact_max_over_every_vertex_and_bounds_the_metrics_max(spot):
+    """The branch and bound on displacement measures a few vertices, and finds the max over all of them."""
+    from spectralc._distance import Grid
+    from spectralc.analysis import analyse
+    from spectralc import detail
+
+    V, F = spot
+    a = analyse(V, F, keep_bases=True)
+    # A layer (large tangential moves, few of them off the surface) and a plain file.
+    for X in (detail.reconstruct(a, detail.Layer(0.125, 4.0), 3e-4),
+              noisy(a.vertices, 3e-4 * metrics.bbox_diagonal(a.vertices), seed=3)):
+        reference = metrics.FaceGeometry(a.vertices, a.faces)
+        found = metrics.vertex_max(a.vertices, X, a.faces, reference)
+        every = max(Grid(X, a.faces).distances(a.vertices).max(),
+                    Grid(a.vertices, a.faces).distances(X).max()) / metrics.bbox_diagonal(a.vertices)
+        assert found == every
+        assert found <= metrics.surface_error(a.vertices, a.faces, X, a.faces, engine="exact")["max"]
+
+
+def test_a_shared_reference_gives_the_same_estimates(spot):
+    V, F = spot
+    W = noisy(V, 5e-4 * metrics.bbox_diagonal(V), seed=7)
+    reference = metrics.FaceGeometry(V, F)
+    assert metrics.displacement_error(V, W, F, reference=reference) == metrics.displacement_error(V, W, F)
+    assert metrics.flipped_fraction(V, W, F, reference=reference) == metrics.flipped_fraction(V, W, F)

@@ -300,3 +300,24 @@ def test_coding_plans_are_remembered_by_the_faces_bytes():
         for got, expected in zip(fields(plans), fields(fresh)):
             assert all(np.array_equal(a, b) for a, b in zip(got, expected))
     assert predictive.coding_plans(F, len(V))[0] is predictive.coding_plans(F.copy(), len(V))[0]
+
+
+def test_predictive_search_is_skipped_when_its_size_floor_is_clearly_larger():
+    """A smooth 10,242-vertex sphere: spectral wins by a third; the predictive first file is not searched."""
+    V, F = sphere(5)
+    auto = codec.encode(V, F, codec.Settings())
+    spectral = codec.encode(V, F, codec.Settings(mode="spectral"))
+    assert auto.mode == "spectral" and auto.blob == spectral.blob
+    assert "predictive" not in auto.mode_sizes  # before: the first file was found, then not measured
+    rival = rate_control.PredictiveRival(auto.ordered, codec.DEFAULT_MAX_ERROR)
+    assert rival.clearly_larger(len(auto.blob)) and rival.found is None
+    # The floor stands for the first file: at most FLOOR_TOLERANCE above it.
+    first = rival.first()
+    assert rival.floor <= (1 + rate_control.FLOOR_TOLERANCE) * len(first.blob)
+    assert len(first.blob) > (1 + rate_control.SEPARATION) * len(auto.blob)
+
+
+def test_no_size_floor_where_the_grid_error_is_not_proportional_to_the_step():
+    mesh = spectralc.read(Path(__file__).resolve().parent.parent / "sample_meshes" / "fandisk.obj")
+    ordered = analysis.decoder_order(mesh.vertices, mesh.faces)
+    assert rate_control.predictive_size_floor(ordered, 7e-5) is None  # axis-aligned faces land on some grids

@@ -133,9 +133,9 @@ def test_reported_max_is_compares_max(tmp_path):
     assert reported["rms_rel"] == pytest.approx(compared["error"]["rms_rel"], rel=0.015)
 
 
-def test_fast_metric_engine_is_used_on_small_meshes_and_agrees(analysis):
-    assert analysis.n_vertices <= rate_control.FAST_METRIC_VERTICES
+def test_fast_metric_engine_is_used_for_reconstructions_and_agrees(analysis):
     X = reconstruct(analysis, 1.0, 1e-3)
+    assert rate_control._engine(analysis, X) == "exact"
     fast = surface_error(analysis.vertices, analysis.faces, X, analysis.faces, engine="exact")
     ref = surface_error(analysis.vertices, analysis.faces, X, analysis.faces)
     for key in ("rms", "mean", "max"):
@@ -164,3 +164,22 @@ def test_a_candidate_near_the_max_to_rms_limit_is_judged_on_compares_count(monke
     V, F = spectralc.decode(result.blob)
     err = surface_error(result.vertices, result.faces, V, F)
     assert err["max"] <= 7.0 * err["rms"]
+
+
+def test_a_candidate_whose_vertices_break_the_max_to_rms_rule_costs_no_measurement():
+    """cheburashka at 3e-4: keep 0.4's vertices alone are over 10x its RMS; it was measured, and set aside."""
+    mesh = spectralc.read(SAMPLES / "cheburashka.obj")
+    a = analyse(mesh.vertices, mesh.faces, keep_bases=True)
+    r = rate_control.encode_for_error(a, 3e-4)
+    assert [t["keep"] for t in r.trials if t["set_aside"]] == [0.6]  # 0.4 is no longer measured
+    # The same file as when every candidate was measured (bench/RESULTS.md, issue 14's full table).
+    assert (len(r.blob), r.keep, r.layer) == (7677, 1.0, None)
+    err = surface_error(a.vertices, a.faces, reconstruct(a, r.keep, r.step), a.faces)
+    assert err["max"] <= rate_control.MAX_TO_RMS * err["rms"]
+
+
+def test_candidates_set_aside_unmeasured_are_measured_when_nothing_else_qualifies(monkeypatch, analysis):
+    monkeypatch.setattr(rate_control, "MAX_TO_RMS", 2.0)  # every candidate's vertices break it
+    r = rate_control.encode_for_error(analysis, 3e-4)
+    assert r.trials and all(t["set_aside"] for t in r.trials)
+    assert r.error["rms"] <= 3e-4  # the smallest spare within the bound
