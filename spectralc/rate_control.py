@@ -769,7 +769,7 @@ def predictive_size_floor(mesh, max_error, kind="rms", plan=None):
             return None
         if i and abs(estimate / aim - 1.0) > FLOOR_LINEARITY:
             return None  # the error is not proportional to the step here: only the search knows
-        step *= aim / estimate
+        step = float(np.clip(step * aim / estimate, *STEP_RANGE))
     return len(predictive.encode(mesh, step=(1.0 + FLOOR_STEP_SLACK) * step, plan=plan))
 
 
