@@ -16,7 +16,8 @@ measures the real metric once, to verify:
   measures the same samples without pymeshlab, :data:`EXACT_REACH_EDGES`)
   verifies the chosen step. A candidate whose vertices alone already break
   the max/RMS rule (:func:`metrics.vertex_max`, exact and a few hundred
-  queries) is set aside without one (:data:`PRUNE_SLACK`). The estimate's own moments give the relative standard error
+  queries) is set aside without one (:data:`PRUNE_SLACK`).
+  The estimate's own moments give the relative standard error
   of the measured RMS for any sample count: it draws the fewest samples whose
   error is :data:`TARGET_RELATIVE_SE` (``compare`` draws 60,000, or one per
   vertex on bigger meshes), and the bound is kept with :data:`CONFIDENCE_Z`
@@ -738,7 +739,7 @@ def predictive_size_floor(mesh, max_error, kind="rms", plan=None):
     a grid :data:`FLOOR_STEP_SLACK` coarser is then no larger than the first
     file, up to the estimate's wiggle. :func:`codec.encode` skips the
     predictive search when this floor is clearly larger than the spectral
-    file (horse at the default bound: 1.0 s of CPU of the encode's 2.2 s).
+    file (horse at the default bound: 0.3 s of CPU instead of 1.0).
 
     Parameters
     ----------
