@@ -313,7 +313,10 @@ def _compare_samples(analysis):
 
 
 def _engine(mesh, X):
-    """The metric engine that measures ``X`` against ``mesh``: "exact" unless a vertex moved too far (:data:`EXACT_REACH_EDGES`)."""
+    """The metric engine that measures ``X`` against ``mesh``: "exact", unless a vertex moved too far.
+
+    Too far: more than :data:`EXACT_REACH_EDGES` median edge lengths.
+    """
     from .metrics import _median_edge
 
     reach = EXACT_REACH_EDGES * _median_edge(mesh.vertices, mesh.faces)
@@ -834,7 +837,10 @@ class PredictiveRival:
         return first is not None and len(first.blob) > (1.0 + SEPARATION) * spectral_bytes
 
     def bytes_to_beat(self, spectral_bytes):
-        """``encode_for_error``'s ``rival``: the first file's bytes, or None when the floor says the spectral one is not clearly larger."""
+        """:func:`encode_for_error`'s ``rival``: the first file's bytes.
+
+        None when the floor says that ``spectral_bytes`` are not clearly larger.
+        """
         if self.known_smaller_than(spectral_bytes):
             return None
         first = self.first()
