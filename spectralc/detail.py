@@ -220,7 +220,7 @@ def code_layer(analysis, layer, step):
     return CodedLayer(base_counts, base_levels, detail_counts, detail_levels, boundary_levels, X)
 
 
-def outlier_corrections(analysis, coded, quantizer, factor):
+def outlier_corrections(analysis, coded, quantizer, factor, chosen=None):
     """:mod:`spectralc.outliers` corrections of a coded layer's positions (none for ``factor <= 0``).
 
     A layer moves every vertex along the surface by about ``alpha`` times
@@ -237,15 +237,38 @@ def outlier_corrections(analysis, coded, quantizer, factor):
     fandisk 12.1 -> 7.7 at step 1e-3, for the same section size or less and
     a lower RMS. The centroids: cheburashka's rate-controlled file at 1e-4,
     max/RMS on ``compare``'s samples 10.25 -> 8.8.
+
+    Parameters
+    ----------
+    chosen : (k,) int array, optional
+        The vertices to correct (default: :func:`select_outliers` of the
+        coded positions); rate control's estimates pass a nearby step's.
+
+    Returns
+    -------
+    indices : (k,) int64 array
+        The chosen vertices whose residual is at least a step.
+    levels : (k, 3) int array
     """
     if factor <= 0:
         return np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int64)
-    original = analysis.vertices - analysis.origin
-    residual = original - coded.positions
-    chosen = outliers.select(_deviation(analysis, original)(coded.positions), factor)
+    if chosen is None:
+        chosen = select_outliers(analysis, coded.positions, factor)
+    residual = analysis.vertices - analysis.origin - coded.positions
     levels = quantizer.quantize(residual[chosen], DETAIL_ROUNDING_OFFSET)
     keep = np.any(levels != 0, axis=1)  # a residual below the step is not worth its index
     return chosen[keep], levels[keep]
+
+
+def select_outliers(analysis, positions, factor):
+    """The vertices :func:`outlier_corrections` corrects: :func:`outliers.select` of the surface deviation.
+
+    ``positions`` are centred (the analysis's origin removed), as :attr:`CodedLayer.positions`.
+    """
+    if factor <= 0:
+        return np.zeros(0, dtype=np.int64)
+    original = analysis.vertices - analysis.origin
+    return outliers.select(_deviation(analysis, original)(positions), factor)
 
 
 #: The last analysis's :class:`surface.VertexDeviation` (rate control codes one
@@ -263,29 +286,77 @@ def _deviation(analysis, original):
     return cached[2]
 
 
-def encode(analysis, layer, step, outlier_factor=outliers.DEFAULT_FACTOR):
-    """Container bytes of an analysis coded as base + detail (format version 3, section DETL).
+@dataclass
+class LayerFile:
+    """An analysis coded as one layer at one step: what the container holds and what the decoder returns.
+
+    Attributes
+    ----------
+    layer : Layer
+    step : float
+    coded : CodedLayer
+    corrections : (indices, levels)
+        The OUTL corrections (:func:`outlier_corrections`).
+    selected : (s,) int64 array
+        The vertices chosen for correction (:func:`select_outliers`, or the caller's).
+    positions : (n, 3) float array
+        The decoded positions (with the analysis's origin, corrections applied).
+    """
+
+    layer: Layer
+    step: float
+    coded: CodedLayer
+    corrections: tuple
+    selected: np.ndarray
+    positions: np.ndarray
+
+
+def code(analysis, layer, step, outlier_factor=outliers.DEFAULT_FACTOR, chosen=None):
+    """Code an analysis as base + detail for ``layer`` at ``step``, with its outlier corrections.
+
+    Parameters
+    ----------
+    analysis : analysis.Analysis
+    layer : Layer
+    step : float
+    outlier_factor : float
+    chosen : (k,) int array, optional
+        Vertices to correct instead of choosing them (:func:`outlier_corrections`).
+
+    Returns
+    -------
+    LayerFile
+    """
+    quantizer = analysis.quantizer(step)
+    coded = code_layer(analysis, layer, step)
+    selected = select_outliers(analysis, coded.positions, outlier_factor) if chosen is None else chosen
+    idx, fix = outlier_corrections(analysis, coded, quantizer, outlier_factor, selected)
+    X = coded.positions.copy()
+    outliers.apply(X, idx, fix, quantizer)
+    return LayerFile(layer, step, coded, (idx, fix), selected, X + analysis.origin)
+
+
+def container(analysis, coding):
+    """Container bytes of a :class:`LayerFile` (format version 3, section DETL).
 
     The required sections hold the base (keep code ``layer.base_fraction``),
     written by :func:`encoder.encode_levels`; DETL holds the rest.
     """
-    quantizer = analysis.quantizer(step)
-    coded = code_layer(analysis, layer, step)
+    coded, layer = coding.coded, coding.layer
     sizes = np.array([len(m) for m in analysis.members], dtype=np.int64)
-    fixes = outlier_corrections(analysis, coded, quantizer, outlier_factor)
-    return encode_levels(analysis, layer.base_fraction, quantizer, coded.base_counts, coded.base_levels, fixes,
-                         extra={"DETL": pack(coded, layer, sizes)},
+    return encode_levels(analysis, layer.base_fraction, analysis.quantizer(coding.step), coded.base_counts,
+                         coded.base_levels, coding.corrections, extra={"DETL": pack(coded, layer, sizes)},
                          synthesis_counts=np.maximum(coded.base_counts, coded.detail_counts))
+
+
+def encode(analysis, layer, step, outlier_factor=outliers.DEFAULT_FACTOR):
+    """Container bytes of an analysis coded as base + detail: :func:`container` of :func:`code`."""
+    return container(analysis, code(analysis, layer, step, outlier_factor))
 
 
 def reconstruct(analysis, layer, step, outlier_factor=outliers.DEFAULT_FACTOR):
     """The positions the decoder returns for a layer at ``step``, without a container (as :func:`analysis.reconstruct`)."""
-    quantizer = analysis.quantizer(step)
-    coded = code_layer(analysis, layer, step)
-    X = coded.positions.copy()
-    idx, fix = outlier_corrections(analysis, coded, quantizer, outlier_factor)
-    outliers.apply(X, idx, fix, quantizer)
-    return X + analysis.origin
+    return code(analysis, layer, step, outlier_factor).positions
 
 
 def _boundary_levels(residual, frames, boundary, quantizer):
