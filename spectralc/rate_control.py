@@ -80,6 +80,14 @@ ESTIMATE_TOLERANCE = 0.004
 #: The estimate aims this fraction of the bound under the accepted margin:
 #: the calibrated estimate's error (about 0.5 %) plus sampling noise.
 ESTIMATE_SLACK = 0.01
+#: A step whose estimate is set aside (a layer flipping faces) is followed by
+#: this fraction of it, while no finer step is known (the calibrated proxy had
+#: no error to go on and sent the search to the finest step: horse at 1e-3,
+#: 0.0143 -> 1e-7, then ten estimates climbing back).
+FLIP_BACKOFF = 0.75
+#: ... and the search stops within this ratio under a step that flips (the
+#: bracket is bisected; finer than this the flip limit is not worth estimates).
+FLIP_STEP_RTOL = 1.02
 #: Inside a bracket, the interpolated step stays within this part of it.
 REGULA_FALSI_CLIP = (0.1, 0.9)
 #: Slopes of log error against log step a secant step may assume.
@@ -139,6 +147,13 @@ STEP_RANGE = (1e-7, 0.5)
 #: kind, which places the first estimate (surface RMS runs below the
 #: per-vertex RMS displacement, the maximum far above it).
 INITIAL_RATIO = {"rms": 0.4, "hausdorff": 2.5, "vertex": 1.0}
+#: The measured / estimated RMS a layer's search starts from (plain files
+#: start from 1): the first-order estimate reads a layer's surface error a
+#: few percent high (measured/estimated at 5e-5..1e-3 on the six shared
+#: meshes and spot, 20 layered trials: 0.955-0.997, median 0.975; plain and
+#: predictive files 0.98-1.01), so starting from 1 lands the first file low,
+#: often under ACCEPT_BELOW, and costs a second search and measurement.
+LAYER_INITIAL_RATIO = 0.97
 #: Keeps a ratio finite when an error is zero (lossless steps).
 MIN_PROXY = 1e-300
 #: The finest step searched is where quantization adds this factor to the truncation error.
@@ -221,10 +236,14 @@ class ParsevalError:
         return float(np.sqrt((err @ err + self.dropped_sq) / self.n)) / self.diagonal
 
 
-def _reconstruct(analysis, candidate, step):
-    """Decoded positions of a candidate ``(keep, layer)`` at ``step``."""
-    keep, layer = candidate
-    return reconstruct(analysis, keep, step) if layer is None else detail.reconstruct(analysis, layer, step)
+#: A layer's estimates reuse the outlier vertices chosen at the nearest step
+#: where they were chosen exactly while the steps are within this ratio:
+#: choosing them is six exact distance searches (0.5 s on horse), and the
+#: search's steps near the aim are within a few percent of each other. The
+#: files (:meth:`_Estimate.blob`) and what is measured always choose exactly.
+RESELECT_RATIO = 1.1
+#: Exact layer codings an estimate keeps (the search's best step so far and the last).
+KEPT_CODINGS = 2
 
 
 class _Estimate:
@@ -244,18 +263,43 @@ class _Estimate:
         self.reference = FaceGeometry(analysis.vertices, analysis.faces) if reference is None else reference
         self.evaluations = {}
         self.last = None  # (step, positions): the verification usually measures the last one
+        self.codings = {}  # step -> detail.LayerFile, exact (at most KEPT_CODINGS)
 
     def __call__(self, step):
         if step not in self.evaluations:
             from .metrics import displacement_error, flipped_fraction, vertex_rms
 
             a, ref = self.analysis, self.reference
-            X = _reconstruct(a, self.candidate, step)
+            X = self._estimated_positions(step)
             self.evaluations[step] = {**displacement_error(a.vertices, X, a.faces, reference=ref),
                                       "vertex_rms": vertex_rms(a.vertices, X),
                                       "flipped": flipped_fraction(a.vertices, X, a.faces, reference=ref)}
             self.last = (step, X)
         return self.evaluations[step]
+
+    def _estimated_positions(self, step):
+        keep, layer = self.candidate
+        if layer is None:
+            return reconstruct(self.analysis, keep, step)
+        near = [s for s in self.codings if max(s / step, step / s) <= RESELECT_RATIO]
+        if not near:
+            return self.coding(step).positions
+        nearest = self.codings[min(near, key=lambda s: abs(np.log(s / step)))]
+        return detail.code(self.analysis, layer, step, chosen=nearest.selected).positions
+
+    def coding(self, step):
+        """The layer's exact :class:`detail.LayerFile` at ``step`` (memoised, the latest :data:`KEPT_CODINGS`)."""
+        if step not in self.codings:
+            self.codings[step] = detail.code(self.analysis, self.candidate[1], step)
+            while len(self.codings) > KEPT_CODINGS:
+                self.codings.pop(next(iter(self.codings)))
+        return self.codings[step]
+
+    def blob(self, step):
+        """The container of ``step``."""
+        keep, layer = self.candidate
+        return encode_analysis(self.analysis, keep, step) if layer is None else detail.container(
+            self.analysis, self.coding(step))
 
     def vertex_max(self, step):
         """:func:`metrics.vertex_max` of ``step``'s reconstruction (memoised); None where it is not worth it.
@@ -275,10 +319,13 @@ class _Estimate:
         return estimate["vertex_max"]
 
     def positions(self, step):
-        """The reconstruction of ``step`` (kept from the last estimate when it is that step)."""
+        """The decoded positions of ``step``'s file."""
+        keep, layer = self.candidate
+        if layer is not None:
+            return self.coding(step).positions
         if self.last is not None and self.last[0] == step:
             return self.last[1]
-        return _reconstruct(self.analysis, self.candidate, step)
+        return reconstruct(self.analysis, keep, step)
 
     def value(self, step):
         estimate = self(step)
@@ -324,10 +371,10 @@ def _engine(mesh, X):
     return "exact" if moved <= reach * reach else "pymeshlab"
 
 
-def _measure(analysis, candidate, step, samplenum, positions=None):
+def _measure(analysis, V, samplenum):
+    """The metric of decoded positions ``V`` (with the vertex RMS and the flipped fraction)."""
     from .metrics import flipped_fraction, surface_error, vertex_rms
 
-    V = _reconstruct(analysis, candidate, step) if positions is None else positions
     # Vertex and edge samples too, so the reported max is ``compare``'s.
     err = surface_error(analysis.vertices, analysis.faces, V, analysis.faces, samplenum=samplenum,
                         with_max=True, engine=_engine(analysis, V))
@@ -434,7 +481,8 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
     estimates = {c: _Estimate(analysis, c, kind, reference) for c in keeps}
     # A layer's Parseval proxy is the plain file's: it only places the first step.
     proxies = {c: ParsevalError(analysis, c[0]) for c in keeps}
-    ratio = {c: 1.0 for c in keeps}  # measured / estimated, learnt per candidate
+    # measured / estimated, learnt per candidate
+    ratio = {c: 1.0 if c[1] is None else LAYER_INITIAL_RATIO for c in keeps}
     margin = 1.0 - SAFETY
     # ``under``: measured under the bound but inside the margin; better than failing.
     best, under, trials = None, None, []
@@ -449,6 +497,9 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
         aim = (1.0 - margin - ESTIMATE_SLACK) * max_error
         active = _active(analysis, keeps, rejected | (pruned or set()))
         chosen = _smallest_candidate(analysis, active, estimates, proxies, ratio, aim, kind, blobs, pruned)
+        if pruned and _active(analysis, keeps, rejected | pruned) != active and any(
+                c[1] is not None for c in set(active) & pruned):
+            continue  # a layer was set aside: the next layer competes before anything is chosen
         if chosen is None and pruned and pruned & set(active):
             continue  # the active ones were set aside: the next ones
         if chosen is None and pruned and best is None and under is None and spare is None:
@@ -470,11 +521,11 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
                 # The max/RMS rule will be judged on compare's count: draw that at once, not after.
                 samples, rse = verification_samples(analysis, estimate, _compare_samples(analysis))
             margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
-        err = _measure(analysis, c, step, samples, estimates[c].positions(step))
+        err = _measure(analysis, estimates[c].positions(step), samples)
         if kind == "rms" and samples < _compare_samples(analysis) and \
                 err["max"] > MAX_TO_RMS_RECHECK * MAX_TO_RMS * err["rms"]:
             samples = _compare_samples(analysis)
-            err = _measure(analysis, c, step, samples, estimates[c].positions(step))
+            err = _measure(analysis, estimates[c].positions(step), samples)
         measured = _metric_value(err, kind)
         flipped = c[1] is not None and err["flipped"] > MAX_FLIPPED
         spiky = kind == "rms" and err["max"] > MAX_TO_RMS * err["rms"]
@@ -552,8 +603,7 @@ def _smallest_candidate(analysis, keeps, estimates, proxies, ratio, aim, kind, b
             pruned.add(c)
         elif step is not None:
             if (c, step) not in blobs:
-                blobs[c, step] = (encode_analysis(analysis, c[0], step) if c[1] is None
-                                  else detail.encode(analysis, c[1], step))
+                blobs[c, step] = estimates[c].blob(step)
             found.append((c, step, blobs[c, step]))
     # The smallest is the one a measurement would set aside: the next one is chosen as it then would be.
     found.sort(key=lambda c: len(c[2]))
@@ -588,6 +638,14 @@ def _search_estimate(estimate, proxy, target, kind, spiky=None):
             if estimate(step)["max"] > MAX_TO_RMS * estimate(step)["rms"] and spiky(step):
                 return _SET_ASIDE
             spiky = None  # asked once
+        if not np.isfinite(value):
+            # Set aside there (a layer that flips faces): no error to calibrate the proxy on, so
+            # back off, or bisect towards the largest finite step below.
+            above = (step, value) if above is None or step < above[0] else above
+            if step <= finest or (below is not None and above[0] / below[0] < FLIP_STEP_RTOL):
+                break
+            step = float(np.sqrt(below[0] * above[0])) if below is not None else max(FLIP_BACKOFF * step, finest)
+            continue
         points.append((np.log(step), np.log(max(value, MIN_PROXY))))
         if value <= target:
             below = (step, value) if below is None or step > below[0] else below
@@ -597,6 +655,8 @@ def _search_estimate(estimate, proxy, target, kind, spiky=None):
             above = (step, value) if above is None or step < above[0] else above
             if step <= finest:
                 break
+        if above is not None and not np.isfinite(above[1]) and above[0] / below[0] < FLIP_STEP_RTOL:
+            break  # just under the steps that flip: as coarse as this candidate goes
         calibrated = _step_for_proxy(proxy, target * proxy(step) / max(value, MIN_PROXY), lo=finest)
         inside = (below is None or calibrated > below[0]) and (above is None or calibrated < above[0])
         step = calibrated if inside else _next_step(below, above, points, target, finest)
@@ -617,7 +677,7 @@ def _next_step(below, above, points, target, finest):
         y0, y1 = np.log(max(below[1], MIN_PROXY)), np.log(above[1])
         # Clipped: the error curve is flat where truncation dominates and
         # steep after, so an unclipped secant can crawl along one end.
-        t = np.clip((np.log(target) - y0) / (y1 - y0), *REGULA_FALSI_CLIP) if y1 > y0 else 0.5
+        t = np.clip((np.log(target) - y0) / (y1 - y0), *REGULA_FALSI_CLIP) if np.isfinite(y1) and y1 > y0 else 0.5
         return float(np.exp(x0 + t * (x1 - x0)))
     slope = 1.0  # error grows about linearly with the step where quantization dominates
     if len(points) >= 2 and points[-1][0] != points[-2][0]:
@@ -696,7 +756,7 @@ def _fit_size(analysis, max_bytes, keep, progress, kind):
     hi, blob_hi = fits
     predicted = INITIAL_RATIO[kind] * ParsevalError(analysis, keep)(hi)
     samples, rse = verification_samples(analysis, _Estimate(analysis, (keep, None), kind)(hi))
-    err = _measure(analysis, (keep, None), hi, samples)
+    err = _measure(analysis, reconstruct(analysis, keep, hi), samples)
     trial = {"keep": keep, "step": hi, "bytes": len(blob_hi), "measured": _metric_value(err, kind),
              "predicted": predicted, "samples": samples, "relative_se": rse}
     return RateControlResult(blob_hi, hi, keep, err, predicted, [trial])

@@ -171,11 +171,12 @@ def test_a_candidate_whose_vertices_break_the_max_to_rms_rule_costs_no_measureme
     mesh = spectralc.read(SAMPLES / "cheburashka.obj")
     a = analyse(mesh.vertices, mesh.faces, keep_bases=True)
     r = rate_control.encode_for_error(a, 3e-4)
-    assert [t["keep"] for t in r.trials if t["set_aside"]] == [0.6]  # 0.4 is no longer measured
-    # The same file as when every candidate was measured (bench/RESULTS.md, issue 14's full table).
-    assert (len(r.blob), r.keep, r.layer) == (7677, 1.0, None)
-    err = surface_error(a.vertices, a.faces, reconstruct(a, r.keep, r.step), a.faces)
-    assert err["max"] <= rate_control.MAX_TO_RMS * err["rms"]
+    assert 0.4 not in [t["keep"] for t in r.trials]  # 0.4 is no longer measured
+    # No larger than the file chosen when every candidate was measured (plain, keep 1: 7,677 bytes).
+    assert len(r.blob) <= 7677
+    V, F = spectralc.decode(r.blob)
+    err = surface_error(a.vertices, a.faces, V, F)
+    assert err["rms"] <= 3e-4 and err["max"] <= rate_control.MAX_TO_RMS * err["rms"]
 
 
 def test_candidates_set_aside_unmeasured_are_measured_when_nothing_else_qualifies(monkeypatch, analysis):
@@ -183,3 +184,52 @@ def test_candidates_set_aside_unmeasured_are_measured_when_nothing_else_qualifie
     r = rate_control.encode_for_error(analysis, 3e-4)
     assert r.trials and all(t["set_aside"] for t in r.trials)
     assert r.error["rms"] <= 3e-4  # the smallest spare within the bound
+
+
+class _FlipsAbove:
+    """An estimate whose candidate flips faces at steps above ``limit`` (value inf), else error = 0.9 step."""
+
+    def __init__(self, limit):
+        self.limit, self.steps = limit, []
+
+    def value(self, step):
+        self.steps.append(step)
+        return np.inf if step > self.limit else 0.9 * step
+
+
+class _LinearProxy:
+    floor = 0.0
+
+    def __call__(self, step):
+        return step
+
+
+def test_a_step_set_aside_for_flips_backs_off_rather_than_jumping_to_the_finest_step():
+    # Before the fix the proxy, calibrated on an infinite error, sent the search to the finest
+    # step (1e-7) and ten estimates ended far below the bound (horse at 1e-3: 0.0143 -> 1e-7).
+    estimate = _FlipsAbove(0.006)  # the first step tried, 0.0095 (the bound), flips
+    step = rate_control._search_estimate(estimate, _LinearProxy(), 0.0095, "vertex")
+    assert estimate.steps[0] > 0.006
+    assert 0.005 < step <= 0.006
+    assert min(estimate.steps) > 0.004
+
+
+def test_a_layer_set_aside_unmeasured_lets_the_next_layer_compete(monkeypatch):
+    """cheburashka at 1e-4: alpha 4's layer is the smallest file once alpha 8's is set aside.
+
+    Before the fix, a layer set aside on its vertex maximum handed the choice to the next
+    smallest file already found (a plain one, 21 % larger), without searching the next layer.
+    """
+    mesh = spectralc.read(SAMPLES / "cheburashka.obj")
+    a = analyse(mesh.vertices, mesh.faces, keep_bases=True)
+    real = rate_control._Estimate.vertex_max
+
+    def vertex_max(self, step):  # alpha 8's vertices break the max/RMS rule at every step
+        layer = self.candidate[1]
+        return np.inf if layer is not None and layer.alpha == 8.0 else real(self, step)
+
+    monkeypatch.setattr(rate_control._Estimate, "vertex_max", vertex_max)
+    r = rate_control.encode_for_error(a, 1e-4)
+    assert r.layer is not None and r.layer.alpha == 4.0
+    assert all(t["layer"] != {"base_fraction": 0.125, "alpha": 8.0} for t in r.trials)  # never measured
+    assert r.error["rms"] <= 1e-4 and r.error["max"] <= rate_control.MAX_TO_RMS * r.error["rms"]
