@@ -234,6 +234,13 @@ def _cost_matrix():
     return cost
 
 
+@functools.lru_cache(maxsize=1)
+def _model_rows():
+    """The rows of :func:`_cost_matrix` that are models (a family's codes), and their row numbers."""
+    rows = np.array([family * 256 + code for family in FAMILIES for code in range(N_CODES[family])])
+    return np.ascontiguousarray(_cost_matrix()[rows]), rows
+
+
 def _magnitude_histogram(u):
     magnitude = np.minimum(np.abs(np.maximum(u, -FIT_MAX_MAGNITUDE)), FIT_MAX_MAGNITUDE)
     return np.bincount(magnitude, minlength=FIT_MAX_MAGNITUDE + 1)
@@ -267,9 +274,14 @@ def _fit_values(x):
     median = int(np.clip(np.rint(_median(x.astype(np.float64))), -(2**62), 2**62))
     d = x - np.int64(median)  # wraps modulo 2^64 on extremes, which decoding undoes
     s = _shift_for(d)
-    bits = _cost_matrix() @ _magnitude_histogram(d >> np.int64(s))
+    histogram = _magnitude_histogram(d >> np.int64(s))
+    # Only the models, and only up to the largest magnitude present: the same
+    # choice at a tenth of the work (most contexts hold small magnitudes).
+    cost, rows = _model_rows()
+    top = int(np.flatnonzero(histogram)[-1]) + 1 if histogram.any() else 1
+    bits = cost[:, :top] @ histogram[:top]
     best = int(np.argmin(bits))
-    return (median, s, *divmod(best, 256)), bits[best] + s * x.size
+    return (median, s, *divmod(int(rows[best]), 256)), bits[best] + s * x.size
 
 
 def _median(x):
