@@ -52,7 +52,7 @@ OPTIONAL_TAGS = {"PRED": "spectralc.predictive", "PNTS": "spectralc.predictive",
                  "UVSM": "spectralc.attributes.uv", "UVCO": "spectralc.attributes.uv",
                  "NRML": "spectralc.attributes.normals", "MATL": "spectralc.attributes.materials",
                  "COLR": "spectralc.attributes.color",
-                 "DETL": "spectralc.detail"}
+                 "DETL": "spectralc.detail", "DSTP": "spectralc.detail"}
 #: Owners under this prefix are attributes (``describe`` splits their bytes out of the geometry's).
 ATTRIBUTE_OWNER = "spectralc.attributes."
 #: Sections a version-2 (or 3) prefix must hold whole before any geometry decodes.

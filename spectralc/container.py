@@ -61,7 +61,7 @@ MAX_SECTIONS = 64
 #: table must never change the format. A stage adding a section tag adds its code here.
 SECTION_CODES = {"PARM": 1, "CONN": 2, "KEEP": 3, "SEED": 4, "BAND": 5, "GEOM": 6, "OUTL": 7, "CHCK": 8,
                  "PRED": 9, "PNTS": 10, "SOLV": 11, "UVSM": 12, "UVCO": 13, "NRML": 14, "MATL": 15,
-                 "COLR": 16, "DETL": 17, "CRVH": 18, "CRVG": 19}
+                 "COLR": 16, "DETL": 17, "CRVH": 18, "CRVG": 19, "DSTP": 20}
 SECTION_NAMES = {code: tag for tag, code in SECTION_CODES.items()}
 #: Version 4: bit of a code byte saying that a CRC32 checkpoint follows the section's payload.
 CHECKPOINT_BIT = 0x80

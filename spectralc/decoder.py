@@ -135,8 +135,10 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     coeffs = [params.quantizer.dequantize(q) for q in np.split(levels, splits)]
     # The detail layer needs the whole file; a prefix or a level of detail decodes the base.
     layer = None
+    if "DSTP" in sections and "DETL" not in sections:
+        raise ContainerError("file has a detail step section (DSTP) but no detail layer (DETL): corrupted")
     if "DETL" in sections and complete and bands is None:
-        layer = detail.read(sections["DETL"], sizes, faces, n, params.quantizer, params.keep)
+        layer = detail.read(sections["DETL"], sizes, faces, n, params.quantizer, params.keep, sections.get("DSTP"))
         coeffs = layer.stack(coeffs)
     width = coeffs[0].shape[1] if coeffs else levels.shape[1]
     if extra is not None:  # an attribute may keep more basis vectors than the geometry, or fewer

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import struct
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -66,7 +66,13 @@ AXIS_SWITCH_COSINE = 0.9
 #: Alpha 16 was within 2 % of alpha 8 on bunny and horse and broke 10x on
 #: cheburashka; a base of 1/16 was 8 % smaller on the bunny at 3e-4 but 5 %
 #: larger at 1e-4, and flipped more; a base of 1/4 was 3-9 % larger.
-CANDIDATES = ((0.125, 8.0), (0.125, 4.0), (0.125, 2.0))
+#: The base at 4 steps (third field, :attr:`Layer.base_step`): its tangential
+#: error is still under the detail's (8 steps) and the detail's normal field
+#: codes its normal error again; at equal surface RMS (alpha 8, bench/RESULTS.md)
+#: bunny -8 % at 7e-5, -10 % at 1e-4, -15 % at 3e-4, horse -9 %, -12 %, -17 %;
+#: a base at 8 steps was within 2 % of that and flipped 1.2e-3 of the bunny's
+#: faces at 3e-4. Where the coarse base flips faces, the next layer competes.
+CANDIDATES = ((0.125, 8.0, 4.0), (0.125, 8.0, 1.0), (0.125, 4.0, 1.0), (0.125, 2.0, 1.0))
 #: Dead-zone rounding offset of the layer's own levels (detail, boundary and
 #: outlier corrections; the base keeps :data:`quantization.ROUNDING_OFFSET`).
 #: The decoder only multiplies by the step, so this is the encoder's choice.
@@ -75,6 +81,10 @@ CANDIDATES = ((0.125, 8.0), (0.125, 4.0), (0.125, 2.0))
 DETAIL_ROUNDING_OFFSET = 0.32
 #: Tangential step factors a file may hold (alpha = 1 is plain x/y/z accuracy).
 ALPHA_RANGE = (1.0, 64.0)
+#: Base step factors a layer may have (DSTP holds the inverse, the detail's step relative to PARM's).
+BASE_STEP_RANGE = (1.0, 64.0)
+#: DSTP: the detail's step relative to PARM's (the base's), f64 in [1/64, 1).
+DSTP_FORMAT = struct.Struct("<d")
 
 
 @dataclass(frozen=True)
@@ -88,16 +98,35 @@ class Layer:
         (rounded up to whole eigenvalue clusters; the KEEP table's target).
     alpha : float
         Tangential coefficients are quantized with ``alpha`` times the step.
+    base_step : float
+        The base is quantized with ``base_step`` times the step (section
+        DSTP when it is not 1): its tangential error is far under the
+        detail's (``alpha`` steps), and its normal error is coded again by
+        the detail's normal field at the step.
     """
 
     base_fraction: float = 0.125
     alpha: float = 4.0
+    base_step: float = 1.0
 
     def __post_init__(self):
         if not 0 < self.base_fraction <= 1:
             raise ParameterError(f"base fraction must be in (0, 1], got {self.base_fraction}")
         if not ALPHA_RANGE[0] <= self.alpha <= ALPHA_RANGE[1]:
             raise ParameterError(f"alpha must be in [{ALPHA_RANGE[0]:g}, {ALPHA_RANGE[1]:g}], got {self.alpha}")
+        if not BASE_STEP_RANGE[0] <= self.base_step <= BASE_STEP_RANGE[1]:
+            raise ParameterError(f"the base's step factor must be in [{BASE_STEP_RANGE[0]:g}, "
+                                 f"{BASE_STEP_RANGE[1]:g}], got {self.base_step}")
+
+    def steps(self, step):
+        """``(base step, detail step)`` of a layer at ``step``, relative, as encoder and decoder compute them.
+
+        The base (PARM's step) is ``base_step · step``; the detail's normal
+        step is that times the DSTP ratio ``1 / base_step`` (the decoder's
+        product, bit for bit; exactly ``step`` when ``base_step`` is 1).
+        """
+        base = float(self.base_step * step)
+        return base, base * (1.0 / self.base_step)
 
 
 @dataclass
@@ -192,7 +221,8 @@ def code_layer(analysis, layer, step):
         With float64 bases kept (:func:`available`).
     layer : Layer
     step : float
-        Relative quantization step of the base and the normal field.
+        Relative quantization step of the normal field (the base's is
+        ``layer.base_step`` times it, :meth:`Layer.steps`).
 
     Returns
     -------
@@ -200,9 +230,10 @@ def code_layer(analysis, layer, step):
     """
     if not available(analysis):
         raise ParameterError("a detail layer needs the Kirchhoff Laplacian and every patch basis kept")
-    quantizer = analysis.quantizer(step)
-    base_counts, base_levels = quantize_analysis(analysis, layer.base_fraction, step)
-    base = spectral_positions(analysis, base_counts, base_levels, quantizer)
+    base_step, fine = layer.steps(step)
+    base_counts, base_levels = quantize_analysis(analysis, layer.base_fraction, base_step)
+    base = spectral_positions(analysis, base_counts, base_levels, analysis.quantizer(base_step))
+    quantizer = analysis.quantizer(fine)
     frames = vertex_frames(base, analysis.faces)
     residual = analysis.vertices - analysis.origin - base
     fields = np.stack([np.einsum("ij,ij->i", residual, T) for T in frames], axis=1)
@@ -327,7 +358,7 @@ def code(analysis, layer, step, outlier_factor=outliers.DEFAULT_FACTOR, chosen=N
     -------
     LayerFile
     """
-    quantizer = analysis.quantizer(step)
+    quantizer = analysis.quantizer(layer.steps(step)[1])
     coded = code_layer(analysis, layer, step)
     selected = select_outliers(analysis, coded.positions, outlier_factor) if chosen is None else chosen
     idx, fix = outlier_corrections(analysis, coded, quantizer, outlier_factor, selected)
@@ -337,15 +368,19 @@ def code(analysis, layer, step, outlier_factor=outliers.DEFAULT_FACTOR, chosen=N
 
 
 def container(analysis, coding):
-    """Container bytes of a :class:`LayerFile` (format version 3, section DETL).
+    """Container bytes of a :class:`LayerFile` (format version 3, sections DETL and DSTP).
 
-    The required sections hold the base (keep code ``layer.base_fraction``),
-    written by :func:`encoder.encode_levels`; DETL holds the rest.
+    The required sections hold the base (keep code ``layer.base_fraction``,
+    PARM's step the base's), written by :func:`encoder.encode_levels`; DETL
+    holds the rest, DSTP the detail's step relative to the base's when they differ.
     """
     coded, layer = coding.coded, coding.layer
     sizes = np.array([len(m) for m in analysis.members], dtype=np.int64)
-    return encode_levels(analysis, layer.base_fraction, analysis.quantizer(coding.step), coded.base_counts,
-                         coded.base_levels, coding.corrections, extra={"DETL": pack(coded, layer, sizes)},
+    extra = {"DETL": pack(coded, layer, sizes)}
+    if layer.base_step != 1.0:
+        extra["DSTP"] = DSTP_FORMAT.pack(1.0 / layer.base_step)
+    return encode_levels(analysis, layer.base_fraction, analysis.quantizer(layer.steps(coding.step)[0]),
+                         coded.base_counts, coded.base_levels, coding.corrections, extra=extra,
                          synthesis_counts=np.maximum(coded.base_counts, coded.detail_counts))
 
 
@@ -468,19 +503,32 @@ def finish(synthesised, faces, layer, corrections, quantizer):
     faces : (m, 3) int array
     layer : StoredLayer or None
     corrections : bytes or None
-        The OUTL payload, for a complete decode (its residuals are against the composed positions).
+        The OUTL payload, for a complete decode (its residuals are against the composed positions,
+        at the layer's step when there is a layer).
     quantizer : quantization.Quantizer
+        PARM's.
     """
     X = synthesised if layer is None else layer.positions(synthesised, faces)
     if corrections is not None:
         fix_idx, fix_levels = outliers.unpack(corrections, len(X))
-        outliers.apply(X, fix_idx, fix_levels, quantizer)
+        outliers.apply(X, fix_idx, fix_levels, quantizer if layer is None else layer.quantizer)
     return X
 
 
-def read(payload, sizes, faces, n_vertices, quantizer, keep):
-    """The DETL section of a file, checked against its patches, boundary and PARM's keep code (decoder side)."""
+def read(payload, sizes, faces, n_vertices, quantizer, keep, step_ratio=None):
+    """The DETL section of a file, checked against its patches, boundary and PARM's keep code (decoder side).
+
+    ``step_ratio`` is the DSTP payload, if the file has one: the detail's
+    step relative to PARM's ``quantizer`` (the base's); else they are equal.
+    """
     n_boundary = int(np.count_nonzero(boundary_vertices(faces, n_vertices)))
+    if step_ratio is not None:
+        if len(step_ratio) != DSTP_FORMAT.size:
+            raise ContainerError("detail step section has the wrong length (corrupted?)")
+        (ratio,) = DSTP_FORMAT.unpack(step_ratio)
+        if not 1.0 / BASE_STEP_RANGE[1] <= ratio < 1.0:
+            raise ContainerError(f"detail step section is corrupted (ratio {ratio!r})")
+        quantizer = replace(quantizer, step=quantizer.step * ratio)  # PARM's quantizer at the detail's step
     stored = StoredLayer(*unpack(payload, sizes, n_boundary), quantizer)
     if stored.layer.base_fraction != keep:
         raise ContainerError("detail section does not match the parameters' base fraction (corrupted?)")

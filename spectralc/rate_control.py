@@ -85,9 +85,15 @@ ESTIMATE_SLACK = 0.01
 #: no error to go on and sent the search to the finest step: horse at 1e-3,
 #: 0.0143 -> 1e-7, then ten estimates climbing back).
 FLIP_BACKOFF = 0.75
+#: ... at most this many times in a row (a candidate that flips at 0.42 of
+#: its first step is set aside: horse at 1e-3, alpha 8 with a base at 4 steps);
+MAX_FLIP_BACKOFFS = 3
 #: ... and the search stops within this ratio under a step that flips (the
 #: bracket is bisected; finer than this the flip limit is not worth estimates).
 FLIP_STEP_RTOL = 1.02
+#: A layer's search that ended there with its estimate under this fraction
+#: of its aim is flip-limited: the next layer (a finer base) is searched beside it.
+FLIP_LIMITED = 0.95
 #: Inside a bracket, the interpolated step stays within this part of it.
 REGULA_FALSI_CLIP = (0.1, 0.9)
 #: Slopes of log error against log step a secant step may assume.
@@ -264,6 +270,8 @@ class _Estimate:
         self.evaluations = {}
         self.last = None  # (step, positions): the verification usually measures the last one
         self.codings = {}  # step -> detail.LayerFile, exact (at most KEPT_CODINGS)
+        #: Whether the last search stopped under steps that flip faces, short of its aim (:data:`FLIP_LIMITED`).
+        self.flip_limited = False
 
     def __call__(self, step):
         if step not in self.evaluations:
@@ -399,7 +407,7 @@ def candidates(analysis, kind, keep=None, layers=True):
     plain = [(k, None) for k in (KEEP_CANDIDATES if keep is None else (keep,))]
     if not layers or keep not in (None, 1.0) or kind == "vertex" or not detail.available(analysis):
         return plain
-    return plain + [(1.0, detail.Layer(f, a)) for f, a in detail.CANDIDATES]
+    return plain + [(1.0, detail.Layer(*layer)) for layer in detail.CANDIDATES]
 
 
 def _step_for_proxy(proxy, target_proxy, lo=STEP_RANGE[0], hi=STEP_RANGE[1]):
@@ -492,14 +500,15 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
     spare = None  # the smallest of those within the bound, if nothing else is
     # Candidates whose vertices already break MAX_TO_RMS (set aside unmeasured; None: that rule is off).
     pruned = set() if kind == "rms" else None
+    limited = set()  # layers whose search stopped under steps that flip faces (the next layer competes too)
     # More measurements only while none has met the bound (a mis-estimated maximum).
     while len(trials) < MAX_MEASUREMENTS or (best is None and len(trials) < 2 * MAX_MEASUREMENTS):
         aim = (1.0 - margin - ESTIMATE_SLACK) * max_error
-        active = _active(analysis, keeps, rejected | (pruned or set()))
-        chosen = _smallest_candidate(analysis, active, estimates, proxies, ratio, aim, kind, blobs, pruned)
-        if pruned and _active(analysis, keeps, rejected | pruned) != active and any(
-                c[1] is not None for c in set(active) & pruned):
-            continue  # a layer was set aside: the next layer competes before anything is chosen
+        active = _active(analysis, keeps, rejected | (pruned or set()), limited)
+        chosen = _smallest_candidate(analysis, active, estimates, proxies, ratio, aim, kind, blobs, pruned, limited)
+        if any(c[1] is not None for c in set(_active(analysis, keeps, rejected | (pruned or set()), limited))
+               - set(active)):
+            continue  # a layer was set aside or flip-limited: the next layer competes before anything is chosen
         if chosen is None and pruned and pruned & set(active):
             continue  # the active ones were set aside: the next ones
         if chosen is None and pruned and best is None and under is None and spare is None:
@@ -562,23 +571,30 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
     return best
 
 
-def _active(analysis, keeps, rejected):
+def _active(analysis, keeps, rejected, limited=()):
     """The candidates worth a search now: one layer at a time, plain ones beside it only on small meshes.
 
     Layers are tried in :data:`detail.CANDIDATES` order, the next only once
-    the previous was rejected. Above :data:`ALL_CANDIDATES_VERTICES` the
+    the previous was rejected, or beside it once the previous, a layer with
+    a coarse base, is in ``limited`` (its search stopped under steps that
+    flip faces: the same layer with its base at the step may go coarser). Above :data:`ALL_CANDIDATES_VERTICES` the
     plain candidates wait until every layer is rejected: each search costs
     reconstructions, and on the shared meshes above that size a layer was
     the smaller file at 3e-4 and below (bench/RESULTS.md, "Detail layer").
     """
-    layers = [c for c in keeps if c[1] is not None and c not in rejected][:1]
+    layers = []
+    for c in keeps:
+        if c[1] is not None and c not in rejected:
+            layers.append(c)
+            if c not in limited or c[1].base_step == 1.0:
+                break
     plain = [c for c in keeps if c[1] is None and c not in rejected]
     if layers and analysis.n_vertices > ALL_CANDIDATES_VERTICES:
         return layers
     return plain + layers
 
 
-def _smallest_candidate(analysis, keeps, estimates, proxies, ratio, aim, kind, blobs, pruned=None):
+def _smallest_candidate(analysis, keeps, estimates, proxies, ratio, aim, kind, blobs, pruned=None, limited=None):
     """``((keep, layer), step, blob)`` of the smallest file whose calibrated estimate is at most ``aim``, or None.
 
     The smallest file's candidate, if its vertex maximum breaks
@@ -586,7 +602,9 @@ def _smallest_candidate(analysis, keeps, estimates, proxies, ratio, aim, kind, b
     RMS, is added to ``pruned`` (a set, or None to prune nothing) and the
     next smallest is looked at, as a measurement of it would have set it
     aside; a candidate searched alone may be set aside during its search
-    (:data:`EARLY_PRUNE_BAND`), before it is coded.
+    (:data:`EARLY_PRUNE_BAND`), before it is coded. A layer whose search
+    stopped under steps that flip faces (:attr:`_Estimate.flip_limited`) is
+    added to ``limited`` (a set, if given).
     """
     def spiky(c, slack):
         def test(step):
@@ -599,6 +617,8 @@ def _smallest_candidate(analysis, keeps, estimates, proxies, ratio, aim, kind, b
         # Alone, a candidate is the one chosen: it may be set aside before its search ends.
         early = spiky(c, EARLY_PRUNE_SLACK) if pruned is not None and len(keeps) == 1 else None
         step = _search_estimate(estimates[c], proxies[c], aim / ratio[c], kind, early)
+        if limited is not None and c[1] is not None and estimates[c].flip_limited:
+            limited.add(c)
         if step is _SET_ASIDE:
             pruned.add(c)
         elif step is not None:
@@ -626,12 +646,14 @@ def _search_estimate(estimate, proxy, target, kind, spiky=None):
     :data:`EARLY_PRUNE_BAND` of ``target`` whose closed-form max is above
     :data:`MAX_TO_RMS` times its RMS: True ends the search (``_SET_ASIDE``).
     """
+    estimate.flip_limited = False
     # Below the step where quantization adds 2 % to the truncation error,
     # a finer step only costs bits: no search goes there.
     finest = _step_for_proxy(proxy, FLOOR_FACTOR * proxy.floor) if proxy.floor > 0 else STEP_RANGE[0]
     step = _step_for_proxy(proxy, target / INITIAL_RATIO[kind], lo=finest)
     below = above = None
     points = []
+    backoffs = 0
     for _ in range(MAX_ESTIMATES):
         value = estimate.value(step)
         if spiky is not None and abs(value - target) <= EARLY_PRUNE_BAND * target:
@@ -642,7 +664,9 @@ def _search_estimate(estimate, proxy, target, kind, spiky=None):
             # Set aside there (a layer that flips faces): no error to calibrate the proxy on, so
             # back off, or bisect towards the largest finite step below.
             above = (step, value) if above is None or step < above[0] else above
-            if step <= finest or (below is not None and above[0] / below[0] < FLIP_STEP_RTOL):
+            backoffs = 0 if below is not None else backoffs + 1
+            if step <= finest or backoffs > MAX_FLIP_BACKOFFS or (
+                    below is not None and above[0] / below[0] < FLIP_STEP_RTOL):
                 break
             step = float(np.sqrt(below[0] * above[0])) if below is not None else max(FLIP_BACKOFF * step, finest)
             continue
@@ -662,6 +686,8 @@ def _search_estimate(estimate, proxy, target, kind, spiky=None):
         step = calibrated if inside else _next_step(below, above, points, target, finest)
         if step is None:
             break
+    estimate.flip_limited = (above is not None and not np.isfinite(above[1])
+                             and (below is None or below[1] < FLIP_LIMITED * target))
     return None if below is None else below[0]
 
 

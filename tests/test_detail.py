@@ -181,3 +181,49 @@ def test_files_without_a_layer_have_no_detail_section(spot):
     blob = encode_analysis(spot, 1.0, 3e-4)
     assert container.version(blob) == container.FORMAT_VERSION and "DETL" not in container.unpack(blob)
     assert "DETL" in bitstream.OPTIONAL_TAGS
+
+
+COARSE_BASE = detail.Layer(0.125, 8.0, 4.0)
+
+
+def test_a_coarse_base_file_holds_its_step_ratio_and_decodes_to_the_encoders_positions(spot):
+    step = 3e-4
+    coding = detail.code(spot, COARSE_BASE, step)
+    blob = detail.container(spot, coding)
+    sections = container.unpack(blob)
+    assert detail.DSTP_FORMAT.unpack(sections["DSTP"]) == (0.25,)
+    assert bitstream.params_of(blob).quantizer.step == COARSE_BASE.steps(step)[0] == 4 * step  # the base's
+    V, F = spectralc.decode(blob)
+    assert np.abs(V - coding.positions).max() <= 1e-9 * spot.diagonal
+    # Smaller than the same layer with its base at the detail's step, at about its error.
+    fine = detail.container(spot, detail.code(spot, detail.Layer(0.125, 8.0), step))
+    assert "DSTP" not in container.unpack(fine)
+    e_coarse = surface_error(spot.vertices, spot.faces, V, F)["rms"]
+    e_fine = surface_error(spot.vertices, spot.faces, *spectralc.decode(fine))["rms"]
+    assert len(blob) < 0.97 * len(fine) and e_coarse < 1.1 * e_fine
+
+
+def test_a_prefix_of_a_coarse_base_file_decodes_its_base_at_the_base_step(spot):
+    blob = detail.encode(spot, COARSE_BASE, 3e-4)
+    sections = container.unpack(blob)
+    cut = blob[: len(blob) - len(sections["DETL"]) // 2 - len(sections["DSTP"])]
+    V, F = spectralc.decode(cut, partial=True)
+    base = surface_error(spot.vertices, spot.faces, V, F)["rms"]
+    whole = surface_error(spot.vertices, spot.faces, *spectralc.decode(blob))["rms"]
+    assert whole < base < 20 * whole
+
+
+@pytest.mark.parametrize("payload", [b"\x00" * 4, detail.DSTP_FORMAT.pack(1.0), detail.DSTP_FORMAT.pack(1e-3),
+                                     detail.DSTP_FORMAT.pack(float("nan"))])
+def test_a_corrupted_detail_step_section_is_refused(spot, payload):
+    blob = detail.encode(spot, COARSE_BASE, 3e-4)
+    bad = dict(container.unpack(blob), DSTP=payload)
+    with pytest.raises(ContainerError, match="detail step"):
+        spectralc.decode(container.pack(bad, container.version(blob)))
+
+
+def test_a_detail_step_section_without_a_detail_layer_is_refused(spot):
+    sections = container.unpack(detail.encode(spot, COARSE_BASE, 3e-4))
+    del sections["DETL"]
+    with pytest.raises(ContainerError, match="DSTP"):
+        spectralc.decode(container.pack(sections, container.FORMAT_VERSION))

@@ -231,5 +231,21 @@ def test_a_layer_set_aside_unmeasured_lets_the_next_layer_compete(monkeypatch):
     monkeypatch.setattr(rate_control._Estimate, "vertex_max", vertex_max)
     r = rate_control.encode_for_error(a, 1e-4)
     assert r.layer is not None and r.layer.alpha == 4.0
-    assert all(t["layer"] != {"base_fraction": 0.125, "alpha": 8.0} for t in r.trials)  # never measured
+    assert all(t["layer"] is None or t["layer"]["alpha"] != 8.0 for t in r.trials)  # never measured
     assert r.error["rms"] <= 1e-4 and r.error["max"] <= rate_control.MAX_TO_RMS * r.error["rms"]
+
+
+def test_a_coarse_base_that_flips_faces_lets_the_same_layer_with_its_base_at_the_step_compete(monkeypatch):
+    mesh = spectralc.read(SAMPLES / "spot.obj")
+    a = analyse(mesh.vertices, mesh.faces, keep_bases=True)
+    real = rate_control._Estimate.value
+
+    def value(self, step):  # the coarse base flips faces at every step
+        layer = self.candidate[1]
+        return np.inf if layer is not None and layer.base_step > 1 else real(self, step)
+
+    monkeypatch.setattr(rate_control._Estimate, "value", value)
+    r = rate_control.encode_for_error(a, 3e-4)
+    assert r.layer == rate_control.detail.Layer(0.125, 8.0, 1.0)
+    monkeypatch.setattr(rate_control.detail, "CANDIDATES", rate_control.detail.CANDIDATES[1:])
+    assert len(r.blob) == len(rate_control.encode_for_error(a, 3e-4).blob)  # as if it were not there
