@@ -85,9 +85,9 @@ ESTIMATE_SLACK = 0.01
 #: no error to go on and sent the search to the finest step: horse at 1e-3,
 #: 0.0143 -> 1e-7, then ten estimates climbing back).
 FLIP_BACKOFF = 0.75
-#: ... at most this many times in a row (a candidate that flips at 0.42 of
+#: ... at most this many times in a row (a candidate that flips at 0.56 of
 #: its first step is set aside: horse at 1e-3, alpha 8 with a base at 4 steps);
-MAX_FLIP_BACKOFFS = 3
+MAX_FLIP_BACKOFFS = 2
 #: ... and the search stops within this ratio under a step that flips (the
 #: bracket is bisected; finer than this the flip limit is not worth estimates).
 FLIP_STEP_RTOL = 1.02
@@ -557,7 +557,9 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
             best = RateControlResult(blob, step, k, err, predicted, layer=layer)
         elif accepted and measured <= max_error and (under is None or len(blob) < len(under.blob)):
             under = RateControlResult(blob, step, k, err, predicted, layer=layer)
-        if accepted and ACCEPT_BELOW * max_error <= measured <= (1.0 - margin) * max_error:
+        # A flip-limited candidate's step cannot go coarser: a recalibrated search would find it again.
+        if accepted and (ACCEPT_BELOW * max_error <= measured or estimates[c].flip_limited) \
+                and measured <= (1.0 - margin) * max_error:
             break
         if np.isfinite(measured) and measured > 0:
             ratio[c] = measured / max(_metric_value(estimate, kind), MIN_PROXY)
