@@ -303,6 +303,10 @@ class _Estimate:
                 self.codings.pop(next(iter(self.codings)))
         return self.codings[step]
 
+    def is_coded(self, step):
+        """Whether ``step``'s file is known without coding it again (plain files: always cheap)."""
+        return self.candidate[1] is None or step in self.codings
+
     def blob(self, step):
         """The container of ``step``."""
         keep, layer = self.candidate
@@ -658,7 +662,9 @@ def _search_estimate(estimate, proxy, target, kind, spiky=None):
     backoffs = 0
     for _ in range(MAX_ESTIMATES):
         value = estimate.value(step)
-        if spiky is not None and abs(value - target) <= EARLY_PRUNE_BAND * target:
+        # Asked where the step's file is already coded (a layer's estimates mostly reuse a nearby
+        # step's outlier vertices; coding one exactly for this test cost more than it saved).
+        if spiky is not None and abs(value - target) <= EARLY_PRUNE_BAND * target and estimate.is_coded(step):
             if estimate(step)["max"] > MAX_TO_RMS * estimate(step)["rms"] and spiky(step):
                 return _SET_ASIDE
             spiky = None  # asked once
