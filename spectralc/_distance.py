@@ -17,6 +17,10 @@ numba import.
 
 from __future__ import annotations
 
+import concurrent.futures
+import multiprocessing
+import os
+
 import numpy as np
 
 from . import _kernels
@@ -38,6 +42,11 @@ QUERY_CHUNK = 4096
 #: 1,002-vertex spot's surface-deviation queries, points within a cell of the
 #: surface: 16.1 -> 8.2 ms; the same distances).
 MERGED_RINGS = 1
+#: Threads a compiled search runs on, at most (the machine's cores, if fewer), ...
+THREADS = 2
+#: ... each with at least this many points (a thread costs ~0.1 ms to start; a
+#: point ~0.3 us to search).
+THREAD_POINTS = 20000
 #: Relative slack of the bounding-sphere test (round-off of the centroid distance and radius is ~1e-16).
 SPHERE_SLACK = 1e-9
 
@@ -110,15 +119,78 @@ def _fill_grid(lo, hi, origin, cell, shape, count_only, starts, entries):
 
 
 @kernel(size=None, cache=True)
-def _query(P, V, F, origin, cell, shape, starts, entries, out):
+def _triangle_tables(V, F, corners, lo, hi, centre, radius, edges):
+    """Per triangle: its corners ``(ax, ay, az, bx, ..., cz)``, bounding box, centroid, bounding radius, edges.
+
+    One pass instead of numpy's reductions along an axis of three (a third of
+    a horse-sized grid's construction); the same doubles as ``V[F].min(axis=1)``,
+    ``.mean(axis=1)`` and ``np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2)``.
+    """
+    for t in range(F.shape[0]):
+        for c in range(3):
+            v = F[t, c]
+            for k in range(3):
+                corners[t, 3 * c + k] = V[v, k]
+        for k in range(3):
+            a, b, d = corners[t, k], corners[t, 3 + k], corners[t, 6 + k]
+            lo[t, k] = min(min(a, b), d)
+            hi[t, k] = max(max(a, b), d)
+            centre[t, k] = (a + b + d) / 3.0
+        r2 = 0.0
+        for c in range(3):
+            dx = corners[t, 3 * c] - centre[t, 0]
+            dy = corners[t, 3 * c + 1] - centre[t, 1]
+            dz = corners[t, 3 * c + 2] - centre[t, 2]
+            r2 = max(r2, dx * dx + dy * dy + dz * dz)
+            p = (c + 2) % 3  # np.roll(T, 1, axis=1): corner c minus corner c - 1
+            ex = corners[t, 3 * c] - corners[t, 3 * p]
+            ey = corners[t, 3 * c + 1] - corners[t, 3 * p + 1]
+            ez = corners[t, 3 * c + 2] - corners[t, 3 * p + 2]
+            edges[t, c] = np.sqrt(ex * ex + ey * ey + ez * ez)
+        radius[t] = np.sqrt(r2)
+
+
+@kernel(size=None, cache=True, inline="always")
+def _triangle_sqdist(px, py, pz, corners, t):
+    """:func:`_point_triangle_sqdist` to triangle ``t`` of a corner table (:func:`_triangle_tables`)."""
+    return _point_triangle_sqdist(px, py, pz, corners[t, 0], corners[t, 1], corners[t, 2], corners[t, 3],
+                                  corners[t, 4], corners[t, 5], corners[t, 6], corners[t, 7], corners[t, 8])
+
+
+@kernel(size=None, cache=True, nogil=True)
+def _query(P, hint, corners, centre, radius, origin, cell, shape, starts, entries, out):
+    """Distance of each point of ``P`` to the nearest triangle, into ``out``.
+
+    ``hint`` (one triangle per point, -1 for none, or empty): a triangle
+    measured first, else the one with the nearest centroid in the point's
+    cell; either only seeds ``best``. A triangle whose bounding sphere lies
+    farther than ``best`` (with :data:`SPHERE_SLACK`) cannot be closer and
+    is skipped; the shells and the stop rule are the same as without, so the
+    minimum, and its double, are too. Runs without the GIL, so that
+    :meth:`Grid.distances` can search on several threads.
+    """
     nx, ny, nz = shape[0], shape[1], shape[2]
     rings = max(nx, max(ny, nz))
+    shrink = (1.0 - SPHERE_SLACK) * (1.0 - SPHERE_SLACK)
+    grow = 1.0 + SPHERE_SLACK
+    hinted = hint.shape[0] > 0
     for q in range(P.shape[0]):
         px, py, pz = P[q, 0], P[q, 1], P[q, 2]
         ci = min(max(int((px - origin[0]) / cell), 0), nx - 1)
         cj = min(max(int((py - origin[1]) / cell), 0), ny - 1)
         ck = min(max(int((pz - origin[2]) / cell), 0), nz - 1)
-        best = np.inf
+        seed = hint[q] if hinted else -1
+        if seed < 0:
+            c = (ci * ny + cj) * nz + ck
+            nearest = np.inf
+            for e in range(starts[c], starts[c + 1]):
+                t = entries[e]
+                gx, gy, gz = px - centre[t, 0], py - centre[t, 1], pz - centre[t, 2]
+                gap = gx * gx + gy * gy + gz * gz
+                if gap < nearest:
+                    nearest, seed = gap, t
+        best = np.inf if seed < 0 else _triangle_sqdist(px, py, pz, corners, seed)
+        reach_best = np.sqrt(best)
         for r in range(rings + 1):
             for i in range(max(ci - r, 0), min(ci + r, nx - 1) + 1):
                 for j in range(max(cj - r, 0), min(cj + r, ny - 1) + 1):
@@ -129,11 +201,16 @@ def _query(P, V, F, origin, cell, shape, starts, entries, out):
                         c = (i * ny + j) * nz + k
                         for e in range(starts[c], starts[c + 1]):
                             t = entries[e]
-                            a, b, d = F[t, 0], F[t, 1], F[t, 2]
-                            s = _point_triangle_sqdist(px, py, pz, V[a, 0], V[a, 1], V[a, 2],
-                                                       V[b, 0], V[b, 1], V[b, 2], V[d, 0], V[d, 1], V[d, 2])
+                            # Skipped when |p - centroid| - radius > sqrt(best), with a margin far
+                            # above the round-off of both sides (then it cannot be closer).
+                            gx, gy, gz = px - centre[t, 0], py - centre[t, 1], pz - centre[t, 2]
+                            limit = reach_best + radius[t] * grow
+                            if (gx * gx + gy * gy + gz * gz) * shrink > limit * limit:
+                                continue
+                            s = _triangle_sqdist(px, py, pz, corners, t)
                             if s < best:
                                 best = s
+                                reach_best = np.sqrt(best)
             # Any triangle not met yet lies outside the box of shells 0..r
             # (nothing lies beyond the grid's own walls).
             reach = np.inf
@@ -175,18 +252,26 @@ class Grid:
     def __init__(self, V, F, in_numpy=None):
         self.V = np.ascontiguousarray(V, dtype=np.float64)
         self.F = np.ascontiguousarray(F, dtype=np.int64)
-        T = self.V[self.F]
-        lo, hi = T.min(axis=1), T.max(axis=1)
+        self.in_numpy = (not _kernels.compiled() and len(self.F) <= NUMPY_FACES) if in_numpy is None else in_numpy
+        if self.in_numpy:
+            T = self.V[self.F]
+            lo, hi = T.min(axis=1), T.max(axis=1)
+            edges = np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2)
+            self._tables = None  # the numpy search's, made on first use
+        else:
+            m = len(self.F)
+            self.corners, lo, hi = np.empty((m, 9)), np.empty((m, 3)), np.empty((m, 3))
+            self.centre, self.radius, edges = np.empty((m, 3)), np.empty(m), np.empty((m, 3))
+            _triangle_tables(self.V, self.F, self.corners, lo, hi, self.centre, self.radius, edges)
         self.origin = self.V.min(axis=0)
         extent = np.maximum(self.V.max(axis=0) - self.origin, 0.0)
         # Cells about the size of the triangles, as many as faces (flat or
         # thin meshes: the volume rule alone would give huge cells).
         diag = float(np.linalg.norm(extent)) or 1.0
         by_volume = (np.prod(np.maximum(extent, diag * 1e-3)) / max(CELLS_PER_FACE * len(F), 1)) ** (1 / 3)
-        by_edges = float(np.median(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2))) if len(F) else diag
+        by_edges = float(np.median(edges)) if len(F) else diag
         self.cell = max(min(by_volume, 4 * by_edges), by_edges, diag * 1e-6)
         self.shape = np.maximum(np.ceil(extent / self.cell).astype(np.int64), 1)
-        self.in_numpy = (not _kernels.compiled() and len(self.F) <= NUMPY_FACES) if in_numpy is None else in_numpy
         if self.in_numpy:
             self.starts, self.entries = _fill_grid_numpy(lo, hi, self.origin, self.cell, self.shape)
             return
@@ -197,28 +282,66 @@ class Grid:
         _fill_grid(lo, hi, self.origin, self.cell, self.shape, False, starts, self.entries)
         self.starts = starts
 
-    def distances(self, P):
-        """Exact distance from each point of ``P`` ((k, 3) array) to the surface."""
+    def distances(self, P, hint=None):
+        """Exact distance from each point of ``P`` ((k, 3) array) to the surface.
+
+        Parameters
+        ----------
+        P : (k, 3) float array
+        hint : (k,) int array, optional
+            Per point, a triangle (index into ``F``) likely to be near it, or
+            -1: measured first, it lets the search skip the farther triangles
+            of the first cells sooner. The distances are the same doubles
+            with or without it (the search is exact either way).
+        """
         P = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
+        hint = _NO_HINT if hint is None else np.ascontiguousarray(hint, dtype=np.int64).reshape(-1)
+        if len(hint) and len(hint) != len(P):
+            raise ValueError(f"{len(hint)} hints for {len(P)} points")
+        if len(hint) and len(self.F) == 0:
+            hint = _NO_HINT
         if self.in_numpy:
-            return np.sqrt(self._query_numpy(P))
+            return np.sqrt(self._query_numpy(P, hint))
         out = np.empty(len(P))
-        _query(P, self.V, self.F, self.origin, self.cell, self.shape, self.starts, self.entries, out)
+        bounds = np.linspace(0, len(P), _threads_for(len(P)) + 1).astype(np.int64)
+
+        def search(lo, hi):
+            _query(P[lo:hi], hint[lo:hi] if len(hint) else hint, self.corners, self.centre, self.radius,
+                   self.origin, self.cell, self.shape, self.starts, self.entries, out[lo:hi])
+
+        if len(bounds) == 2:
+            search(0, len(P))
+            return out
+        # The kernel releases the GIL: the other parts run on threads of their own meanwhile.
+        with concurrent.futures.ThreadPoolExecutor(len(bounds) - 2) as pool:
+            parts = [pool.submit(search, lo, hi) for lo, hi in zip(bounds[1:-1], bounds[2:])]
+            search(bounds[0], bounds[1])
+            for part in parts:
+                part.result()
         return out
 
-    def _query_numpy(self, P):
+    def _numpy_tables(self):
+        """Per triangle, corners and centroid as one 1-D array per coordinate (gathers by triangle are fast), radius."""
+        if self._tables is None:
+            T = self.V[self.F]
+            centre = T.mean(axis=1)
+            radius = np.sqrt(((T - centre[:, None]) ** 2).sum(axis=2).max(axis=1))
+            self._tables = ([np.ascontiguousarray(T[:, i, k]) for i in range(3) for k in range(3)],
+                            [np.ascontiguousarray(centre[:, k]) for k in range(3)], radius)
+        return self._tables
+
+    def _query_numpy(self, P, hint=None):
         """:func:`_query` in numpy: squared distances, the same shells and stopping rule."""
         shape, origin, cell = self.shape, self.origin, self.cell
         home = _cell_index(P, origin, cell, shape)
         best = np.full(len(P), np.inf)
         todo = np.arange(len(P))
-        T = self.V[self.F]
-        centre = T.mean(axis=1)
-        radius = np.sqrt(((T - centre[:, None]) ** 2).sum(axis=2).max(axis=1))
-        # Per triangle: corners and centroid, one 1-D array per coordinate (gathers by triangle are fast).
-        tables = ([np.ascontiguousarray(T[:, i, k]) for i in range(3) for k in range(3)],
-                  [np.ascontiguousarray(centre[:, k]) for k in range(3)], radius)
+        tables = self._numpy_tables()
         coords = [np.ascontiguousarray(P[:, k]) for k in range(3)]
+        seed_nearest = hint is None or not len(hint) or bool((hint < 0).any())
+        if hint is not None and len(hint):
+            seeded = np.flatnonzero(hint >= 0)
+            best[seeded] = _sqdist([x[seeded] for x in coords], [x[hint[seeded]] for x in tables[0]])
         for r in range(NUMPY_RINGS + 1):
             if not len(todo):
                 return best
@@ -232,7 +355,7 @@ class Grid:
                 for chunk in range(0, len(todo), per_chunk):
                     points = np.repeat(todo[chunk : chunk + per_chunk], len(offsets))
                     cells = home[points] + np.tile(offsets, (len(points) // len(offsets), 1))
-                    self._visit(coords, best, points, cells, tables)
+                    self._visit(coords, best, points, cells, tables, seed_nearest)
             # Any triangle not met yet lies outside the box of shells 0..r
             # (nothing lies beyond the grid's own walls).
             q, h = P[todo], home[todo]
@@ -251,12 +374,14 @@ class Grid:
             best[points] = d.reshape(len(points), len(self.F)).min(axis=1)
         return best
 
-    def _visit(self, coords, best, points, cells, tables):
+    def _visit(self, coords, best, points, cells, tables, seed_nearest=True):
         """Lower ``best[points[i]]`` by the triangles of grid cell ``cells[i]``, for every row ``i``.
 
         Only triangles whose bounding sphere (about the centroid) comes within
         the point's best distance so far, or that of the triangle with the
         nearest centroid, can be closer; the others are skipped exactly.
+        ``seed_nearest=False``: every point has a finite ``best`` already (a
+        hint), so no nearest-centroid triangle is measured first.
         """
         shape = self.shape
         corners, centre, radius = tables
@@ -273,15 +398,28 @@ class Grid:
         tri = self.entries[np.arange(int(ends[-1])) - np.repeat(ends - count - first, count)]
         p = [x[pair_point] for x in coords]
         gap = np.sqrt(sum((a - o[tri]) * (a - o[tri]) for a, o in zip(p, centre)))
-        nearest = np.minimum.reduceat(gap, ends - count)
-        seed = np.flatnonzero(gap == np.repeat(nearest, count))
-        np.minimum.at(best, pair_point[seed], _sqdist([a[seed] for a in p], [x[tri[seed]] for x in corners]))
+        if seed_nearest:
+            nearest = np.minimum.reduceat(gap, ends - count)
+            seed = np.flatnonzero(gap == np.repeat(nearest, count))
+            np.minimum.at(best, pair_point[seed], _sqdist([a[seed] for a in p], [x[tri[seed]] for x in corners]))
         reach = radius[tri]
         # (with a margin far above the round-off of gap and radius, so that no closer triangle is skipped)
         maybe = np.flatnonzero(gap - reach <= np.sqrt(best[pair_point]) + SPHERE_SLACK * (gap + reach))
-        maybe = maybe[np.isin(maybe, seed, assume_unique=True, invert=True)]
+        if seed_nearest:
+            maybe = maybe[np.isin(maybe, seed, assume_unique=True, invert=True)]
         if len(maybe):
             np.minimum.at(best, pair_point[maybe], _sqdist([a[maybe] for a in p], [x[tri[maybe]] for x in corners]))
+
+
+_NO_HINT = np.zeros(0, dtype=np.int64)
+
+
+def _threads_for(points):
+    """Threads for a compiled search of ``points`` points: one in a worker process, which has siblings busy."""
+    if multiprocessing.parent_process() is not None:
+        return 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(THREADS, cores, points // THREAD_POINTS))
 
 
 def _cell_index(X, origin, cell, shape):

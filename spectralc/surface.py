@@ -92,20 +92,33 @@ class VertexDeviation:
         self.faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
         self.edges = unique_edges(self.faces, len(self.reference))
         self.grid = Grid(self.reference, self.faces)
+        ref, F, (a, b) = self.reference, self.faces, self.edges.T
+        # The reference's samples, the same every call (and the same doubles as the test's, made alike).
+        self._reference_samples = (ref, 0.5 * (ref[a] + ref[b]), ref[F].mean(axis=1))
+        # Per sample, a face that holds it (-1: a vertex no face uses). Both meshes share the faces,
+        # so that face of the other mesh is near: the searches measure it first (the distances are
+        # exact either way, the same doubles; the seed only lets them skip the far triangles sooner).
+        n = max(len(ref), 1)
+        owner = np.repeat(np.arange(len(F), dtype=np.int64), 3)
+        at_vertex = np.full(len(ref), -1, dtype=np.int64)
+        at_vertex[F.ravel()] = owner
+        sides = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        at_edge = np.full(len(self.edges), -1, dtype=np.int64)
+        at_edge[np.searchsorted(self.edges[:, 0] * n + self.edges[:, 1], sides[:, 0] * n + sides[:, 1])] = owner
+        self._hints = (at_vertex, at_edge, np.arange(len(F), dtype=np.int64))
 
     def __call__(self, test):
         from ._distance import Grid
 
         test = np.ascontiguousarray(test, dtype=np.float64)
         test_grid = Grid(test, self.faces)
-        ref, a, b = self.reference, self.edges[:, 0], self.edges[:, 1]
-        at_vertices = np.maximum(self.grid.distances(test), test_grid.distances(ref))
-        at_edges = np.maximum(self.grid.distances(0.5 * (test[a] + test[b])),
-                              test_grid.distances(0.5 * (ref[a] + ref[b])))
+        a, b, F = self.edges[:, 0], self.edges[:, 1], self.faces
+        samples = (test, 0.5 * (test[a] + test[b]), test[F].mean(axis=1))
+        at_vertices, at_edges, at_faces = (
+            np.maximum(self.grid.distances(sample, hint), test_grid.distances(reference, hint))
+            for sample, reference, hint in zip(samples, self._reference_samples, self._hints))
         np.maximum.at(at_vertices, a, at_edges)
         np.maximum.at(at_vertices, b, at_edges)
-        F = self.faces
-        at_faces = np.maximum(self.grid.distances(test[F].mean(axis=1)), test_grid.distances(ref[F].mean(axis=1)))
         for corner in range(3):
             np.maximum.at(at_vertices, F[:, corner], at_faces)
         return at_vertices
