@@ -7,6 +7,17 @@ the answer is the exact closest-point distance (Ericson, *Real-Time
 Collision Detection*, 5.1.5, for the point-triangle part). It is what
 pymeshlab's Hausdorff filter computes, without a MeshSet round trip.
 
+Within the shells a triangle whose bounding sphere lies farther than the
+best distance so far is skipped (with :data:`SPHERE_SLACK` of margin, so it
+cannot have been the closer one), and the best is seeded first by a triangle
+the caller knows to be near (a *hint*: the sample's own face, for meshes of
+the same connectivity) or by the one with the nearest centroid in the
+point's cell. Pruning and seeding only decide which triangles are measured,
+never the shells or the stopping rule, so the minimum and its double are
+those of a search without them (and of a brute force over every triangle,
+``tests/test_distance.py``). A large compiled search splits its points
+over :data:`THREADS` threads (the kernel releases the GIL).
+
 The grid is filled and searched by numba kernels, or, for a small mesh in a
 process that has not loaded numba (:mod:`spectralc._kernels`), by the same
 arithmetic vectorised in numpy, shell by shell over all points at once (a
@@ -290,18 +301,19 @@ class Grid:
         P : (k, 3) float array
         hint : (k,) int array, optional
             Per point, a triangle (index into ``F``) likely to be near it, or
-            -1: measured first, it lets the search skip the farther triangles
-            of the first cells sooner. The distances are the same doubles
-            with or without it (the search is exact either way).
+            -1: the compiled search measures it first, which lets it skip the
+            farther triangles of the first cells sooner (the numpy search
+            seeds each cell itself). The distances are the same doubles with
+            or without it (the search is exact either way).
         """
         P = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
         hint = _NO_HINT if hint is None else np.ascontiguousarray(hint, dtype=np.int64).reshape(-1)
         if len(hint) and len(hint) != len(P):
             raise ValueError(f"{len(hint)} hints for {len(P)} points")
-        if len(hint) and len(self.F) == 0:
-            hint = _NO_HINT
+        if len(hint) and int(hint.max()) >= len(self.F):  # the kernel does not check its indices
+            raise ValueError(f"a hint names triangle {int(hint.max())} of {len(self.F)}")
         if self.in_numpy:
-            return np.sqrt(self._query_numpy(P, hint))
+            return np.sqrt(self._query_numpy(P))
         out = np.empty(len(P))
         bounds = np.linspace(0, len(P), _threads_for(len(P)) + 1).astype(np.int64)
 
@@ -330,18 +342,20 @@ class Grid:
                             [np.ascontiguousarray(centre[:, k]) for k in range(3)], radius)
         return self._tables
 
-    def _query_numpy(self, P, hint=None):
-        """:func:`_query` in numpy: squared distances, the same shells and stopping rule."""
+    def _query_numpy(self, P):
+        """:func:`_query` in numpy: squared distances, the same shells and stopping rule.
+
+        Without hints: each cell's nearest-centroid triangle, measured first
+        (:meth:`_visit`), seeds about as well, and a hint would be measured
+        twice (the 1,002-vertex spot's surface-deviation queries: 6.8 point-triangle
+        distances per point without, 7.8 with).
+        """
         shape, origin, cell = self.shape, self.origin, self.cell
         home = _cell_index(P, origin, cell, shape)
         best = np.full(len(P), np.inf)
         todo = np.arange(len(P))
         tables = self._numpy_tables()
         coords = [np.ascontiguousarray(P[:, k]) for k in range(3)]
-        seed_nearest = hint is None or not len(hint) or bool((hint < 0).any())
-        if hint is not None and len(hint):
-            seeded = np.flatnonzero(hint >= 0)
-            best[seeded] = _sqdist([x[seeded] for x in coords], [x[hint[seeded]] for x in tables[0]])
         for r in range(NUMPY_RINGS + 1):
             if not len(todo):
                 return best
@@ -355,7 +369,7 @@ class Grid:
                 for chunk in range(0, len(todo), per_chunk):
                     points = np.repeat(todo[chunk : chunk + per_chunk], len(offsets))
                     cells = home[points] + np.tile(offsets, (len(points) // len(offsets), 1))
-                    self._visit(coords, best, points, cells, tables, seed_nearest)
+                    self._visit(coords, best, points, cells, tables)
             # Any triangle not met yet lies outside the box of shells 0..r
             # (nothing lies beyond the grid's own walls).
             q, h = P[todo], home[todo]
@@ -374,14 +388,12 @@ class Grid:
             best[points] = d.reshape(len(points), len(self.F)).min(axis=1)
         return best
 
-    def _visit(self, coords, best, points, cells, tables, seed_nearest=True):
+    def _visit(self, coords, best, points, cells, tables):
         """Lower ``best[points[i]]`` by the triangles of grid cell ``cells[i]``, for every row ``i``.
 
         Only triangles whose bounding sphere (about the centroid) comes within
         the point's best distance so far, or that of the triangle with the
         nearest centroid, can be closer; the others are skipped exactly.
-        ``seed_nearest=False``: every point has a finite ``best`` already (a
-        hint), so no nearest-centroid triangle is measured first.
         """
         shape = self.shape
         corners, centre, radius = tables
@@ -398,15 +410,13 @@ class Grid:
         tri = self.entries[np.arange(int(ends[-1])) - np.repeat(ends - count - first, count)]
         p = [x[pair_point] for x in coords]
         gap = np.sqrt(sum((a - o[tri]) * (a - o[tri]) for a, o in zip(p, centre)))
-        if seed_nearest:
-            nearest = np.minimum.reduceat(gap, ends - count)
-            seed = np.flatnonzero(gap == np.repeat(nearest, count))
-            np.minimum.at(best, pair_point[seed], _sqdist([a[seed] for a in p], [x[tri[seed]] for x in corners]))
+        nearest = np.minimum.reduceat(gap, ends - count)
+        seed = np.flatnonzero(gap == np.repeat(nearest, count))
+        np.minimum.at(best, pair_point[seed], _sqdist([a[seed] for a in p], [x[tri[seed]] for x in corners]))
         reach = radius[tri]
         # (with a margin far above the round-off of gap and radius, so that no closer triangle is skipped)
         maybe = np.flatnonzero(gap - reach <= np.sqrt(best[pair_point]) + SPHERE_SLACK * (gap + reach))
-        if seed_nearest:
-            maybe = maybe[np.isin(maybe, seed, assume_unique=True, invert=True)]
+        maybe = maybe[np.isin(maybe, seed, assume_unique=True, invert=True)]
         if len(maybe):
             np.minimum.at(best, pair_point[maybe], _sqdist([a[maybe] for a in p], [x[tri[maybe]] for x in corners]))
 

@@ -96,16 +96,10 @@ class VertexDeviation:
         # The reference's samples, the same every call (and the same doubles as the test's, made alike).
         self._reference_samples = (ref, 0.5 * (ref[a] + ref[b]), ref[F].mean(axis=1))
         # Per sample, a face that holds it (-1: a vertex no face uses). Both meshes share the faces,
-        # so that face of the other mesh is near: the searches measure it first (the distances are
-        # exact either way, the same doubles; the seed only lets them skip the far triangles sooner).
-        n = max(len(ref), 1)
-        owner = np.repeat(np.arange(len(F), dtype=np.int64), 3)
-        at_vertex = np.full(len(ref), -1, dtype=np.int64)
-        at_vertex[F.ravel()] = owner
-        sides = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-        at_edge = np.full(len(self.edges), -1, dtype=np.int64)
-        at_edge[np.searchsorted(self.edges[:, 0] * n + self.edges[:, 1], sides[:, 0] * n + sides[:, 1])] = owner
-        self._hints = (at_vertex, at_edge, np.arange(len(F), dtype=np.int64))
+        # so that face of the other mesh is near: the compiled search measures it first (the
+        # distances are exact either way, the same doubles; the seed only lets it skip the far
+        # triangles sooner). The numpy search takes no hints.
+        self._hints = (None, None, None) if self.grid.in_numpy else _sample_faces(F, self.edges, len(ref))
 
     def __call__(self, test):
         from ._distance import Grid
@@ -122,3 +116,15 @@ class VertexDeviation:
         for corner in range(3):
             np.maximum.at(at_vertices, F[:, corner], at_faces)
         return at_vertices
+
+
+def _sample_faces(faces, edges, n_vertices):
+    """A face holding each vertex (-1: none), each edge of ``unique_edges(faces, n_vertices)``, and each face."""
+    n = max(int(n_vertices), 1)
+    owner = np.repeat(np.arange(len(faces), dtype=np.int64), 3)
+    at_vertex = np.full(int(n_vertices), -1, dtype=np.int64)
+    at_vertex[faces.ravel()] = owner
+    sides = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    at_edge = np.empty(len(edges), dtype=np.int64)
+    at_edge[np.searchsorted(edges[:, 0] * n + edges[:, 1], sides[:, 0] * n + sides[:, 1])] = owner
+    return at_vertex, at_edge, np.arange(len(faces), dtype=np.int64)

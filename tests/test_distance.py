@@ -127,3 +127,9 @@ def test_a_worker_process_searches_on_one_thread(two_threads):
     with context.Pool(1) as pool:
         assert pool.apply(_distance._threads_for, (10**6,)) == 1
     assert _distance._threads_for(10**6) == 2
+
+
+def test_a_hint_past_the_last_triangle_is_an_error():
+    V, F = meshgen.sphere(1)
+    with pytest.raises(ValueError, match=f"triangle {len(F)} of {len(F)}"):
+        Grid(V, F, in_numpy=False).distances(V[:2], np.array([0, len(F)]))
