@@ -28,8 +28,6 @@ numba import.
 
 from __future__ import annotations
 
-import concurrent.futures
-import multiprocessing
 import os
 
 import numpy as np
@@ -325,6 +323,8 @@ class Grid:
             search(0, len(P))
             return out
         # The kernel releases the GIL: the other parts run on threads of their own meanwhile.
+        import concurrent.futures  # here: a process that searches in numpy need not import it
+
         with concurrent.futures.ThreadPoolExecutor(len(bounds) - 2) as pool:
             parts = [pool.submit(search, lo, hi) for lo, hi in zip(bounds[1:-1], bounds[2:])]
             search(bounds[0], bounds[1])
@@ -426,6 +426,8 @@ _NO_HINT = np.zeros(0, dtype=np.int64)
 
 def _threads_for(points):
     """Threads for a compiled search of ``points`` points: one in a worker process, which has siblings busy."""
+    import multiprocessing
+
     if multiprocessing.parent_process() is not None:
         return 1
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
