@@ -131,9 +131,10 @@ def _fill_grid(lo, hi, origin, cell, shape, count_only, starts, entries):
 def _triangle_tables(V, F, corners, lo, hi, centre, radius, edges):
     """Per triangle: its corners ``(ax, ay, az, bx, ..., cz)``, bounding box, centroid, bounding radius, edges.
 
-    One pass instead of numpy's reductions along an axis of three (a third of
-    a horse-sized grid's construction); the same doubles as ``V[F].min(axis=1)``,
-    ``.mean(axis=1)`` and ``np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2)``.
+    One pass instead of numpy's reductions along an axis of three (horse's
+    bounding boxes alone took 14 ms of its 41-54 ms grid that way); the same
+    doubles as ``V[F].min(axis=1)``, ``.mean(axis=1)`` and
+    ``np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2)``, so the same cells.
     """
     for t in range(F.shape[0]):
         for c in range(3):
