@@ -16,10 +16,18 @@ so a small mesh runs the numpy search as in its encode, no numba loaded),
 and checks that every tree returns the same doubles (``np.array_equal``
 against the first tree). Trees alternate mesh by mesh, in the same run.
 
+``--encode``: instead, the default CLI encode of each mesh end to end, one
+process per run, each tree in turn per round and, for the last tree, also
+with its distance search held to one thread (``_distance.THREADS = 1``):
+wall and CPU (user + sys of the child) medians, and whether each variant's
+files are byte-identical to the last tree's. ``--env NAME=VALUE`` sets a variable for the children
+(``OPENBLAS_NUM_THREADS=1``).
+
 Usage::
 
     python bench/bench_distance.py --code /work/main /work/wt-distance --repeats 5
     python bench/bench_distance.py --meshes spot1k --code . --repeats 7
+    python bench/bench_distance.py --encode --meshes horse --code /tmp/old /work/main . --runs 3
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -164,14 +173,63 @@ def run_tree(code, recorded, repeats):
     return report, values
 
 
+_ONE_THREAD = ("import spectralc._distance as D; D.THREADS = 1; from spectralc.cli import main; "
+               "main(prog_name='spectralc')")
+
+
+def encode_runs(names, codes, runs, env):
+    """Median wall and CPU seconds of the default CLI encode per (mesh, variant), and whether the files match."""
+    variants = [(code, False) for code in codes] + [(codes[-1], True)]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            times = {v: [] for v in variants}
+            blobs = {}
+            for _ in range(runs):
+                for code, one_thread in variants:
+                    out = os.path.join(tmp, f"{len(blobs)}.spc")
+                    head = ["-c", _ONE_THREAD] if one_thread else ["-m", "spectralc"]
+                    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+                    start = time.perf_counter()
+                    subprocess.run([sys.executable, *head, "encode", str(mesh_path(name)), "-o", out, "--force", "-q"],
+                                   check=True, cwd=tmp, env={**os.environ, **env, "PYTHONPATH": str(Path(code).resolve())})
+                    wall = time.perf_counter() - start
+                    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                    cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+                    times[(code, one_thread)].append((wall, cpu))
+                    with open(out, "rb") as fh:
+                        blobs[(code, one_thread, len(times[(code, one_thread)]))] = fh.read()
+            for (code, one_thread), measured in times.items():
+                rows.append((name, code + (" (1 thread)" if one_thread else ""),
+                             statistics.median(w for w, _ in measured), statistics.median(c for _, c in measured),
+                             [round(w, 2) for w, _ in measured]))
+            last = blobs[(codes[-1], False, 1)]
+            for code, one_thread in variants:
+                same = all(blob == last for (c, t, _), blob in blobs.items() if (c, t) == (code, one_thread))
+                rows.append((name, f"  files of {code}{' (1 thread)' if one_thread else ''} = {codes[-1]}'s: {same}",
+                             None, None, None))
+    return rows
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--meshes", nargs="+", default=list(MESHES), choices=list(MESHES))
     parser.add_argument("--code", nargs="+", default=[str(HERE.parent)])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--rounds", type=int, default=1, help="times each tree runs, alternating")
+    parser.add_argument("--encode", action="store_true", help="time the default CLI encode end to end instead")
+    parser.add_argument("--runs", type=int, default=3, help="encodes per tree and mesh (--encode)")
+    parser.add_argument("--env", nargs="*", default=[], help="NAME=VALUE for the encodes (--encode)")
     args = parser.parse_args()
     print(f"load at start: {os.getloadavg()}")
+    if args.encode:
+        env = dict(kv.split("=", 1) for kv in args.env)
+        print(f"default CLI encode, medians of {args.runs} runs{' with ' + ' '.join(args.env) if env else ''}:")
+        for name, label, wall, cpu, walls in encode_runs(args.meshes, args.code, args.runs, env):
+            print(f"{name:6} {label:40} " + (f"wall {wall:6.2f} s  CPU {cpu:6.2f} s  (walls {walls})"
+                                               if wall is not None else ""))
+        print(f"load at end: {os.getloadavg()}")
+        return
     rows = []
     for name in args.meshes:
         recorded = record(name)
