@@ -336,8 +336,16 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
                 # Both modes' first files come from their estimates: measure only the smaller when they
                 # separate. The predictive one is found only when its size floor cannot tell.
                 rival = rate_control.PredictiveRival(analysis, value, settings.error_kind)
-                searched = rate_control.encode_for_error(analysis, value, settings.error_kind, settings.keep,
-                                                         progress=status, layers=layers, rival=rival.bytes_to_beat)
+                try:
+                    searched = rate_control.encode_for_error(analysis, value, settings.error_kind, settings.keep,
+                                                             progress=status, layers=layers,
+                                                             rival=rival.bytes_to_beat)
+                except ParameterError:
+                    # The spectral search could not reach the bound; the predictive mode may.
+                    chosen = _predictive_result(analysis, value, settings, status, rival, t, None)
+                    if chosen is None:
+                        raise
+                    return chosen
                 if searched.error is None:  # the predictive file is clearly the smaller
                     chosen = _predictive_result(analysis, value, settings, status, rival, t, len(searched.blob))
                     if chosen is not None:
@@ -376,7 +384,8 @@ def encode(vertices, faces, settings=None, progress=None, status=None):
 def _predictive_result(analysis, max_error, settings, status, rival, started, spectral_bytes):
     """:func:`encode`'s result when the predictive file is clearly the smaller: it alone is measured.
 
-    None if the predictive mode cannot reach the bound after all.
+    None if the predictive mode cannot reach the bound after all. ``spectral_bytes`` is None when
+    the spectral search found no file under the bound.
     """
     try:
         other = rate_control.encode_predictive_for_error(analysis, max_error, settings.error_kind, status,
@@ -384,8 +393,10 @@ def _predictive_result(analysis, max_error, settings, status, rival, started, sp
     except ParameterError:
         return None
     timings = {**analysis.timings, "predictive": time.perf_counter() - started}
+    sizes = {"predictive": len(other.blob)} if spectral_bytes is None else {"spectral": spectral_bytes,
+                                                                             "predictive": len(other.blob)}
     return EncodeResult(other.blob, None, other.step, analysis.vertices, analysis.faces, timings, other,
-                        "predictive", {"spectral": spectral_bytes, "predictive": len(other.blob)}, ordered=analysis)
+                        "predictive", sizes, ordered=analysis)
 
 
 def _encode_predictive(vertices, faces, settings, status):

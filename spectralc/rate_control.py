@@ -493,8 +493,7 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
     estimates = {c: _Estimate(analysis, c, kind, reference) for c in keeps}
     # A layer's Parseval proxy is the plain file's: it only places the first step.
     proxies = {c: ParsevalError(analysis, c[0]) for c in keeps}
-    # measured / estimated, learnt per candidate
-    ratio = {c: 1.0 if c[1] is None else LAYER_INITIAL_RATIO for c in keeps}
+    ratio = {c: _initial_ratio(c) for c in keeps}  # measured / estimated, learnt per candidate
     margin = 1.0 - SAFETY
     # ``under``: measured under the bound but inside the margin; better than failing.
     best, under, trials = None, None, []
@@ -566,7 +565,16 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
                 and measured <= (1.0 - margin) * max_error:
             break
         if np.isfinite(measured) and measured > 0:
-            ratio[c] = measured / max(_metric_value(estimate, kind), MIN_PROXY)
+            learnt = measured / max(_metric_value(estimate, kind), MIN_PROXY)
+            if measured > max_error and c[1] is not None:
+                # The estimate read this mesh low (a wavy open sheet: 2.4 times): the layers not measured
+                # yet, which share the frames and the boundary corrections, start from the same miss,
+                # not from their prior, or each spends one of the few measurements learning it.
+                measured_ones = [(t["keep"], t["layer"]) for t in trials]
+                for other in keeps:
+                    if other[1] is not None and (other[0], vars(other[1])) not in measured_ones:
+                        ratio[other] = max(ratio[other], _initial_ratio(other) * learnt / _initial_ratio(c))
+            ratio[c] = learnt
     best = best or under or spare
     if best is None:
         measured = [t["measured"] for t in trials]
@@ -575,6 +583,11 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
     best.trials = trials
     best.estimates = sum(len(e.evaluations) for e in estimates.values())
     return best
+
+
+def _initial_ratio(candidate):
+    """The measured / estimated ratio a candidate's search starts from (:data:`LAYER_INITIAL_RATIO` for a layer)."""
+    return 1.0 if candidate[1] is None else LAYER_INITIAL_RATIO
 
 
 def _active(analysis, keeps, rejected, limited=()):
@@ -859,15 +872,24 @@ def predictive_size_floor(mesh, max_error, kind="rms", plan=None):
     margin = 1.0 - SAFETY  # the first search's aim and first step
     aim = (1.0 - margin - ESTIMATE_SLACK) * max_error
     step = (1.0 - margin - ESTIMATE_SLACK) * _theory_step(max_error, kind)
-    for i in range(FLOOR_SECANTS):
+    top = 2.0 * step  # the first step the search tries (the top of :func:`_grid_step`'s bracket)
+
+    def estimate_at(step):
         X = predictive.positions(mesh, step)
-        estimate = {**displacement_error(mesh.vertices, X, mesh.faces, reference=reference),
-                    "vertex_rms": vertex_rms(mesh.vertices, X)}[metric]
+        return {**displacement_error(mesh.vertices, X, mesh.faces, reference=reference),
+                "vertex_rms": vertex_rms(mesh.vertices, X)}[metric]
+
+    for i in range(FLOOR_SECANTS):
+        estimate = estimate_at(step)
         if not estimate > 0:
             return None
         if i and abs(estimate / aim - 1.0) > FLOOR_LINEARITY:
             return None  # the error is not proportional to the step here: only the search knows
         step = float(np.clip(step * aim / estimate, *STEP_RANGE))
+    # The search may stop anywhere up to ``top`` where the error grows slower than the step there
+    # (a nearly flat sheet: its grid moves vertices within the surface, which the metric barely sees).
+    if top > step and estimate_at(top) < (1.0 - FLOOR_LINEARITY) * aim * top / step:
+        return None
     return len(predictive.encode(mesh, step=(1.0 + FLOOR_STEP_SLACK) * step, plan=plan))
 
 

@@ -51,3 +51,15 @@ def with_isolated_vertices(V, F, count=5, seed=1):
 def noisy(V, F, sigma=0.01, seed=2):
     rng = np.random.default_rng(seed)
     return V + sigma * rng.standard_normal(V.shape), F
+
+
+def wavy_sheet(n=80, amplitude=0.02):
+    """A flat open sheet of ``n × n`` vertices (``grid``'s unit spacing) whose heights wander by ``amplitude`` edges.
+
+    The heights follow ``sin(6x) cos(5y)`` at integer ``x, y``: a deterministic roughness, as of a
+    scanned flat part, not a smooth wave.
+    """
+    V, F = grid(n, n, noise=0.0, seed=3)
+    V = V.copy()
+    V[:, 2] += amplitude * np.sin(6 * V[:, 0]) * np.cos(5 * V[:, 1])
+    return V, F

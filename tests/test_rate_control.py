@@ -249,3 +249,42 @@ def test_a_coarse_base_that_flips_faces_lets_the_same_layer_with_its_base_at_the
     assert r.layer == rate_control.detail.Layer(0.125, 8.0, 1.0)
     monkeypatch.setattr(rate_control.detail, "CANDIDATES", rate_control.detail.CANDIDATES[1:])
     assert len(r.blob) == len(rate_control.encode_for_error(a, 3e-4).blob)  # as if it were not there
+
+
+@pytest.fixture(scope="module")
+def wavy():
+    import meshgen
+
+    return meshgen.wavy_sheet()
+
+
+def test_the_predictive_floor_is_not_trusted_where_the_grid_error_grows_slower_than_the_step(wavy):
+    # A wavy open sheet: a coarser grid moves its vertices mostly within the surface. Before the
+    # fix the floor (2,016 bytes) was over the predictive file (1,376), so the default kept a
+    # spectral file of 1,671 bytes without searching the predictive mode.
+    V, F = wavy
+    auto = codec.encode(V, F, codec.Settings())
+    predictive = codec.encode(V, F, codec.Settings(mode="predictive"))
+    assert len(auto.blob) <= len(predictive.blob)
+
+
+def test_a_layer_whose_estimate_reads_low_passes_its_miss_to_the_other_layers(wavy):
+    # The first-order estimate reads the sheet 2.4 times low at 1e-4; before the fix each layer
+    # spent a measurement learning that, and the spectral search failed after six.
+    V, F = wavy
+    a = analyse(V, F, keep_bases=True)
+    r = rate_control.encode_for_error(a, 1e-4)
+    assert r.error["rms"] <= 1e-4
+
+
+def test_auto_falls_back_to_the_predictive_mode_when_the_spectral_search_fails(monkeypatch):
+    mesh = spectralc.read(SAMPLES / "fandisk.obj")
+
+    def fails(*args, **kwargs):
+        raise spectralc.errors.ParameterError("could not reach a rms error of 0.0001 (best measured 0.0002)")
+
+    monkeypatch.setattr(rate_control, "encode_for_error", fails)
+    r = codec.encode(mesh.vertices, mesh.faces, codec.Settings(max_error=1e-4))
+    assert r.mode == "predictive" and "spectral" not in r.mode_sizes
+    V, F = spectralc.decode(r.blob)
+    assert surface_error(mesh.vertices, mesh.faces, V, F)["rms"] <= 1e-4
