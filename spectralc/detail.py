@@ -79,6 +79,10 @@ CANDIDATES = ((0.125, 8.0, 4.0), (0.125, 8.0, 1.0), (0.125, 4.0, 1.0), (0.125, 2
 #: Against 0.25 at equal RMS with alpha 8: bunny -1.5 % near 1e-4 (0.38 -1.2 %,
 #: 0.5 +3 %) and -1.1 % near 3e-4, horse -1.2 %, spot -1.5 % near 1e-4.
 DETAIL_ROUNDING_OFFSET = 0.32
+#: From this many vertices a layer's per-patch products (projecting the detail fields, synthesising
+#: them back) run on two threads: numpy's products release the GIL, and rate control codes a
+#: layer four to six times on a mesh like horse (about 0.1 s of products each).
+THREADED_VERTICES = 20000
 #: Tangential step factors a file may hold (alpha = 1 is plain x/y/z accuracy).
 ALPHA_RANGE = (1.0, 64.0)
 #: Base step factors a layer may have (DSTP holds the inverse, the detail's step relative to PARM's).
@@ -212,6 +216,19 @@ def compose(base, fields, frames):
     return base + fields[:, :1] * N + fields[:, 1:2] * T1 + fields[:, 2:3] * T2
 
 
+def _per_patch(func, threads, *per_patch):
+    """``[func(*args) for args in zip(*per_patch)]``, on ``threads`` threads when more than one.
+
+    Each patch's products are the same operations on either path, so the same doubles.
+    """
+    if threads <= 1:
+        return [func(*args) for args in zip(*per_patch)]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(threads) as pool:
+        return list(pool.map(func, *per_patch))
+
+
 def code_layer(analysis, layer, step):
     """Quantize an analysis as base + detail for ``layer`` at ``step`` (encoder side).
 
@@ -238,14 +255,17 @@ def code_layer(analysis, layer, step):
     residual = analysis.vertices - analysis.origin - base
     fields = np.stack([np.einsum("ij,ij->i", residual, T) for T in frames], axis=1)
     scales = _scales(layer.alpha)
-    levels = [quantizer.quantize((p.basis.T @ fields[idx]) / scales, DETAIL_ROUNDING_OFFSET)
-              for idx, p in zip(analysis.members, analysis.patches)]
+    threads = 2 if analysis.n_vertices >= THREADED_VERTICES else 1
+    levels = _per_patch(lambda idx, p: quantizer.quantize((p.basis.T @ fields[idx]) / scales, DETAIL_ROUNDING_OFFSET),
+                        threads, analysis.members, analysis.patches)
     detail_counts, detail_levels = trim_trailing_zeros(analysis, levels)
     decoded = np.empty_like(fields)
-    for idx, p, k, q in zip(analysis.members, analysis.patches, detail_counts, detail_levels):
-        decoded[idx] = p.basis[:, :k] @ (quantizer.dequantize(q) * scales)
+    parts = _per_patch(lambda p, k, q: p.basis[:, :k] @ (quantizer.dequantize(q) * scales),
+                       threads, analysis.patches, detail_counts, detail_levels)
+    for idx, part in zip(analysis.members, parts):
+        decoded[idx] = part
     X = compose(base, decoded, frames)
-    boundary = boundary_vertices(analysis.faces, analysis.n_vertices)
+    boundary = _boundary(analysis)
     boundary_levels = _boundary_levels(analysis.vertices - analysis.origin - X, frames, boundary, quantizer)
     X = _apply_boundary(X, frames, boundary, boundary_levels, quantizer)
     return CodedLayer(base_counts, base_levels, detail_counts, detail_levels, boundary_levels, X)
@@ -289,6 +309,19 @@ def outlier_corrections(analysis, coded, quantizer, factor, chosen=None):
     levels = quantizer.quantize(residual[chosen], DETAIL_ROUNDING_OFFSET)
     keep = np.any(levels != 0, axis=1)  # a residual below the step is not worth its index
     return chosen[keep], levels[keep]
+
+
+#: The last analysis's boundary mask (:func:`_boundary`), by its faces array.
+_BOUNDARY = {}
+
+
+def _boundary(analysis):
+    """:func:`boundary_vertices` of an analysis, found once (rate control codes one analysis many times)."""
+    cached = _BOUNDARY.get("mask")
+    if cached is None or cached[0]() is not analysis.faces or len(cached[1]) != analysis.n_vertices:
+        cached = (weakref.ref(analysis.faces), boundary_vertices(analysis.faces, analysis.n_vertices))
+        _BOUNDARY["mask"] = cached
+    return cached[1]
 
 
 def select_outliers(analysis, positions, factor):

@@ -211,7 +211,7 @@ class FaceGeometry:
         return self._grid
 
 
-def displacement_error(V_ref, V_test, faces, reference=None):
+def displacement_error(V_ref, V_test, faces, reference=None, test=None):
     """First-order surface error of a displaced copy of a mesh, in closed form.
 
     For two meshes with the same faces (a decoded mesh and its original), a
@@ -238,6 +238,9 @@ def displacement_error(V_ref, V_test, faces, reference=None):
         ``FaceGeometry(V_ref, faces)``, made once when many test meshes are
         compared with one reference (rate control's candidates): the same
         result, without recomputing the reference's normals.
+    test : FaceGeometry, optional
+        ``FaceGeometry(V_test, faces)``, when the caller has it (rate control
+        also passes it to :func:`flipped_fraction`).
 
     Returns
     -------
@@ -260,7 +263,7 @@ def displacement_error(V_ref, V_test, faces, reference=None):
     F = ref.faces
     delta = (V_test - ref.vertices)[F]  # (m, 3 corners, 3)
     mean_sq, cv2, peak = [], [], 0.0
-    test = FaceGeometry(V_test, F)
+    test = FaceGeometry(V_test, F) if test is None else test
     for area2, unit in ((ref.area2, ref.unit), (test.area2, test.unit)):
         a = np.einsum("fij,fj->fi", delta, unit)
         a2 = a * a  # products, not a ** k: float powers were half of this function's time
@@ -298,13 +301,13 @@ def vertex_rms(V_ref, V_test):
     return float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d)))) / diag if len(d) else 0.0
 
 
-def flipped_fraction(V_ref, V_test, faces, angle=np.pi / 2, reference=None):
+def flipped_fraction(V_ref, V_test, faces, angle=np.pi / 2, reference=None, test=None):
     """Fraction of the non-degenerate faces whose normal turns by more than ``angle`` (default 90°).
 
     A flipped triangle is the visible failure of a reconstruction that
     moves vertices along the surface (:mod:`spectralc.detail`).
-    ``reference``, a :class:`FaceGeometry` of ``(V_ref, faces)``, saves
-    recomputing the reference's normals.
+    ``reference`` and ``test``, :class:`FaceGeometry` of ``(V_ref, faces)``
+    and ``(V_test, faces)``, save recomputing their normals.
 
     Examples
     --------
@@ -314,9 +317,9 @@ def flipped_fraction(V_ref, V_test, faces, angle=np.pi / 2, reference=None):
     """
     F = np.asarray(faces, dtype=np.int64)
     ref = reference if reference is not None else FaceGeometry(V_ref, F)
-    T = np.asarray(V_test, dtype=np.float64)[F]
-    a, b = ref.cross, np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
-    la, lb = ref.area2, np.linalg.norm(b, axis=1)
+    test = test if test is not None else FaceGeometry(V_test, F)
+    a, b = ref.cross, test.cross
+    la, lb = ref.area2, test.area2
     valid = la > 0
     if not valid.any():
         return 0.0

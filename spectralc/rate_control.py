@@ -277,11 +277,14 @@ class _Estimate:
         if step not in self.evaluations:
             from .metrics import displacement_error, flipped_fraction, vertex_rms
 
+            from .metrics import FaceGeometry
+
             a, ref = self.analysis, self.reference
             X = self._estimated_positions(step)
-            self.evaluations[step] = {**displacement_error(a.vertices, X, a.faces, reference=ref),
+            test = FaceGeometry(X, a.faces)
+            self.evaluations[step] = {**displacement_error(a.vertices, X, a.faces, reference=ref, test=test),
                                       "vertex_rms": vertex_rms(a.vertices, X),
-                                      "flipped": flipped_fraction(a.vertices, X, a.faces, reference=ref)}
+                                      "flipped": flipped_fraction(a.vertices, X, a.faces, reference=ref, test=test)}
             self.last = (step, X)
         return self.evaluations[step]
 
