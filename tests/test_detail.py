@@ -227,3 +227,11 @@ def test_a_detail_step_section_without_a_detail_layer_is_refused(spot):
     del sections["DETL"]
     with pytest.raises(ContainerError, match="DSTP"):
         spectralc.decode(container.pack(sections, container.FORMAT_VERSION))
+
+
+def test_a_layer_coded_on_two_threads_is_the_same_doubles(spot, monkeypatch):
+    serial = detail.code_layer(spot, COARSE_BASE, 3e-4)
+    monkeypatch.setattr(detail, "THREADED_VERTICES", 0)  # spot has 2,930 vertices: force the threads
+    threaded = detail.code_layer(spot, COARSE_BASE, 3e-4)
+    assert np.array_equal(serial.positions, threaded.positions)
+    assert all(np.array_equal(a, b) for a, b in zip(serial.detail_levels, threaded.detail_levels))
