@@ -311,17 +311,12 @@ def outlier_corrections(analysis, coded, quantizer, factor, chosen=None):
     return chosen[keep], levels[keep]
 
 
-#: The last analysis's boundary mask (:func:`_boundary`), by its faces array.
-_BOUNDARY = {}
-
-
 def _boundary(analysis):
-    """:func:`boundary_vertices` of an analysis, found once (rate control codes one analysis many times)."""
-    cached = _BOUNDARY.get("mask")
-    if cached is None or cached[0]() is not analysis.faces or len(cached[1]) != analysis.n_vertices:
-        cached = (weakref.ref(analysis.faces), boundary_vertices(analysis.faces, analysis.n_vertices))
-        _BOUNDARY["mask"] = cached
-    return cached[1]
+    """:func:`boundary_vertices` of an analysis, found once (:func:`_per_analysis`)."""
+    cache = _per_analysis(analysis)
+    if "boundary" not in cache:
+        cache["boundary"] = boundary_vertices(analysis.faces, analysis.n_vertices)
+    return cache["boundary"]
 
 
 def select_outliers(analysis, positions, factor):
@@ -335,19 +330,34 @@ def select_outliers(analysis, positions, factor):
     return outliers.select(_deviation(analysis, original)(positions), factor)
 
 
-#: The last analysis's :class:`surface.VertexDeviation` (rate control codes one
-#: analysis many times); dropped with the analysis's vertex array.
-_DEVIATION = {}
+#: What the layer derives from the last analysis it coded and keeps (rate control codes one
+#: analysis many times): its :class:`surface.VertexDeviation` and boundary mask, dropped with
+#: the analysis's vertex array.
+_PER_ANALYSIS = {}
+
+
+def _per_analysis(analysis):
+    """The cache dict of ``analysis`` (a new one when the analysis is not the last one seen)."""
+    key = _PER_ANALYSIS.get("key")
+    if key is None or key[0]() is not analysis.vertices or key[1]() is not analysis.faces:
+        _PER_ANALYSIS.clear()
+        _PER_ANALYSIS["key"] = (weakref.ref(analysis.vertices), weakref.ref(analysis.faces))
+        weakref.finalize(analysis.vertices, _drop_dead_analysis)
+    return _PER_ANALYSIS
+
+
+def _drop_dead_analysis():
+    """Empty :data:`_PER_ANALYSIS` once its analysis's vertices are gone (an older analysis's end keeps it)."""
+    key = _PER_ANALYSIS.get("key")
+    if key is not None and key[0]() is None:
+        _PER_ANALYSIS.clear()
 
 
 def _deviation(analysis, original):
-    cached = _DEVIATION.get("meter")
-    if cached is None or cached[0]() is not analysis.vertices or cached[1]() is not analysis.faces:
-        _DEVIATION.clear()
-        cached = (weakref.ref(analysis.vertices), weakref.ref(analysis.faces), VertexDeviation(original, analysis.faces))
-        _DEVIATION["meter"] = cached
-        weakref.finalize(analysis.vertices, _DEVIATION.clear)
-    return cached[2]
+    cache = _per_analysis(analysis)
+    if "meter" not in cache:
+        cache["meter"] = VertexDeviation(original, analysis.faces)
+    return cache["meter"]
 
 
 @dataclass
