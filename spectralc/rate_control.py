@@ -573,9 +573,9 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
                 # The estimate read this mesh low (a wavy open sheet: 2.4 times): the layers not measured
                 # yet, which share the frames and the boundary corrections, start from the same miss,
                 # not from their prior, or each spends one of the few measurements learning it.
-                measured_ones = [(t["keep"], t["layer"]) for t in trials]
+                measured_ones = {candidate for candidate, _ in tried}
                 for other in keeps:
-                    if other[1] is not None and (other[0], vars(other[1])) not in measured_ones:
+                    if other[1] is not None and other not in measured_ones:
                         ratio[other] = max(ratio[other], _initial_ratio(other) * learnt / _initial_ratio(c))
             ratio[c] = learnt
     best = best or under or spare
@@ -842,6 +842,15 @@ FLOOR_LINEARITY = 0.05
 FLOOR_TOLERANCE = 0.01
 
 
+def _predictive_estimate(mesh, step, reference):
+    """:func:`metrics.displacement_error` and the vertex RMS of the predictive mode's positions on grid ``step``."""
+    from .metrics import displacement_error, vertex_rms
+
+    X = predictive.positions(mesh, step)
+    return {**displacement_error(mesh.vertices, X, mesh.faces, reference=reference),
+            "vertex_rms": vertex_rms(mesh.vertices, X)}
+
+
 def predictive_size_floor(mesh, max_error, kind="rms", plan=None):
     """About the smallest first file :func:`encode_predictive_for_error` can find, for a fraction of its work.
 
@@ -868,7 +877,7 @@ def predictive_size_floor(mesh, max_error, kind="rms", plan=None):
         Bytes; None where the estimate is zero (a lossless grid) or not
         proportional to the step (:data:`FLOOR_LINEARITY`).
     """
-    from .metrics import FaceGeometry, displacement_error, vertex_rms
+    from .metrics import FaceGeometry
 
     metric = {"rms": "rms", "hausdorff": "max", "vertex": "vertex_rms"}[kind]
     reference = FaceGeometry(mesh.vertices, mesh.faces)
@@ -878,9 +887,7 @@ def predictive_size_floor(mesh, max_error, kind="rms", plan=None):
     top = 2.0 * step  # the first step the search tries (the top of :func:`_grid_step`'s bracket)
 
     def estimate_at(step):
-        X = predictive.positions(mesh, step)
-        return {**displacement_error(mesh.vertices, X, mesh.faces, reference=reference),
-                "vertex_rms": vertex_rms(mesh.vertices, X)}[metric]
+        return _predictive_estimate(mesh, step, reference)[metric]
 
     for i in range(FLOOR_SECANTS):
         estimate = estimate_at(step)
@@ -1014,7 +1021,7 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     RateControlResult or None
         With ``keep`` None (no coefficients) and ``step`` the grid step.
     """
-    from .metrics import FaceGeometry, displacement_error, surface_error, vertex_rms
+    from .metrics import FaceGeometry, surface_error, vertex_rms
 
     if kind not in ERROR_KINDS:
         raise ParameterError(f"unknown error kind {kind!r} (use {', '.join(ERROR_KINDS)})")
@@ -1025,9 +1032,7 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
 
     def estimate(step):
         if step not in estimates:
-            X = predictive.positions(mesh, step)
-            estimates[step] = {**displacement_error(mesh.vertices, X, mesh.faces, reference=reference),
-                               "vertex_rms": vertex_rms(mesh.vertices, X)}
+            estimates[step] = _predictive_estimate(mesh, step, reference)
         return estimates[step]
 
     ratio, margin = 1.0, 1.0 - SAFETY
