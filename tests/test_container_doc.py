@@ -39,10 +39,25 @@ def test_every_documented_constant_is_the_code_s(module, name, text):
     assert value == ast.literal_eval(text)
 
 
+#: The example's rows that carry LAPACK's round-off (sums over the eigenbasis, which differ in their last
+#: bits between OpenBLAS kernels) and the CRC over them: there the numbers agree to this relative tolerance.
+ROUND_OFF_FIELDS = ("energy left, checksum sum", "checkpoint CRC32")
+ROUND_OFF = 1e-12
+
+
 def test_the_worked_example_is_what_the_codec_writes_today():
     blob = example.example_blob()
     start, end = DOC.index(example.BEGIN), DOC.index(example.END) + len(example.END)
-    assert DOC[start:end] == example.block(blob)
+    documented, written = DOC[start:end].splitlines(), example.block(blob).splitlines()
+    assert len(documented) == len(written)
+    for doc_row, row in zip(documented, written):
+        if doc_row == row:
+            continue
+        doc_cells, cells = doc_row.split(" | "), row.split(" | ")
+        assert doc_cells[0] == cells[0] and doc_cells[2] == cells[2] and any(f in cells[2] for f in ROUND_OFF_FIELDS)
+        if "CRC32" not in cells[2]:
+            numbers = [[float(x) for x in c.strip(" |").split(", ")] for c in (doc_cells[3], cells[3])]
+            assert np.allclose(*numbers, rtol=ROUND_OFF, atol=0)
 
 
 def test_the_documented_probe_hash_is_the_code_s():

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import spectralc
-from spectralc import bitstream, container
+from spectralc import bitstream, container, progressive
 
 HERE = Path(__file__).resolve().parent / "reference_files"
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_meshes"
@@ -65,9 +65,53 @@ def _encode(name, version):
     return spectralc.encode(mesh.vertices, mesh.faces, **kwargs, **WRITTEN[version])
 
 
+#: The checksum sums and band energies are sums over the eigenbasis: they carry LAPACK's round-off, which
+#: differs between OpenBLAS's kernels (the reference files were written with its SkylakeX kernel; an AMD
+#: EPYC machine of this project's kind runs its Haswell kernel, and these floats differ in their last
+#: bits, nothing else does). They are compared to this relative tolerance, every other byte exactly.
+ROUND_OFF = 1e-12
+
+
+def _floats_of(tag, payload):
+    if tag == "CHCK":
+        return np.frombuffer(payload, dtype="<f8"), b""
+    table = progressive.unpack_table(payload, 1 << 30)
+    exact = np.concatenate([table.last_ranks, table.lengths]).tobytes()
+    return np.concatenate([[table.energy], table.remaining, table.probe_sums]), exact
+
+
+def assert_same_file(new, old):
+    """``new`` is ``old`` byte for byte, but for the round-off in its checksum and band floats."""
+    if new == old:
+        return
+    assert len(new) == len(old) and container.version(new) == container.version(old)
+    a, b = container.unpack(new), container.unpack(old)
+    assert list(a) == list(b)
+    for tag in a:
+        if tag in ("CHCK", "BAND") and a[tag] != b[tag]:
+            (x, exact_x), (y, exact_y) = _floats_of(tag, a[tag]), _floats_of(tag, b[tag])
+            assert exact_x == exact_y and len(a[tag]) == len(b[tag])
+            assert np.allclose(x, y, rtol=ROUND_OFF, atol=ROUND_OFF * np.abs(y).max(initial=1.0))
+        else:
+            assert a[tag] == b[tag], tag
+
+
 @pytest.mark.parametrize("version, name", BYTE_CASES, ids=[f"v{v}-{n}" for v, n in BYTE_CASES])
 def test_fixed_step_encode_still_writes_the_reference_bytes(version, name):
-    assert _encode(name, version) == (FOLDERS[version] / f"{name}.spc").read_bytes()
+    assert_same_file(_encode(name, version), (FOLDERS[version] / f"{name}.spc").read_bytes())
+
+
+def test_the_file_comparison_sees_a_changed_level():
+    """:func:`assert_same_file` forgives round-off in the checksum floats, nothing else."""
+    old = (FOLDERS[4] / "suzanne_step1e-3.spc").read_bytes()
+    sections = bitstream.read_sections(old)[1]  # the implied sections too: assemble omits them again
+    # A level; the band energy's exponent (a float32 after the chunk count).
+    for tag, at in (("GEOM", len(sections["GEOM"]) // 2), ("BAND", 4)):
+        payload = bytearray(sections[tag])
+        payload[at] ^= 0x10
+        changed = bitstream.assemble({**sections, tag: bytes(payload)}, 4)
+        with pytest.raises(AssertionError):
+            assert_same_file(changed, old)
 
 
 @pytest.mark.parametrize("name", sorted(FIXED_STEP_CASES))
@@ -75,11 +119,11 @@ def test_version_4_holds_version_2_s_payloads(name):
     """Only the framing and PARM's form changed: the version-2 file reframed is today's file, byte for byte."""
     v2 = (FOLDERS[2] / f"{name}.spc").read_bytes()
     v4 = _encode(name, 4)
-    assert bitstream.reframe(v2, 4) == v4
+    assert_same_file(v4, bitstream.reframe(v2, 4))
     assert len(v4) < len(v2)
     sections_2, sections_4 = container.unpack(v2), container.unpack(v4)
-    assert {tag: p for tag, p in sections_4.items() if tag != "PARM"} == {
-        tag: p for tag, p in sections_2.items() if tag in sections_4 and tag != "PARM"}
+    assert {tag: p for tag, p in sections_4.items() if tag not in ("PARM", "BAND")} == {
+        tag: p for tag, p in sections_2.items() if tag in sections_4 and tag not in ("PARM", "BAND")}
     before, after = bitstream.unpack_params(sections_2["PARM"], 2).as_dict(), bitstream.params_of(v4).as_dict()
     # The partitioner's version is stored only when the decoder runs METIS (more than one part).
     if not bitstream.runs_metis(after["n_vertices"], after["patch_size"]):
