@@ -121,7 +121,20 @@ def face_sample_coordinates(vertices, faces, count, seed=SAMPLING_SEED):
     return picked, np.column_stack([1.0 - r1, r1 * (1.0 - r2), r1 * r2])
 
 
-def edge_samples(vertices, faces, count):
+def used_vertices(faces, n_vertices):
+    """The vertices some face uses, ascending (``np.unique(faces)``, by a mask: O(m), not a sort).
+
+    Examples
+    --------
+    >>> used_vertices(np.array([[0, 2, 3]]), 5).tolist()
+    [0, 2, 3]
+    """
+    used = np.zeros(n_vertices, dtype=bool)
+    used[np.asarray(faces).ravel()] = True
+    return np.flatnonzero(used)
+
+
+def edge_samples(vertices, faces, count, edges=None):
     """``count`` points evenly spaced by arc length along the mesh's edges.
 
     The undirected edges are laid end to end and sampled every
@@ -134,6 +147,8 @@ def edge_samples(vertices, faces, count):
     faces : (m, 3) int array
     count : int
         Number of points over all edges.
+    edges : (e, 2) int array, optional
+        :func:`spectralc.laplacian.edges` of the faces, when the caller has them.
 
     Returns
     -------
@@ -147,20 +162,34 @@ def edge_samples(vertices, faces, count):
     11
     """
     V = np.asarray(vertices, dtype=np.float64)
-    F = np.asarray(faces)
-    E = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    # Unique over one int64 key per edge: far faster than np.unique(axis=0).
-    keys = np.unique(E[:, 0] * np.int64(len(V)) + E[:, 1])
-    E = np.stack([keys // len(V), keys % len(V)], axis=1)
+    E, edge, t = edge_sample_coordinates(V, faces, count, edges)
+    t = t[:, None]
+    return (1.0 - t) * V[E[edge, 0]] + t * V[E[edge, 1]]
+
+
+def edge_sample_coordinates(vertices, faces, count, edges=None):
+    """Where :func:`edge_samples` puts its points: the edges, and each point's edge and parameter along it.
+
+    Returns
+    -------
+    edges : (e, 2) int array
+    edge : (k,) int array
+        Row of ``edges`` of each point (``k`` is ``count``, or 0).
+    t : (k,) float array
+        Its parameter from the edge's first vertex (0) to its second (1).
+    """
+    from .laplacian import edges as mesh_edges
+
+    V = np.asarray(vertices, dtype=np.float64)
+    E = mesh_edges(faces) if edges is None else edges
     lengths = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
     ends = np.cumsum(lengths)
-    if count <= 0 or ends[-1] == 0.0:
-        return np.empty((0, 3))
+    if count <= 0 or len(E) == 0 or ends[-1] == 0.0:
+        return E, np.zeros(0, dtype=np.int64), np.zeros(0)
     arc = (np.arange(count) + 0.5) * (ends[-1] / count)
     edge = np.minimum(np.searchsorted(ends, arc, side="right"), len(E) - 1)
-    t = np.clip((arc - (ends[edge] - lengths[edge])) / np.where(lengths[edge] > 0, lengths[edge], 1.0),
-                0.0, 1.0)[:, None]
-    return (1.0 - t) * V[E[edge, 0]] + t * V[E[edge, 1]]
+    t = np.clip((arc - (ends[edge] - lengths[edge])) / np.where(lengths[edge] > 0, lengths[edge], 1.0), 0.0, 1.0)
+    return E, edge, t
 
 
 class FaceGeometry:
@@ -283,11 +312,12 @@ def displacement_error(V_ref, V_test, faces, reference=None, test=None):
             "mean_sq": mean_sq, "cv2": cv2, "diag": diag}
 
 
-def vertex_rms(V_ref, V_test):
+def vertex_rms(V_ref, V_test, diag=None):
     """RMS per-vertex displacement ``sqrt(mean |V_test − V_ref|²)``, relative to ``V_ref``'s bbox diagonal.
 
     The error of users whose vertices carry meaning (UVs, skinning, ids):
-    motion along the surface counts as much as motion off it.
+    motion along the surface counts as much as motion off it. ``diag``
+    replaces the diagonal (for part of a mesh, relative to the whole).
 
     Examples
     --------
@@ -297,7 +327,7 @@ def vertex_rms(V_ref, V_test):
     """
     V_ref = np.asarray(V_ref, dtype=np.float64)
     d = np.asarray(V_test, dtype=np.float64) - V_ref
-    diag = bbox_diagonal(V_ref) or 1.0
+    diag = (bbox_diagonal(V_ref) if diag is None else diag) or 1.0
     return float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d)))) / diag if len(d) else 0.0
 
 
@@ -366,7 +396,7 @@ def vertex_max(V_ref, V_test, faces, reference=None):
     ref = reference if reference is not None else FaceGeometry(V_ref, faces)
     V_ref, F = ref.vertices, ref.faces
     V_test = np.asarray(V_test, dtype=np.float64)
-    used = np.unique(F)
+    used = used_vertices(F, len(V_ref))
     moved = np.linalg.norm(V_test[used] - V_ref[used], axis=1)
     order = np.argsort(-moved, kind="stable")
     used, moved = used[order], moved[order]
@@ -491,7 +521,7 @@ def _split_near_far(V, F, point_sets, other, other_area, radius):
     coarse = cKDTree(other[:: max(1, int(len(other) // wanted))])
     # A sample is within its longest edge of a vertex of its face: when every
     # vertex is that much inside the reach, so is every sample.
-    used = V[np.unique(F)]
+    used = V[used_vertices(F, len(V))]
     T = V[F]
     longest = float(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2).max(initial=0.0))
     if np.all(coarse.query(used, distance_upper_bound=radius)[0] <= radius - longest):
@@ -510,14 +540,31 @@ def _split_near_far(V, F, point_sets, other, other_area, radius):
     return split
 
 
-def _exact_direction(V, F, point_sets):
-    """RMS, mean and max of the exact distances from ``(face samples, corners)`` to the mesh ``(V, F)``."""
+def _exact_direction(V, F, point_sets, corner_bounds=None):
+    """RMS, mean and max of the exact distances from ``(face samples, corners)`` to the mesh ``(V, F)``.
+
+    ``corner_bounds``, an upper bound of each corner's distance (its
+    displacement from its own image on ``(V, F)``, for meshes that share
+    their faces), lets the corners be searched as :func:`vertex_max` searches
+    vertices: the farthest-displaced first, until none left can beat the
+    largest distance found. The maximum is the same; on a 1M-vertex mesh two
+    million corner queries become a few thousand.
+    """
     from ._distance import Grid
 
     grid = Grid(V, F)
     faces_, corners = point_sets
     d = grid.distances(faces_)
-    peak = max(float(d.max(initial=0.0)), float(grid.distances(corners).max(initial=0.0)))
+    peak = float(d.max(initial=0.0))
+    if corner_bounds is None:
+        peak = max(peak, float(grid.distances(corners).max(initial=0.0)))
+    else:
+        order = np.argsort(-corner_bounds, kind="stable")
+        start, batch = 0, VERTEX_MAX_BATCH
+        while start < len(order) and corner_bounds[order[start]] > peak:
+            found = grid.distances(corners[order[start: start + batch]])
+            peak = max(peak, float(found.max(initial=0.0)))
+            start, batch = start + batch, 2 * batch
     return {"rms": float(np.sqrt(np.mean(d * d))), "mean": float(np.mean(d)), "max": peak, "face_distances": d}
 
 
@@ -602,13 +649,35 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
                  np.finfo(float).tiny)
 
     meshes = ((V_ref, F_ref), (V_test, F_test))
-    points = []
+    # A decoded mesh and its original share their faces: their vertices and edges are found once.
+    shared = len(V_ref) == len(V_test) and (F_ref is F_test or np.array_equal(F_ref, F_test))
+    used = edges = None
+    points, bounds = [], []
     for V, F in meshes:
         faces_ = face_samples(V, F, samplenum, seed)
-        corners = np.concatenate([V[np.unique(F)], edge_samples(V, F, samplenum)]) if with_max else V[:0]
+        bound = None
+        if with_max:
+            if used is None or not shared:
+                from .laplacian import edges as mesh_edges
+
+                used, edges = used_vertices(F, len(V)), mesh_edges(F)
+            E, edge, t = edge_sample_coordinates(V, F, samplenum, edges)
+            tt = t[:, None]
+            corners = np.concatenate([V[used], (1.0 - tt) * V[E[edge, 0]] + tt * V[E[edge, 1]]])
+            if shared:
+                # A corner's image on the other mesh (same vertex, or same edge and parameter) lies on
+                # that surface, so its distance is at most how far the pair moved there.
+                moved = V_test - V_ref
+                bound = np.concatenate([np.linalg.norm(moved[used], axis=1),
+                                        np.linalg.norm((1.0 - tt) * moved[E[edge, 0]] + tt * moved[E[edge, 1]],
+                                                       axis=1)])
+        else:
+            corners = V[:0]
         points.append((faces_, corners))
+        bounds.append(bound)
     if engine == "exact":
-        forward, backward = (_exact_direction(V, F, sets) for (V, F), sets in zip(meshes[::-1], points))
+        forward, backward = (_exact_direction(V, F, sets, bound)
+                             for (V, F), sets, bound in zip(meshes[::-1], points, bounds))
         far = sum(int(np.count_nonzero(d > radius)) for d in (forward.pop("face_distances"),
                                                                backward.pop("face_distances")))
     elif engine == "pymeshlab":
