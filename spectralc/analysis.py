@@ -10,6 +10,7 @@ eigendecomposition.
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass, field
 
@@ -25,6 +26,15 @@ from .quantization import Quantizer, step_unit
 DEFAULT_PATCH_SIZE = 600
 #: :func:`analyse` keeps the patch bases in memory up to this many bytes.
 KEEP_BASES_LIMIT = 1 << 30
+#: When not every basis fits in :data:`KEEP_BASES_LIMIT`, even as float16
+#: (above about 900,000 vertices at the default patch size), only a spread
+#: sample of float16 bases this large stays in memory: rate control estimates
+#: on it (:func:`basis_sample`). The others go to a temporary
+#: :class:`transform.BasisFile`, read back only for a file it codes and
+#: measures (or, where they cannot be written, are solved again then). On
+#: the 1M-vertex benchmark mesh that is 373 of 1,712 patches in memory
+#: (bench/RESULTS.md, issue 10).
+SAMPLE_BASES_LIMIT = 1 << 28
 
 
 @dataclass
@@ -46,6 +56,8 @@ class Analysis:
     patches: list  # of transform.PatchAnalysis
     timings: dict = field(default_factory=dict)
     order: np.ndarray | None = None  # input vertex of each decoder-order vertex
+    #: What is derived from the analysis once and reused (:func:`basis_sample`, :func:`spectral_positions`).
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def n_vertices(self):
@@ -175,12 +187,19 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     origin = ordered.origin
     X = V - origin
     R = bitstream.checksum_probes(len(V))
+    spill = None
     if keep_bases == "auto":
-        storage = transform.basis_dtypes([len(idx) for idx in members], KEEP_BASES_LIMIT)
+        storage = transform.basis_dtypes([len(idx) for idx in members], KEEP_BASES_LIMIT, SAMPLE_BASES_LIMIT)
+        if None in storage and transform.solved_here():
+            spill = transform.BasisFile([len(idx) for idx in members])
+            storage = [spill.slot(i) if dt is None else dt for i, dt in enumerate(storage)]
     else:
         storage = [np.float64 if keep_bases else None] * len(members)
     jobs = [(laplacian, e, X[idx], R[idx], dt) for idx, e, dt in zip(members, local_edges, storage)]
     patches = transform.run_patches(transform.analyse_patch, jobs, transform.workers_for(len(V), workers), progress)
+    for p in patches:
+        if isinstance(p.basis, transform.SpilledBasis):
+            p.basis.owner = spill  # its descriptor stays open while a basis needs it
     timings["transform"] = time.perf_counter() - t
     return Analysis(V, F, conn, origin, ordered.diagonal, patch_size, laplacian, members, patches, timings,
                     ordered.order)
@@ -309,17 +328,65 @@ def reconstruct(analysis, keep, step, outlier_factor=outliers.DEFAULT_FACTOR, wo
 
 
 def spectral_positions(analysis, counts, levels, quantizer, workers=None):
-    """Centred reconstruction from integer levels, with kept bases or by re-solving each patch."""
+    """Centred reconstruction from integer levels, with kept bases or by re-solving each patch.
+
+    Where some bases are not in memory (solved again, or read from a
+    :class:`transform.BasisFile`), the last result is remembered
+    (``analysis.cache``): rate control codes a file and then measures the
+    same reconstruction.
+    """
+    unsolved = [i for i, p in enumerate(analysis.patches) if p.basis is None]
+    key = None
+    if unsolved or basis_sample(analysis) is not None:
+        digest = hashlib.blake2b(np.asarray(counts, dtype=np.int64).tobytes(), digest_size=16)
+        for q in levels:
+            digest.update(np.ascontiguousarray(q, dtype=np.int64).data)
+        key = (quantizer.step, quantizer.diagonal, digest.digest())
+        cached = analysis.cache.get("positions")
+        if cached is not None and cached[0] == key:
+            return cached[1].copy()
     coeffs = [quantizer.dequantize(q) for q in levels]
     X = np.empty((analysis.n_vertices, 3))
     centred = analysis.vertices - analysis.origin
     for idx, p, c in zip(analysis.members, analysis.patches, coeffs):
         if p.basis is not None:
             X[idx] = p.synthesise(centred[idx], c)
-    unsolved = [i for i, p in enumerate(analysis.patches) if p.basis is None]
     if unsolved:
         _synthesise_unsolved(analysis, unsolved, coeffs, X, workers)
+    if key is not None:
+        analysis.cache["positions"] = (key, X.copy())
     return X
+
+
+def basis_sample(analysis):
+    """The patches whose bases are in memory, as an :class:`Analysis` of their own; None if every basis is.
+
+    What rate control estimates on when the bases did not all fit
+    (:data:`SAMPLE_BASES_LIMIT`): the sampled patches' vertices and the faces
+    between them, in the analysis's coordinates (same origin, same diagonal,
+    so steps and relative errors mean the same). Made once per analysis.
+
+    Returns
+    -------
+    Analysis or None
+        ``order`` maps each sample vertex to its vertex in ``analysis``.
+    """
+    in_memory = [isinstance(p.basis, np.ndarray) for p in analysis.patches]
+    if all(in_memory):
+        return None
+    if "sample" not in analysis.cache:
+        picked = np.flatnonzero(in_memory).tolist()
+        idx = np.concatenate([analysis.members[i] for i in picked])
+        local = np.full(analysis.n_vertices, -1, dtype=np.int64)
+        local[idx] = np.arange(len(idx))
+        F = local[analysis.faces]
+        F = F[np.all(F >= 0, axis=1)]
+        starts = np.cumsum([0] + [len(analysis.members[i]) for i in picked])
+        members = [np.arange(a, b) for a, b in zip(starts[:-1], starts[1:])]
+        analysis.cache["sample"] = Analysis(
+            analysis.vertices[idx], F, b"", analysis.origin, analysis.diagonal, analysis.patch_size,
+            analysis.laplacian, members, [analysis.patches[i] for i in picked], order=idx)
+    return analysis.cache["sample"]
 
 
 def _local_edges(analysis):

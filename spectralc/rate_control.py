@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import detail, predictive, transform
-from .analysis import kept_counts, reconstruct
+from .analysis import basis_sample, kept_counts, reconstruct
 from .encoder import encode_analysis
 from .errors import ParameterError
 from .quantization import Quantizer
@@ -267,31 +267,52 @@ class _Estimate:
         self.analysis, self.candidate, self.kind = analysis, candidate, kind
         #: :class:`metrics.FaceGeometry` of the original, shared by the candidates.
         self.reference = FaceGeometry(analysis.vertices, analysis.faces) if reference is None else reference
+        #: Where a plain file is estimated: the patches whose bases were kept
+        #: (:func:`analysis.basis_sample`), or None for the whole mesh. A layer
+        #: has every basis (:func:`detail.available`).
+        self.sample = basis_sample(analysis) if candidate[1] is None else None
+        #: On a sample, the vertex RMS of the whole mesh and of the sample (:class:`ParsevalError`, exact):
+        #: their ratio carries the sample's estimate to the whole mesh.
+        self.scale = None if self.sample is None else (ParsevalError(analysis, candidate[0]),
+                                                       ParsevalError(self.sample, candidate[0]))
         self.evaluations = {}
-        self.last = None  # (step, positions): the verification usually measures the last one
+        self.last = None  # (step, positions estimated on): the verification usually measures the last one
         self.codings = {}  # step -> detail.LayerFile, exact (at most KEPT_CODINGS)
         #: Whether the last search stopped under steps that flip faces, short of its aim (:data:`FLIP_LIMITED`).
         self.flip_limited = False
 
+    def _estimated_on(self):
+        """``(mesh, its FaceGeometry)`` the estimates are made on: the analysis, or its sample."""
+        if self.sample is None:
+            return self.analysis, self.reference
+        return self.sample, _sample_reference(self.sample, self.reference)
+
     def __call__(self, step):
         if step not in self.evaluations:
-            from .metrics import displacement_error, flipped_fraction, vertex_rms
+            from .metrics import FaceGeometry, displacement_error, flipped_fraction, vertex_rms
 
-            from .metrics import FaceGeometry
-
-            a, ref = self.analysis, self.reference
+            a, ref = self._estimated_on()
             X = self._estimated_positions(step)
             test = FaceGeometry(X, a.faces)
-            self.evaluations[step] = {**displacement_error(a.vertices, X, a.faces, reference=ref, test=test),
-                                      "vertex_rms": vertex_rms(a.vertices, X),
-                                      "flipped": flipped_fraction(a.vertices, X, a.faces, reference=ref, test=test)}
+            estimate = {**displacement_error(a.vertices, X, a.faces, reference=ref, test=test),
+                        "vertex_rms": vertex_rms(a.vertices, X, diag=ref.diag),
+                        "flipped": flipped_fraction(a.vertices, X, a.faces, reference=ref, test=test)}
+            if self.scale is not None:
+                # A ratio estimator: the whole mesh's vertex error is known exactly, and the sample gives
+                # the surface error per unit of it. On the 1M-vertex mesh (343 of 1,712 patches) it read
+                # the whole mesh's estimate 0.984-0.995 times, the sample's own figure 0.981-0.992.
+                whole, part = (err(step) for err in self.scale)
+                ratio = whole / part if part > 0 else 1.0
+                estimate.update(rms=estimate["rms"] * ratio, vertex_rms=estimate["vertex_rms"] * ratio,
+                                mean_sq=[m * ratio * ratio for m in estimate["mean_sq"]])
+            self.evaluations[step] = estimate
             self.last = (step, X)
         return self.evaluations[step]
 
     def _estimated_positions(self, step):
         keep, layer = self.candidate
         if layer is None:
-            return reconstruct(self.analysis, keep, step)
+            return reconstruct(self.analysis if self.sample is None else self.sample, keep, step)
         near = [s for s in self.codings if max(s / step, step / s) <= RESELECT_RATIO]
         if not near:
             return self.coding(step).positions
@@ -321,16 +342,18 @@ class _Estimate:
 
         Not computed (None) when the closed-form max/RMS ratio is under
         :data:`VERTEX_MAX_FROM` of :data:`MAX_TO_RMS`, or a vertex moved too
-        far for the exact search (:func:`_engine`).
+        far for the exact search (:func:`_engine`). On a sample
+        (:attr:`sample`), the largest of its vertices.
         """
         from .metrics import vertex_max
 
         estimate = self(step)
         if "vertex_max" not in estimate:
-            X = self.positions(step)
+            a, ref = self._estimated_on()
+            X = self.positions(step) if self.sample is None else self._estimated_positions(step)
             plausible = estimate["max"] > VERTEX_MAX_FROM * MAX_TO_RMS * estimate["rms"]
-            estimate["vertex_max"] = (vertex_max(self.analysis.vertices, X, self.analysis.faces, self.reference)
-                                      if plausible and _engine(self.analysis, X) == "exact" else None)
+            estimate["vertex_max"] = (vertex_max(a.vertices, X, a.faces, ref)
+                                      if plausible and _engine(a, X) == "exact" else None)
         return estimate["vertex_max"]
 
     def positions(self, step):
@@ -338,7 +361,7 @@ class _Estimate:
         keep, layer = self.candidate
         if layer is not None:
             return self.coding(step).positions
-        if self.last is not None and self.last[0] == step:
+        if self.sample is None and self.last is not None and self.last[0] == step:
             return self.last[1]
         return reconstruct(self.analysis, keep, step)
 
@@ -374,14 +397,29 @@ def _compare_samples(analysis):
     return max(MIN_SAMPLES, analysis.n_vertices)
 
 
+def _sample_reference(sample, reference):
+    """:class:`metrics.FaceGeometry` of a :func:`analysis.basis_sample`, relative to the whole mesh's diagonal."""
+    from .metrics import FaceGeometry
+
+    if "reference" not in sample.cache:
+        geometry = FaceGeometry(sample.vertices, sample.faces)
+        geometry.diag = reference.diag  # its errors are fractions of the mesh's diagonal, as the bound is
+        sample.cache["reference"] = geometry
+    return sample.cache["reference"]
+
+
 def _engine(mesh, X):
     """The metric engine that measures ``X`` against ``mesh``: "exact", unless a vertex moved too far.
 
-    Too far: more than :data:`EXACT_REACH_EDGES` median edge lengths.
+    Too far: more than :data:`EXACT_REACH_EDGES` median edge lengths (of
+    ``mesh``'s, remembered in its ``cache`` if it has one).
     """
     from .metrics import _median_edge
 
-    reach = EXACT_REACH_EDGES * _median_edge(mesh.vertices, mesh.faces)
+    cache = getattr(mesh, "cache", {})
+    if "median_edge" not in cache:
+        cache["median_edge"] = _median_edge(mesh.vertices, mesh.faces)
+    reach = EXACT_REACH_EDGES * cache["median_edge"]
     moved = np.einsum("ij,ij->i", X - mesh.vertices, X - mesh.vertices).max(initial=0.0)
     return "exact" if moved <= reach * reach else "pymeshlab"
 
@@ -903,6 +941,14 @@ def predictive_size_floor(mesh, max_error, kind="rms", plan=None):
     return len(predictive.encode(mesh, step=(1.0 + FLOOR_STEP_SLACK) * step, plan=plan))
 
 
+#: A predictive size floor measured on :func:`analysis.basis_sample` and
+#: scaled by the vertex counts must exceed the spectral file this many times
+#: over to rule the predictive mode out without the whole mesh's floor. The
+#: sample's patches are islands, whose borders predict worse (and whose
+#: connectivity is not counted): the margin covers that either way.
+SAMPLED_FLOOR_MARGIN = 1.5
+
+
 class PredictiveRival:
     """The predictive mode's side of the choice between modes, worked out only as far as the choice needs.
 
@@ -910,7 +956,10 @@ class PredictiveRival:
     mode's first file (:func:`encode_predictive_for_error` with
     ``measure=False``). :func:`predictive_size_floor` answers most of those
     comparisons for a third of that search's work; the first file is found
-    only when the floor cannot tell.
+    only when the floor cannot tell. On a mesh too big for all its bases in
+    memory (:func:`analysis.basis_sample`), the floor of the sample answers
+    first, when the spectral file is :data:`SAMPLED_FLOOR_MARGIN` times smaller
+    (the 1M-vertex benchmark mesh: 2.7 s instead of 12).
 
     Parameters
     ----------
@@ -921,11 +970,36 @@ class PredictiveRival:
 
     def __init__(self, mesh, max_error, kind="rms"):
         self.mesh, self.max_error, self.kind = mesh, max_error, kind
-        #: :func:`predictive.coding_plans` of the mesh, made once for every predictive search.
-        self.plan = predictive.coding_plans(mesh.faces, mesh.n_vertices)
-        #: :func:`predictive_size_floor`, or None.
-        self.floor = predictive_size_floor(mesh, max_error, kind, self.plan)
+        self._plan = self._floor = self._sampled = None
         self._first = []
+
+    @property
+    def plan(self):
+        """:func:`predictive.coding_plans` of the mesh, made once for every predictive search."""
+        if self._plan is None:
+            self._plan = predictive.coding_plans(self.mesh.faces, self.mesh.n_vertices)
+        return self._plan
+
+    @property
+    def floor(self):
+        """:func:`predictive_size_floor` of the whole mesh (made on first use), or None."""
+        if self._floor is None:
+            self._floor = [predictive_size_floor(self.mesh, self.max_error, self.kind, self.plan)]
+        return self._floor[0]
+
+    def _sampled_floor(self):
+        """The floor of :func:`analysis.basis_sample`, scaled to the whole mesh; None without a sample."""
+        if self._sampled is None:
+            sample = basis_sample(self.mesh) if hasattr(self.mesh, "patches") else None
+            floor = None if sample is None else predictive_size_floor(sample, self.max_error, self.kind)
+            self._sampled = [None if floor is None else floor * self.mesh.n_vertices / sample.n_vertices]
+        return self._sampled[0]
+
+    def _far_larger(self, spectral_bytes):
+        """Whether the sampled floor alone shows the first file far larger than ``spectral_bytes``."""
+        sampled = self._sampled_floor()
+        return sampled is not None and sampled > SAMPLED_FLOOR_MARGIN * (1.0 + SEPARATION) * (
+            1.0 + FLOOR_TOLERANCE) * spectral_bytes
 
     def first(self):
         """The unmeasured first file (a :class:`RateControlResult`), or None if the mode cannot reach the bound."""
@@ -949,6 +1023,8 @@ class PredictiveRival:
         :data:`SEPARATION` larger than the first predictive file: the floor
         is at most :data:`FLOOR_TOLERANCE` above that file.
         """
+        if self._far_larger(spectral_bytes):
+            return True
         return self.floor is not None and spectral_bytes <= (1.0 + SEPARATION) * self.floor / (1.0 + FLOOR_TOLERANCE)
 
     def clearly_larger(self, spectral_bytes):
@@ -957,6 +1033,8 @@ class PredictiveRival:
         From the floor when it is that much larger with
         :data:`FLOOR_TOLERANCE` to spare, else from the first file itself.
         """
+        if self._far_larger(spectral_bytes):
+            return True
         if self.floor is not None and self.floor > (1.0 + SEPARATION) * (1.0 + FLOOR_TOLERANCE) * spectral_bytes:
             return True
         first = self.first()

@@ -50,10 +50,11 @@ class PatchAnalysis:
         Overrides for clusters whose default probe margin was thin.
     cluster_bounds : (c + 1,) int array
         Where a truncation may cut (see :func:`eigenbasis.eigenvalue_clusters`).
-    basis : (n, n) float array or None
+    basis : (n, n) float array, SpilledBasis or None
         The canonical basis itself, kept only on request (rate control uses it
         to reconstruct without another eigendecomposition; it costs n² entries
-        of its dtype, see :func:`basis_dtypes`).
+        of its dtype, see :func:`basis_dtypes`), in memory or rounded in a
+        :class:`BasisFile`.
     """
 
     eigenvalues: np.ndarray
@@ -86,12 +87,90 @@ class PatchAnalysis:
         return X - self.basis.astype(np.float64) @ residual
 
 
-def basis_dtypes(sizes, limit):
+class BasisFile:
+    """A temporary file that holds patch bases out of memory, rounded to float16.
+
+    Bases past the memory budget are written here by whoever solves the
+    patch (a forked worker inherits the descriptor; each writes its own
+    range) and read back per patch when a reconstruction needs them: the
+    page cache holds them, not the encoder's heap. The file has no name
+    (:func:`tempfile.TemporaryFile`), so nothing is left behind however the
+    process ends.
+
+    Parameters
+    ----------
+    sizes : sequence of int
+        Vertices of each patch to hold, in order.
+
+    Examples
+    --------
+    >>> f = BasisFile([2, 3])
+    >>> f.slot(1).write(np.eye(3)) and bool(np.array_equal(f.slot(1).load(), np.eye(3)))
+    True
+    """
+
+    DTYPE = np.float16
+
+    def __init__(self, sizes):
+        import tempfile
+
+        self.file = tempfile.TemporaryFile(prefix="spectralc-bases-")
+        nbytes = np.asarray(sizes, dtype=np.int64) ** 2 * np.dtype(self.DTYPE).itemsize
+        self.offsets = np.concatenate([[0], np.cumsum(nbytes)])
+        self.sizes = [int(n) for n in sizes]
+
+    def slot(self, i):
+        """Where the ``i``-th basis goes: a :class:`SpilledBasis` (picklable; it travels to the worker)."""
+        return SpilledBasis(self.file.fileno(), int(self.offsets[i]), self.sizes[i], self)
+
+
+class SpilledBasis:
+    """One basis in a :class:`BasisFile`: ``dtype`` and ``astype`` as a float16 array would have.
+
+    Pickled (to a forked worker and back) it keeps the descriptor number, which
+    the worker inherited; :func:`spectralc.analysis.analyse` gives each one
+    back its file, which keeps the descriptor open as long as a basis needs it.
+    """
+
+    dtype = np.dtype(BasisFile.DTYPE)
+
+    def __init__(self, fd, offset, n, owner=None):
+        self.fd, self.offset, self.n, self.owner = fd, offset, n, owner
+
+    def __getstate__(self):
+        return {"fd": self.fd, "offset": self.offset, "n": self.n, "owner": None}
+
+    @property
+    def shape(self):
+        return (self.n, self.n)
+
+    def write(self, B):
+        """Store ``B`` (rounded); False if the disk refused it (the basis is then solved again when needed)."""
+        data = np.ascontiguousarray(B, dtype=self.dtype).tobytes()
+        try:
+            return os.pwrite(self.fd, data, self.offset) == len(data)
+        except OSError:
+            return False
+
+    def load(self):
+        """The basis as a float16 array."""
+        nbytes = self.n * self.n * self.dtype.itemsize
+        return np.frombuffer(os.pread(self.fd, nbytes, self.offset), dtype=self.dtype).reshape(self.n, self.n)
+
+    def astype(self, dtype):
+        return self.load().astype(dtype)
+
+
+def basis_dtypes(sizes, limit, sample_limit=None):
     """How to keep each patch basis within ``limit`` bytes: a dtype per patch, or None.
 
     The most precise of :data:`BASIS_DTYPES` in which all of them fit;
-    otherwise the least precise one for as many patches (in order) as fit,
-    and None for the rest (those are solved again when needed).
+    otherwise the least precise one for a sample of the patches spread evenly
+    over them (every k-th, in order) within ``sample_limit`` bytes (default
+    ``limit``), and None for the rest (those are solved again when needed).
+    An even spread is what lets rate control estimate on the sample
+    (:func:`spectralc.analysis.basis_sample`): the first patches in order
+    would be one end of the mesh.
 
     Examples
     --------
@@ -99,14 +178,21 @@ def basis_dtypes(sizes, limit):
     [<class 'numpy.float64'>, <class 'numpy.float64'>]
     >>> basis_dtypes([600, 600], 2 * 600**2)
     [<class 'numpy.float16'>, None]
+    >>> basis_dtypes([10] * 6, 2 * 10**2 * 3)
+    [<class 'numpy.float16'>, None, <class 'numpy.float16'>, None, <class 'numpy.float16'>, None]
     """
     entries = np.asarray(sizes, dtype=np.int64) ** 2
     for dtype in BASIS_DTYPES:
         if np.dtype(dtype).itemsize * entries.sum() <= limit:
             return [dtype] * len(entries)
     dtype = BASIS_DTYPES[-1]
-    fits = np.cumsum(entries) * np.dtype(dtype).itemsize <= limit
-    return [dtype if f else None for f in fits]
+    budget = limit if sample_limit is None else min(limit, sample_limit)
+    nbytes = entries * np.dtype(dtype).itemsize
+    stride = max(1, int(np.ceil(nbytes.sum() / max(budget, 1))))
+    picked = np.zeros(len(entries), dtype=bool)
+    picked[::stride] = True
+    picked &= np.cumsum(np.where(picked, nbytes, 0)) <= budget
+    return [dtype if p else None for p in picked]
 
 
 def patch_edges(faces, patch_ids, members, mesh_edges=None):
@@ -189,9 +275,9 @@ def analyse_patch(kind, local_edges, X, R, keep_basis=False):
         Patch coordinates (already centred).
     R : (n, q) float array
         Checksum probes on the patch's vertices.
-    keep_basis : bool or numpy dtype
+    keep_basis : bool, numpy dtype or SpilledBasis
         Return the basis too (see :attr:`PatchAnalysis.basis`), in this dtype
-        (True: float64).
+        (True: float64), or write it to that place of a :class:`BasisFile`.
 
     Returns
     -------
@@ -218,6 +304,8 @@ def analyse_patch(kind, local_edges, X, R, keep_basis=False):
 def _stored(B, keep_basis):
     if keep_basis is None or keep_basis is False:
         return None
+    if isinstance(keep_basis, SpilledBasis):
+        return keep_basis if keep_basis.write(B) else None
     return B if keep_basis is True or np.dtype(keep_basis) == np.float64 else B.astype(keep_basis)
 
 
@@ -357,6 +445,14 @@ def synthesise(kind, members, local_edges, coefficients, seeds, workers=None, pr
 _PATCH_EXECUTOR = contextvars.ContextVar("spectralc_patch_executor", default=None)
 # The process whose BLAS was limited to one thread, so that is done once per process.
 _blas_limited_pid = None
+
+
+def solved_here():
+    """Whether patches are solved in this process or its forked workers (not on :func:`patches_on`'s executor).
+
+    Only then can a worker write a basis to this process's :class:`BasisFile`.
+    """
+    return _PATCH_EXECUTOR.get() is None
 
 
 @contextlib.contextmanager

@@ -58,33 +58,49 @@ def test_rounded_and_partly_kept_bases_reconstruct_like_the_decoder(spot_analysi
     mesh = spectralc.read(SAMPLES / "spot.obj")
     a = spot_analysis
     sizes = [len(idx) for idx in a.members]
-    # A budget for float16 bases of only some of the patches.
+    # A budget for float16 bases of only some of the patches: the others go to a temporary file.
     budget = 2 * sum(s * s for s in sizes) // 2
-    dtypes = transform.basis_dtypes(sizes, budget)
+    dtypes = transform.basis_dtypes(sizes, budget, analysis.SAMPLE_BASES_LIMIT)
     assert np.float16 in dtypes and None in dtypes
     monkeypatch.setattr(analysis, "KEEP_BASES_LIMIT", budget)
     small = analysis.analyse(mesh.vertices, mesh.faces)
-    assert [None if p.basis is None else p.basis.dtype.type for p in small.patches] == dtypes
+    assert [isinstance(p.basis, np.ndarray) for p in small.patches] == [dt is not None for dt in dtypes]
+    assert all(isinstance(p.basis, transform.SpilledBasis) for p, dt in zip(small.patches, dtypes) if dt is None)
+    assert analysis.basis_sample(small).n_vertices == sum(s for s, dt in zip(sizes, dtypes) if dt is not None)
 
     step = 1e-3
     exact = analysis.reconstruct(a, 1.0, step, outlier_factor=0)
     rounded = analysis.reconstruct(small, 1.0, step, outlier_factor=0)
     decoded, _ = spectralc.decode(encoder.encode_analysis(a, 1.0, step, outlier_factor=0))
     err = np.sqrt(np.mean(np.sum((exact - a.vertices) ** 2, axis=1)))
-    for p, idx, dt in zip(small.patches, small.members, dtypes):
-        gap = np.abs(rounded[idx] - decoded[idx]).max()
-        if dt is None:  # solved again, the decoder's way
-            assert gap <= 1e-13 * a.diagonal
-        else:  # error form: rounding scales with the coding error
-            assert 0 < gap <= 2e-3 * err
+    for p, idx in zip(small.patches, small.members):
+        # Error form, in memory or read back from the file: rounding scales with the coding error.
+        assert 0 < np.abs(rounded[idx] - decoded[idx]).max() <= 2e-3 * err
         assert np.abs(exact[idx] - decoded[idx]).max() <= 1e-13 * a.diagonal
+    # The same file whichever way the bases were kept.
+    assert encoder.encode_analysis(small, 1.0, step) == encoder.encode_analysis(a, 1.0, step)
+
+
+def test_bases_the_disk_refuses_are_solved_again_by_the_decoders_route(spot_analysis, monkeypatch):
+    mesh = spectralc.read(SAMPLES / "spot.obj")
+    sizes = [len(idx) for idx in spot_analysis.members]
+    monkeypatch.setattr(analysis, "KEEP_BASES_LIMIT", sum(s * s for s in sizes))
+    monkeypatch.setattr(transform.SpilledBasis, "write", lambda self, B: False)  # a full disk
+    small = analysis.analyse(mesh.vertices, mesh.faces)
+    unsolved = [i for i, p in enumerate(small.patches) if p.basis is None]
+    assert unsolved and not any(isinstance(p.basis, transform.SpilledBasis) for p in small.patches)
+    step = 1e-3
+    decoded, _ = spectralc.decode(encoder.encode_analysis(spot_analysis, 1.0, step, outlier_factor=0))
+    rebuilt = analysis.reconstruct(small, 1.0, step, outlier_factor=0)
+    for i in unsolved:
+        idx = small.members[i]
+        assert np.abs(rebuilt[idx] - decoded[idx]).max() <= 1e-13 * small.diagonal
 
 
 def test_patches_without_a_kept_basis_are_solved_again_by_the_decoders_route(monkeypatch):
     """At a low rate the decoder solves for the kept pairs (SOLV); so does the encoder's reconstruction."""
     V, F = meshgen.grid(120, 100, noise=0.05)
-    monkeypatch.setattr(analysis, "KEEP_BASES_LIMIT", 0)
-    lean = analysis.analyse(V, F)
+    lean = analysis.analyse(V, F, keep_bases=False)
     assert all(p.basis is None for p in lean.patches)
     step = 1e-2
     blob = encoder.encode_analysis(lean, 1.0, step, outlier_factor=0)
