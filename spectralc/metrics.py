@@ -109,12 +109,13 @@ def face_sample_coordinates(vertices, faces, count, seed=SAMPLING_SEED):
     face : (count,) int array
     bary : (count, 3) float array
     """
-    T = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
-    areas = 0.5 * np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    V, F = np.asarray(vertices, dtype=np.float64), np.asarray(faces)
+    first = V[F[:, 0]]
+    areas = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - first, V[F[:, 2]] - first), axis=1)
     rng = np.random.default_rng(seed)
     cumulative = np.cumsum(areas)
     picked = np.searchsorted(cumulative, rng.random(count) * cumulative[-1], side="right")
-    picked = np.minimum(picked, len(T) - 1)
+    picked = np.minimum(picked, len(F) - 1)
     # Square-root warping of two uniforms gives uniform barycentric coordinates.
     r1 = np.sqrt(rng.random(count))
     r2 = rng.random(count)
@@ -451,8 +452,11 @@ def _area(V, F):
 
 def _median_edge(V, F):
     """Median length of the faces' edges (each interior edge counted twice)."""
-    T = V[F]
-    return float(np.median(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2)))
+    V, F = np.asarray(V, dtype=np.float64), np.asarray(F)
+    corners = [V[F[:, i]] for i in range(3)]  # three gathers: V[F] and a rolled copy cost twice the memory
+    lengths = np.concatenate([np.sqrt(np.einsum("ij,ij->i", d, d)) for d in
+                              (corners[0] - corners[2], corners[1] - corners[0], corners[2] - corners[1])])
+    return float(np.median(lengths))
 
 
 def _pymeshlab_stats(V, F, point_sets, maxdist):

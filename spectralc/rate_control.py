@@ -424,15 +424,18 @@ def _engine(mesh, X):
     return "exact" if moved <= reach * reach else "pymeshlab"
 
 
-def _measure(analysis, V, samplenum):
-    """The metric of decoded positions ``V`` (with the vertex RMS and the flipped fraction)."""
+def _measure(analysis, V, samplenum, reference=None):
+    """The metric of decoded positions ``V`` (with the vertex RMS and the flipped fraction).
+
+    ``reference``: :class:`metrics.FaceGeometry` of the analysis, when the caller has it.
+    """
     from .metrics import flipped_fraction, surface_error, vertex_rms
 
     # Vertex and edge samples too, so the reported max is ``compare``'s.
     err = surface_error(analysis.vertices, analysis.faces, V, analysis.faces, samplenum=samplenum,
                         with_max=True, engine=_engine(analysis, V))
     return {**err, "vertex_rms": vertex_rms(analysis.vertices, V),
-            "flipped": flipped_fraction(analysis.vertices, V, analysis.faces)}
+            "flipped": flipped_fraction(analysis.vertices, V, analysis.faces, reference=reference)}
 
 
 def _metric_value(err, kind):
@@ -574,11 +577,11 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
                 # The max/RMS rule will be judged on compare's count: draw that at once, not after.
                 samples, rse = verification_samples(analysis, estimate, _compare_samples(analysis))
             margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
-        err = _measure(analysis, estimates[c].positions(step), samples)
+        err = _measure(analysis, estimates[c].positions(step), samples, reference)
         if kind == "rms" and samples < _compare_samples(analysis) and \
                 err["max"] > MAX_TO_RMS_RECHECK * MAX_TO_RMS * err["rms"]:
             samples = _compare_samples(analysis)
-            err = _measure(analysis, estimates[c].positions(step), samples)
+            err = _measure(analysis, estimates[c].positions(step), samples, reference)
         measured = _metric_value(err, kind)
         flipped = c[1] is not None and err["flipped"] > MAX_FLIPPED
         spiky = kind == "rms" and err["max"] > MAX_TO_RMS * err["rms"]
