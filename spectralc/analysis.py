@@ -111,6 +111,8 @@ def split_unreferenced(vertices, faces):
     F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     used = np.zeros(len(V), dtype=bool)
     used[F.ravel()] = True
+    if used.all():  # the usual case: no copies (73 MB on a 1M-vertex mesh)
+        return V, F, np.zeros(0, dtype=np.int64)
     new = np.cumsum(used) - 1
     return V[used], new[F], np.flatnonzero(~used)
 

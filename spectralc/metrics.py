@@ -655,36 +655,39 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
     meshes = ((V_ref, F_ref), (V_test, F_test))
     # A decoded mesh and its original share their faces: their vertices and edges are found once.
     shared = len(V_ref) == len(V_test) and (F_ref is F_test or np.array_equal(F_ref, F_test))
-    used = edges = None
-    points, bounds = [], []
-    for V, F in meshes:
-        faces_ = face_samples(V, F, samplenum, seed)
-        bound = None
-        if with_max:
-            if used is None or not shared:
-                from .laplacian import edges as mesh_edges
+    topology = {}
 
-                used, edges = used_vertices(F, len(V)), mesh_edges(F)
-            E, edge, t = edge_sample_coordinates(V, F, samplenum, edges)
-            tt = t[:, None]
-            corners = np.concatenate([V[used], (1.0 - tt) * V[E[edge, 0]] + tt * V[E[edge, 1]]])
-            if shared:
-                # A corner's image on the other mesh (same vertex, or same edge and parameter) lies on
-                # that surface, so its distance is at most how far the pair moved there.
-                moved = V_test - V_ref
-                bound = np.concatenate([np.linalg.norm(moved[used], axis=1),
-                                        np.linalg.norm((1.0 - tt) * moved[E[edge, 0]] + tt * moved[E[edge, 1]],
-                                                       axis=1)])
-        else:
-            corners = V[:0]
-        points.append((faces_, corners))
-        bounds.append(bound)
+    def sample_sets(V, F):
+        """One mesh's ``(face samples, corners)``, and each corner's distance bound when the faces are shared."""
+        faces_ = face_samples(V, F, samplenum, seed)
+        if not with_max:
+            return (faces_, V[:0]), None
+        if not topology or not shared:
+            from .laplacian import edges as mesh_edges
+
+            topology.update(used=used_vertices(F, len(V)), edges=mesh_edges(F))
+        used = topology["used"]
+        E, edge, t = edge_sample_coordinates(V, F, samplenum, topology["edges"])
+        tt = t[:, None]
+        corners = np.concatenate([V[used], (1.0 - tt) * V[E[edge, 0]] + tt * V[E[edge, 1]]])
+        if not shared:
+            return (faces_, corners), None
+        # A corner's image on the other mesh (same vertex, or same edge and parameter) lies on that
+        # surface, so its distance is at most how far the pair moved there.
+        moved = V_test - V_ref
+        bound = np.concatenate([np.linalg.norm(moved[used], axis=1),
+                                np.linalg.norm((1.0 - tt) * moved[E[edge, 0]] + tt * moved[E[edge, 1]], axis=1)])
+        return (faces_, corners), bound
+
     if engine == "exact":
-        forward, backward = (_exact_direction(V, F, sets, bound)
-                             for (V, F), sets, bound in zip(meshes[::-1], points, bounds))
+        # One direction's samples at a time, each against the other surface (a 1M-vertex pair's samples and
+        # grid are several hundred MB).
+        forward = _exact_direction(V_test, F_test, *sample_sets(V_ref, F_ref))
+        backward = _exact_direction(V_ref, F_ref, *sample_sets(V_test, F_test))
         far = sum(int(np.count_nonzero(d > radius)) for d in (forward.pop("face_distances"),
                                                                backward.pop("face_distances")))
     elif engine == "pymeshlab":
+        points = [sample_sets(V, F)[0] for V, F in meshes]
         # Every one of a surface's vertices and samples lies on it.
         on_surface = [np.concatenate([V, *sets]) for (V, _), sets in zip(meshes, points)]
         areas = [_area(V, F) for V, F in meshes]

@@ -258,10 +258,12 @@ class _Estimate:
     A candidate is ``(keep, layer)``: a kept fraction of plain x/y/z
     coefficients (``layer`` None) or a :class:`detail.Layer`. A layer whose
     reconstruction flips more than :data:`MAX_FLIPPED` of the faces counts as
-    infinitely wrong, so the search moves to finer steps.
+    infinitely wrong, so the search moves to finer steps. ``reference`` and
+    ``proxy`` (:class:`metrics.FaceGeometry` of the original, and the
+    candidate's :class:`ParsevalError`) are shared when the caller has them.
     """
 
-    def __init__(self, analysis, candidate, kind, reference=None):
+    def __init__(self, analysis, candidate, kind, reference=None, proxy=None):
         from .metrics import FaceGeometry
 
         self.analysis, self.candidate, self.kind = analysis, candidate, kind
@@ -273,7 +275,7 @@ class _Estimate:
         self.sample = basis_sample(analysis) if candidate[1] is None else None
         #: On a sample, the vertex RMS of the whole mesh and of the sample (:class:`ParsevalError`, exact):
         #: their ratio carries the sample's estimate to the whole mesh.
-        self.scale = None if self.sample is None else (ParsevalError(analysis, candidate[0]),
+        self.scale = None if self.sample is None else (proxy or ParsevalError(analysis, candidate[0]),
                                                        ParsevalError(self.sample, candidate[0]))
         self.evaluations = {}
         self.last = None  # (step, positions estimated on): the verification usually measures the last one
@@ -534,9 +536,9 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
 
     keeps = candidates(analysis, kind, keep, layers)
     reference = FaceGeometry(analysis.vertices, analysis.faces)
-    estimates = {c: _Estimate(analysis, c, kind, reference) for c in keeps}
     # A layer's Parseval proxy is the plain file's: it only places the first step.
     proxies = {c: ParsevalError(analysis, c[0]) for c in keeps}
+    estimates = {c: _Estimate(analysis, c, kind, reference, proxies[c]) for c in keeps}
     ratio = {c: _initial_ratio(c) for c in keeps}  # measured / estimated, learnt per candidate
     margin = 1.0 - SAFETY
     # ``under``: measured under the bound but inside the margin; better than failing.
