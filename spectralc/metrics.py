@@ -163,9 +163,13 @@ def edge_samples(vertices, faces, count, edges=None):
     11
     """
     V = np.asarray(vertices, dtype=np.float64)
-    E, edge, t = edge_sample_coordinates(V, faces, count, edges)
+    return along_edges(V, *edge_sample_coordinates(V, faces, count, edges))
+
+
+def along_edges(X, edges, edge, t):
+    """A per-vertex field ``X`` at the points of :func:`edge_sample_coordinates`, linearly along each edge."""
     t = t[:, None]
-    return (1.0 - t) * V[E[edge, 0]] + t * V[E[edge, 1]]
+    return (1.0 - t) * X[edges[edge, 0]] + t * X[edges[edge, 1]]
 
 
 def edge_sample_coordinates(vertices, faces, count, edges=None):
@@ -404,13 +408,24 @@ def vertex_max(V_ref, V_test, faces, reference=None):
     peak = 0.0
     # Each mesh's vertices against the other surface (the test's grid only if one is needed).
     for points, other in ((V_ref, lambda: FaceGeometry(V_test, F).grid), (V_test, lambda: ref.grid)):
-        start, batch, grid = 0, VERTEX_MAX_BATCH, None
-        while start < len(used) and moved[start] > peak:
-            grid = grid or other()
-            d = grid.distances(points[used[start : start + batch]])
-            peak = max(peak, float(d.max(initial=0.0)))
-            start, batch = start + batch, 2 * batch
+        if len(used) and moved[0] > peak:
+            peak = _farthest_first_max(other().distances, points[used], moved, peak)
     return peak / ref.diag if ref.diag > 0 else float("nan")
+
+
+def _farthest_first_max(distances, points, bounds, peak=0.0):
+    """The largest of ``peak`` and the distances of ``points``, each at most its bound, ``bounds`` descending.
+
+    The points are measured in doubling batches (:data:`VERTEX_MAX_BATCH`
+    first) until the next bound cannot beat the largest distance found: the
+    same maximum as measuring them all, in a few hundred queries where a few
+    points moved most.
+    """
+    start, batch = 0, VERTEX_MAX_BATCH
+    while start < len(points) and bounds[start] > peak:
+        peak = max(peak, float(distances(points[start : start + batch]).max(initial=0.0)))
+        start, batch = start + batch, 2 * batch
+    return peak
 
 
 def rms_relative_se(estimate, samples):
@@ -564,11 +579,7 @@ def _exact_direction(V, F, point_sets, corner_bounds=None):
         peak = max(peak, float(grid.distances(corners).max(initial=0.0)))
     else:
         order = np.argsort(-corner_bounds, kind="stable")
-        start, batch = 0, VERTEX_MAX_BATCH
-        while start < len(order) and corner_bounds[order[start]] > peak:
-            found = grid.distances(corners[order[start: start + batch]])
-            peak = max(peak, float(found.max(initial=0.0)))
-            start, batch = start + batch, 2 * batch
+        peak = _farthest_first_max(grid.distances, corners[order], corner_bounds[order], peak)
     return {"rms": float(np.sqrt(np.mean(d * d))), "mean": float(np.mean(d)), "max": peak, "face_distances": d}
 
 
@@ -667,16 +678,14 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
 
             topology.update(used=used_vertices(F, len(V)), edges=mesh_edges(F))
         used = topology["used"]
-        E, edge, t = edge_sample_coordinates(V, F, samplenum, topology["edges"])
-        tt = t[:, None]
-        corners = np.concatenate([V[used], (1.0 - tt) * V[E[edge, 0]] + tt * V[E[edge, 1]]])
+        on_edges = edge_sample_coordinates(V, F, samplenum, topology["edges"])
+        corners = np.concatenate([V[used], along_edges(V, *on_edges)])
         if not shared:
             return (faces_, corners), None
         # A corner's image on the other mesh (same vertex, or same edge and parameter) lies on that
         # surface, so its distance is at most how far the pair moved there.
-        moved = V_test - V_ref
-        bound = np.concatenate([np.linalg.norm(moved[used], axis=1),
-                                np.linalg.norm((1.0 - tt) * moved[E[edge, 0]] + tt * moved[E[edge, 1]], axis=1)])
+        moved = topology.setdefault("moved", V_test - V_ref)
+        bound = np.linalg.norm(np.concatenate([moved[used], along_edges(moved, *on_edges)]), axis=1)
         return (faces_, corners), bound
 
     if engine == "exact":
