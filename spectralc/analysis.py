@@ -192,12 +192,18 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
     spill = None
     if keep_bases == "auto":
         storage = transform.basis_dtypes([len(idx) for idx in members], KEEP_BASES_LIMIT, SAMPLE_BASES_LIMIT)
+        # The patches outside the sample are solved without forming their basis, which
+        # rate control only reads rounded, once or twice (0.72x their solve's time).
+        # Which ones is a function of the mesh alone, so the file does not depend on
+        # where the patches are solved.
+        reduced = [dt is None and transform.reducible(laplacian) for dt in storage]
         if None in storage and transform.solved_here():
-            spill = transform.BasisFile([len(idx) for idx in members])
+            spill = transform.BasisFile([len(idx) for idx in members], transform.reducible(laplacian))
             storage = [spill.slot(i) if dt is None else dt for i, dt in enumerate(storage)]
     else:
         storage = [np.float64 if keep_bases else None] * len(members)
-    jobs = [(laplacian, e, X[idx], R[idx], dt) for idx, e, dt in zip(members, local_edges, storage)]
+        reduced = [False] * len(members)
+    jobs = [(laplacian, e, X[idx], R[idx], dt, r) for idx, e, dt, r in zip(members, local_edges, storage, reduced)]
     patches = transform.run_patches(transform.analyse_patch, jobs, transform.workers_for(len(V), workers), progress)
     for p in patches:
         if isinstance(p.basis, transform.SpilledBasis):

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import eigenbasis, partition, process_pool
-from .errors import ContainerError
+from .errors import ContainerError, InternalError
 from .laplacian import edges, graph_mass, graph_operator_pair
 
 # Seeds tried for a cluster whose default probes have a thin margin.
@@ -80,11 +80,93 @@ class PatchAnalysis:
         coefficients : (k, 3) float array
         """
         k = len(coefficients)
-        if self.basis.dtype == np.float64:
+        if isinstance(self.basis, np.ndarray) and self.basis.dtype == np.float64:
             return self.basis[:, :k] @ coefficients
         residual = self.coefficients.copy()
         residual[:k] -= coefficients
-        return X - self.basis.astype(np.float64) @ residual
+        basis = self.basis.load() if isinstance(self.basis, SpilledBasis) else self.basis
+        if isinstance(basis, ReducedBasis):
+            return X - basis.product(residual)
+        return X - basis.astype(np.float64) @ residual
+
+
+class ReducedBasis:
+    """A rounded basis kept as ``Q C``, where the encoder never formed it: see :func:`analyse_patch`.
+
+    ``C`` is the canonical basis in the coordinates of the patch operator's
+    tridiagonal form (rounded to float16, as a formed basis would be); ``Q``
+    is that reduction's Householder reflectors, kept in float32 because the
+    product of ``n`` of them accumulates their rounding (float16 reflectors
+    would be off by ~1e-2 of the coding error on 600-vertex patches, float32
+    ones by ~1e-6). It costs ``4n²`` bytes against a formed float16 basis's
+    ``2n²``, and saves forming ``Q C``: 15 of the 45 ms of a 600-vertex solve.
+
+    Parameters
+    ----------
+    coordinates : (n, n) float array
+        ``C``, any float dtype (it is kept as given).
+    reflectors : (n(n-1)/2,) float32 array
+        The lower triangle of ``dsytrd``'s reflector block, column by column
+        (:meth:`pack_reflectors`).
+    tau : (n - 1,) float array
+        Their scalar factors.
+
+    Examples
+    --------
+    >>> A = np.array([[2.0, -1, -1, 0], [-1, 3, -1, -1], [-1, -1, 3, -1], [0, -1, -1, 2]])
+    >>> t = eigenbasis.Tridiagonalisation(A)
+    >>> lam, Z = eigenbasis.tridiagonal_eigenpairs(t.d, t.e)
+    >>> basis = ReducedBasis(Z, ReducedBasis.pack_reflectors(t), t.tau)
+    >>> bool(np.allclose(basis.product(np.eye(4)), t.apply(Z), atol=1e-6))
+    True
+    """
+
+    def __init__(self, coordinates, reflectors, tau):
+        self.coordinates, self.reflectors = coordinates, np.asarray(reflectors, dtype=np.float32)
+        self.tau = np.asarray(tau, dtype=np.float32)
+
+    @property
+    def dtype(self):
+        return self.coordinates.dtype
+
+    @property
+    def shape(self):
+        return self.coordinates.shape
+
+    @staticmethod
+    def pack_reflectors(t):
+        """The reflectors of a :class:`eigenbasis.Tridiagonalisation`, as :class:`ReducedBasis` keeps them."""
+        H = t.reflectors[1:, :-1]
+        return np.ascontiguousarray(H.T).ravel()[_upper_triangle(len(H))].astype(np.float32)
+
+    def product(self, Y):
+        """``Q C Y`` for an ``(n, m)`` array ``Y``, computed in float32 (returned as float64).
+
+        Single precision costs nothing here: ``C`` is rounded further, and
+        rate control uses the product in error form (see
+        :meth:`PatchAnalysis.synthesise`), where rounding scales with the
+        coding error. 1.6 ms for three columns on a 600-vertex patch.
+        """
+        import scipy.linalg.lapack as lapack
+
+        C = np.asfortranarray(self.coordinates.astype(np.float32) @ np.asarray(Y, dtype=np.float32))
+        n = len(C)
+        if n > 1 and C.shape[1]:
+            # Unpacked transposed into a C-order array: its transpose is the Fortran-order
+            # block LAPACK reads, which saves the copy a C-order block would cost.
+            Ht = np.zeros((n - 1) * (n - 1), dtype=np.float32)
+            Ht[_upper_triangle(n - 1)] = self.reflectors
+            C[1:], _, info = lapack.sormqr(b"L", b"N", Ht.reshape(n - 1, n - 1).T, self.tau, C[1:],
+                                           lwork=64 * C.shape[1], overwrite_c=1)
+            if info:
+                raise InternalError(f"sormqr failed (info {info})")
+        return C.astype(np.float64)
+
+
+@functools.lru_cache(maxsize=64)
+def _upper_triangle(m):
+    """Flat indices of an ``(m, m)`` C-order array's upper triangle, diagonal included, row by row."""
+    return np.flatnonzero(np.tri(m, dtype=bool).T.ravel()).astype(np.int32)
 
 
 class BasisFile:
@@ -101,6 +183,8 @@ class BasisFile:
     ----------
     sizes : sequence of int
         Vertices of each patch to hold, in order.
+    reduced : bool
+        The slots hold :class:`ReducedBasis` objects (their reflectors too).
 
     Examples
     --------
@@ -111,21 +195,21 @@ class BasisFile:
 
     DTYPE = np.float16
 
-    def __init__(self, sizes):
+    def __init__(self, sizes, reduced=False):
         import tempfile
 
         self.file = tempfile.TemporaryFile(prefix="spectralc-bases-")
-        nbytes = np.asarray(sizes, dtype=np.int64) ** 2 * np.dtype(self.DTYPE).itemsize
-        self.offsets = np.concatenate([[0], np.cumsum(nbytes)])
-        self.sizes = [int(n) for n in sizes]
+        self.sizes, self.reduced = [int(n) for n in sizes], bool(reduced)
+        nbytes = [SpilledBasis.slot_bytes(n, reduced) for n in self.sizes]
+        self.offsets = np.concatenate([[0], np.cumsum(nbytes, dtype=np.int64)])
 
     def slot(self, i):
         """Where the ``i``-th basis goes: a :class:`SpilledBasis` (picklable; it travels to the worker)."""
-        return SpilledBasis(self.file.fileno(), int(self.offsets[i]), self.sizes[i], self)
+        return SpilledBasis(self.file.fileno(), int(self.offsets[i]), self.sizes[i], self, self.reduced)
 
 
 class SpilledBasis:
-    """One basis in a :class:`BasisFile`: ``dtype`` and ``astype`` as a float16 array would have.
+    """One basis in a :class:`BasisFile`: a float16 array, or a :class:`ReducedBasis`, when loaded.
 
     Pickled (to a forked worker and back) it keeps the descriptor number, which
     the worker inherited; :func:`spectralc.analysis.analyse` gives each one
@@ -134,11 +218,16 @@ class SpilledBasis:
 
     dtype = np.dtype(BasisFile.DTYPE)
 
-    def __init__(self, fd, offset, n, owner=None):
-        self.fd, self.offset, self.n, self.owner = fd, offset, n, owner
+    def __init__(self, fd, offset, n, owner=None, reduced=False):
+        self.fd, self.offset, self.n, self.owner, self.reduced = fd, offset, n, owner, reduced
 
     def __getstate__(self):
-        return {"fd": self.fd, "offset": self.offset, "n": self.n, "owner": None}
+        return {"fd": self.fd, "offset": self.offset, "n": self.n, "owner": None, "reduced": self.reduced}
+
+    @staticmethod
+    def slot_bytes(n, reduced=False):
+        """Bytes of one basis: ``n²`` float16 entries, and for a reduced one its float32 reflectors and factors."""
+        return n * n * np.dtype(BasisFile.DTYPE).itemsize + (4 * (n * (n - 1) // 2 + max(n - 1, 0)) if reduced else 0)
 
     @property
     def shape(self):
@@ -146,16 +235,28 @@ class SpilledBasis:
 
     def write(self, B):
         """Store ``B`` (rounded); False if the disk refused it (the basis is then solved again when needed)."""
-        data = np.ascontiguousarray(B, dtype=self.dtype).tobytes()
+        if isinstance(B, ReducedBasis):
+            parts = (B.coordinates.astype(self.dtype), B.reflectors, B.tau)
+        else:
+            parts = (B.astype(self.dtype),)
+        data = b"".join(np.ascontiguousarray(a).tobytes() for a in parts)
         try:
             return os.pwrite(self.fd, data, self.offset) == len(data)
         except OSError:
             return False
 
     def load(self):
-        """The basis as a float16 array."""
-        nbytes = self.n * self.n * self.dtype.itemsize
-        return np.frombuffer(os.pread(self.fd, nbytes, self.offset), dtype=self.dtype).reshape(self.n, self.n)
+        """The basis: a float16 array, or a :class:`ReducedBasis` with float16 coordinates."""
+        n = self.n
+        data = os.pread(self.fd, self.slot_bytes(n, self.reduced), self.offset)
+        square = n * n * self.dtype.itemsize
+        C = np.frombuffer(data, dtype=self.dtype, count=n * n).reshape(n, n)
+        if not self.reduced:
+            return C
+        packed = n * (n - 1) // 2
+        reflectors = np.frombuffer(data, dtype=np.float32, count=packed, offset=square)
+        tau = np.frombuffer(data, dtype=np.float32, count=max(n - 1, 0), offset=square + 4 * packed)
+        return ReducedBasis(C, reflectors, tau)
 
     def astype(self, dtype):
         return self.load().astype(dtype)
@@ -248,22 +349,23 @@ def _kirchhoff_bound(K):
     return 2.0 * max(K.diagonal().max(initial=0.0), 1.0)
 
 
-def _probe_seeds(lam, E, scale, M):
-    """Canonical basis plus seed overrides for clusters whose margin is thin."""
+def _probe_seeds(lam, E, scale, M, to_coordinates=None):
+    """Canonical basis plus seed overrides for clusters whose margin is thin (``to_coordinates``: see
+    :func:`eigenbasis.canonical_basis`)."""
     n = len(lam)
-    B, margins, starts = eigenbasis.canonical_basis(lam, E, n, scale, M=M)
+    B, margins, starts = eigenbasis.canonical_basis(lam, E, n, scale, M=M, to_coordinates=to_coordinates)
     bounds = np.append(starts, n)
     seeds = {}
     for c in np.flatnonzero(margins < eigenbasis.SAFE_MARGIN):
         a, b = int(bounds[c]), int(bounds[c + 1])
         seeds[a] = max(range(1, MAX_PROBE_SEED + 1),
-                       key=lambda s: eigenbasis.cluster_basis(E[:, a:b], s, M)[1])
+                       key=lambda s: eigenbasis.cluster_basis(E[:, a:b], s, M, to_coordinates)[1])
     if seeds:
-        B, _, _ = eigenbasis.canonical_basis(lam, E, n, scale, seeds=seeds, M=M)
+        B, _, _ = eigenbasis.canonical_basis(lam, E, n, scale, seeds=seeds, M=M, to_coordinates=to_coordinates)
     return B, seeds
 
 
-def analyse_patch(kind, local_edges, X, R, keep_basis=False):
+def analyse_patch(kind, local_edges, X, R, keep_basis=False, reduced=False):
     """Spectral analysis of one patch (encoder side).
 
     Parameters
@@ -278,6 +380,14 @@ def analyse_patch(kind, local_edges, X, R, keep_basis=False):
     keep_basis : bool, numpy dtype or SpilledBasis
         Return the basis too (see :attr:`PatchAnalysis.basis`), in this dtype
         (True: float64), or write it to that place of a :class:`BasisFile`.
+    reduced : bool
+        Solve as the decoder does, never forming the basis (for an operator
+        :func:`reducible` says can, and a basis kept rounded or not at all): the
+        tridiagonal reduction, all its eigenpairs, the canonical basis in its
+        coordinates, and the reflectors applied to ``X`` and ``R`` only. The
+        coefficients are the same to round-off (1e-14 of the coordinates on
+        horse's patches) for 0.72x the time; a kept basis is then a rounded
+        :class:`ReducedBasis`, so this is for bases that would be rounded anyway.
 
     Returns
     -------
@@ -285,6 +395,19 @@ def analyse_patch(kind, local_edges, X, R, keep_basis=False):
     """
     n = len(X)
     K, M, scale = patch_operator(kind, local_edges, n)
+    if reduced:
+        if M is not None or keep_basis is True or (keep_basis is not False and keep_basis is not None
+                                                    and not isinstance(keep_basis, SpilledBasis)
+                                                    and np.dtype(keep_basis) == np.float64):
+            raise InternalError("the reduced solve is for the Kirchhoff operator and rounded bases")
+        t = eigenbasis.Tridiagonalisation(K)
+        lam, Z = eigenbasis.tridiagonal_eigenpairs(t.d, t.e)
+        C, seeds = _probe_seeds(lam, Z, scale, None, t.apply_transpose)
+        kept = _stored(lambda dtype: ReducedBasis(C.astype(dtype), ReducedBasis.pack_reflectors(t), t.tau),
+                       keep_basis)
+        return PatchAnalysis(eigenvalues=lam, coefficients=C.T @ t.apply_transpose(X),
+                             probe_projection=C.T @ t.apply_transpose(R), seeds=seeds,
+                             cluster_bounds=eigenbasis.eigenvalue_clusters(lam, scale), basis=kept)
     # The whole spectrum, by divide and conquer: on 600-vertex patches it beat
     # LAPACK's subset drivers (evr, evx) unless fewer than ~10 % of the pairs
     # are wanted, and the decoder needs the gap after the last kept one anyway.
@@ -297,16 +420,18 @@ def analyse_patch(kind, local_edges, X, R, keep_basis=False):
         probe_projection=B.T @ R,
         seeds=seeds,
         cluster_bounds=eigenbasis.eigenvalue_clusters(lam, scale),
-        basis=_stored(B, keep_basis),
+        basis=_stored(lambda dtype: B if dtype == np.float64 else B.astype(dtype), keep_basis),
     )
 
 
-def _stored(B, keep_basis):
+def _stored(rounded, keep_basis):
+    """The basis to keep for ``keep_basis``; ``rounded(dtype)`` makes it in a dtype."""
     if keep_basis is None or keep_basis is False:
         return None
     if isinstance(keep_basis, SpilledBasis):
-        return keep_basis if keep_basis.write(B) else None
-    return B if keep_basis is True or np.dtype(keep_basis) == np.float64 else B.astype(keep_basis)
+        basis = rounded(keep_basis.dtype)
+        return keep_basis if keep_basis.write(basis) else None
+    return rounded(np.dtype(np.float64 if keep_basis is True else keep_basis))
 
 
 def synthesise_patch(kind, local_edges, n, coefficients, seeds, lowest_pairs=False):
@@ -372,12 +497,17 @@ def synthesise_patch(kind, local_edges, n, coefficients, seeds, lowest_pairs=Fal
     return back(B @ coefficients), lam[:k]
 
 
+def reducible(kind):
+    """Whether ``kind``'s patches can be solved by :func:`analyse_patch`'s reduced route (identity mass)."""
+    return graph_mass(kind, np.zeros((0, 2), dtype=np.int64), 1) is None
+
+
 def basis_mass(kind, members, local_edges):
     """Total mass of the patch bases: ``n`` for Kirchhoff (``M = I``), the summed degrees for Tutte.
 
     Parseval's ``Σ c² = ‖X‖²_M`` divided by it is a mean squared displacement per vertex.
     """
-    if graph_mass(kind, np.zeros((0, 2), dtype=np.int64), 1) is None:
+    if reducible(kind):
         # The identity mass is the operator's, not the patch's: no operator per patch (0.59 s of
         # serial CPU in a 1,712-patch decode, bench/RESULTS.md).
         return float(sum(len(idx) for idx in members))

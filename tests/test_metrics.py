@@ -256,11 +256,14 @@ def test_ctrl_c_interrupts_the_native_measurement_at_once():
     # pymeshlab's queries scans many grid cells, so each call runs for seconds.
     W = V + 0.04 * metrics.bbox_diagonal(V) / np.sqrt(3)
     sent = []
+    # A metric thread an earlier test abandoned (it runs on in the background)
+    # is not this measurement: press Ctrl-C only once this one has started.
+    before = {t.ident for t in threading.enumerate()}
 
     def press_ctrl_c_once_measuring():
         deadline = time.monotonic() + 600
         while time.monotonic() < deadline:
-            if any(t.name == "spectralc-metric" for t in threading.enumerate()):
+            if any(t.name == "spectralc-metric" and t.ident not in before for t in threading.enumerate()):
                 time.sleep(0.3)  # well inside the native call
                 sent.append(time.monotonic())
                 _thread.interrupt_main()

@@ -8,8 +8,9 @@ import scipy.linalg as sla
 
 import meshgen
 import spectralc
+from container_files import assert_same_file
 from spectralc import analysis, bitstream, connectivity, container, eigenbasis, encoder, quantization, transform
-from spectralc.errors import ContainerError
+from spectralc.errors import ContainerError, InternalError
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_meshes"
 
@@ -66,6 +67,9 @@ def test_rounded_and_partly_kept_bases_reconstruct_like_the_decoder(spot_analysi
     small = analysis.analyse(mesh.vertices, mesh.faces)
     assert [isinstance(p.basis, np.ndarray) for p in small.patches] == [dt is not None for dt in dtypes]
     assert all(isinstance(p.basis, transform.SpilledBasis) for p, dt in zip(small.patches, dtypes) if dt is None)
+    # Those were solved without forming their basis (it comes back as Q C), the sample's the usual way.
+    assert all(isinstance(p.basis.load(), transform.ReducedBasis) for p, dt in zip(small.patches, dtypes)
+               if dt is None)
     assert analysis.basis_sample(small).n_vertices == sum(s for s, dt in zip(sizes, dtypes) if dt is not None)
 
     step = 1e-3
@@ -77,8 +81,9 @@ def test_rounded_and_partly_kept_bases_reconstruct_like_the_decoder(spot_analysi
         # Error form, in memory or read back from the file: rounding scales with the coding error.
         assert 0 < np.abs(rounded[idx] - decoded[idx]).max() <= 2e-3 * err
         assert np.abs(exact[idx] - decoded[idx]).max() <= 1e-13 * a.diagonal
-    # The same file whichever way the bases were kept.
-    assert encoder.encode_analysis(small, 1.0, step) == encoder.encode_analysis(a, 1.0, step)
+    # The same file whichever way the bases were kept and solved (those in the file without being
+    # formed: their checksum floats round differently).
+    assert_same_file(encoder.encode_analysis(small, 1.0, step), encoder.encode_analysis(a, 1.0, step))
 
 
 def test_bases_the_disk_refuses_are_solved_again_by_the_decoders_route(spot_analysis, monkeypatch):
@@ -242,3 +247,59 @@ def test_a_patch_operator_built_dense_is_the_sparse_one(spot_analysis, kind):
         assert K.dtype == np.float64 and np.array_equal(K, S.toarray())
         assert np.array_equal(np.signbit(K), np.signbit(S.toarray()))  # no -0.0 where toarray has 0.0
         assert (mass is None) == (sparse_mass is None) and (mass is None or np.array_equal(mass, sparse_mass))
+
+
+# --- the reduced solve: the basis in the tridiagonal coordinates, never formed ---------------------
+
+def _one_patch(mesh):
+    """The first patch of a mesh, as the encoder solves it: operator edges, centred coordinates, probes."""
+    a = analysis.analyse(*mesh, keep_bases=False)
+    edges = transform.patch_edges(a.faces, patch_ids(a), a.members)
+    X = a.vertices - a.origin
+    R = bitstream.checksum_probes(a.n_vertices)
+    idx = a.members[0]
+    return edges[0], X[idx], R[idx]
+
+
+@pytest.mark.parametrize("name", ["spot", "torus"])
+def test_the_reduced_solve_gives_the_formed_solves_coefficients_and_seeds(name, monkeypatch):
+    """Coefficients, probe projections, clusters and seeds of the decoder's route, to round-off."""
+    mesh = spectralc.read(SAMPLES / "spot.obj") if name == "spot" else None
+    mesh = (mesh.vertices, mesh.faces) if mesh else meshgen.torus(24, 12)  # a torus: repeated eigenvalues
+    monkeypatch.setattr(eigenbasis, "SAFE_MARGIN", 0.02)  # every cluster with a thin margin gets a seed
+    e, X, R = _one_patch(mesh)
+    formed = transform.analyse_patch("kirchhoff", e, X, R, np.float16)
+    reduced = transform.analyse_patch("kirchhoff", e, X, R, np.float16, reduced=True)
+    assert formed.seeds and reduced.seeds == formed.seeds
+    assert np.array_equal(reduced.cluster_bounds, formed.cluster_bounds)
+    assert np.abs(reduced.eigenvalues - formed.eigenvalues).max() <= 1e-12 * formed.eigenvalues.max()
+    assert np.abs(reduced.coefficients - formed.coefficients).max() <= 1e-12 * np.abs(X).max()
+    assert np.abs(reduced.probe_projection - formed.probe_projection).max() <= 1e-12 * np.abs(R).max()
+    # The kept basis is the formed one, rounded: Q C against B, through the products rate control makes.
+    assert isinstance(reduced.basis, transform.ReducedBasis) and reduced.basis.dtype == np.float16
+    Y = np.random.default_rng(1).standard_normal((len(X), 3))
+    exact = transform.analyse_patch("kirchhoff", e, X, R, True).basis @ Y
+    assert np.abs(reduced.basis.product(Y) - exact).max() <= 2e-3 * np.abs(exact).max()
+    as_float32 = transform.analyse_patch("kirchhoff", e, X, R, np.float32, reduced=True).basis
+    assert np.abs(as_float32.product(Y) - exact).max() <= 1e-5 * np.abs(exact).max()
+
+
+def test_a_reduced_basis_comes_back_from_its_file_as_it_went_in():
+    e, X, R = _one_patch(meshgen.torus(24, 12))
+    n = len(X)
+    spill = transform.BasisFile([7, n], reduced=True)
+    p = transform.analyse_patch("kirchhoff", e, X, R, spill.slot(1), reduced=True)
+    assert isinstance(p.basis, transform.SpilledBasis)
+    back, kept = p.basis.load(), transform.analyse_patch("kirchhoff", e, X, R, np.float16, reduced=True).basis
+    assert isinstance(back, transform.ReducedBasis)
+    assert np.array_equal(back.coordinates, kept.coordinates) and np.array_equal(back.reflectors, kept.reflectors)
+    assert np.array_equal(back.tau, kept.tau)
+    assert spill.offsets[-1] - spill.offsets[1] == 2 * n * n + 4 * (n * (n - 1) // 2 + n - 1)
+
+
+def test_the_reduced_solve_is_refused_where_it_does_not_apply():
+    e, X, R = _one_patch(meshgen.torus(24, 12))
+    assert transform.reducible("kirchhoff") and not transform.reducible("tutte")
+    for kind, keep in (("tutte", np.float16), ("kirchhoff", True), ("kirchhoff", np.float64)):
+        with pytest.raises(InternalError):
+            transform.analyse_patch(kind, e, X, R, keep, reduced=True)
