@@ -356,9 +356,19 @@ def spectral_positions(analysis, counts, levels, quantizer, workers=None):
     coeffs = [quantizer.dequantize(q) for q in levels]
     X = np.empty((analysis.n_vertices, 3))
     centred = analysis.vertices - analysis.origin
-    for idx, p, c in zip(analysis.members, analysis.patches, coeffs):
-        if p.basis is not None:
+    spilled = []
+    for i, (idx, p, c) in enumerate(zip(analysis.members, analysis.patches, coeffs)):
+        if isinstance(p.basis, transform.SpilledBasis):
+            spilled.append(i)
+        elif p.basis is not None:
             X[idx] = p.synthesise(centred[idx], c)
+    if spilled:
+        # Read and applied by this machine's workers, which inherit the file's descriptor
+        # (each basis is megabytes, read once per reconstruction), never by a cluster's.
+        jobs = [(analysis.patches[i].basis, centred[analysis.members[i]], analysis.patches[i].coefficients,
+                 coeffs[i]) for i in spilled]
+        for i, Xp in zip(spilled, transform.run_patches(transform.synthesise_kept, jobs, workers, here=True)):
+            X[analysis.members[i]] = Xp
     if unsolved:
         _synthesise_unsolved(analysis, unsolved, coeffs, X, workers)
     if key is not None:

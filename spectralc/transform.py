@@ -79,15 +79,25 @@ class PatchAnalysis:
             The patch's coordinates as analysed (centred).
         coefficients : (k, 3) float array
         """
-        k = len(coefficients)
-        if isinstance(self.basis, np.ndarray) and self.basis.dtype == np.float64:
-            return self.basis[:, :k] @ coefficients
-        residual = self.coefficients.copy()
-        residual[:k] -= coefficients
-        basis = self.basis.load() if isinstance(self.basis, SpilledBasis) else self.basis
-        if isinstance(basis, ReducedBasis):
-            return X - basis.product(residual)
-        return X - basis.astype(np.float64) @ residual
+        return synthesise_kept(self.basis, X, self.coefficients, coefficients)
+
+
+def synthesise_kept(basis, X, analysed, coefficients):
+    """:meth:`PatchAnalysis.synthesise` of a patch with this kept ``basis`` and ``analysed`` coefficients.
+
+    A function of its own, so that bases in a :class:`BasisFile` are
+    synthesised in worker processes (:func:`run_patches`).
+    """
+    k = len(coefficients)
+    if isinstance(basis, np.ndarray) and basis.dtype == np.float64:
+        return basis[:, :k] @ coefficients
+    residual = analysed.copy()
+    residual[:k] -= coefficients
+    if isinstance(basis, SpilledBasis):
+        basis = basis.load()
+    if isinstance(basis, ReducedBasis):
+        return X - basis.product(residual)
+    return X - basis.astype(np.float64) @ residual
 
 
 class ReducedBasis:
@@ -697,11 +707,12 @@ def workers_for(n_vertices, workers=None):
     return workers
 
 
-def run_patches(func, jobs, workers=None, progress=None):
+def run_patches(func, jobs, workers=None, progress=None, here=False):
     """Apply ``func(*job)`` to every job, in worker processes when there is enough work.
 
     Inside :func:`patches_on`, the jobs run on that executor instead, and
-    ``workers`` is not used.
+    ``workers`` is not used, unless ``here`` keeps them on this machine
+    (jobs that read this process's files: forked workers inherit its descriptors).
 
     The order of results matches ``jobs``. Every patch is solved with a
     single BLAS thread wherever it runs, so results are bit-identical for any
@@ -718,13 +729,13 @@ def run_patches(func, jobs, workers=None, progress=None):
     """
     # Here too, wherever the jobs run: scipy's BLAS is loaded by now and stays at one thread.
     with _solver_blas_thread():
-        return _run_patches(func, list(jobs), workers, progress)
+        return _run_patches(func, list(jobs), workers, progress, here)
 
 
-def _run_patches(func, jobs, workers, progress):
+def _run_patches(func, jobs, workers, progress, here=False):
     workers = default_workers() if workers is None else max(1, int(workers))
     results = []
-    executor = _PATCH_EXECUTOR.get()
+    executor = None if here else _PATCH_EXECUTOR.get()
     if executor is not None and len(jobs) >= 2:
         futures = [executor.submit(_one_blas_thread, func, job) for job in jobs]
         for future in futures:

@@ -106,3 +106,19 @@ def test_patches_solved_on_another_executor_keep_no_file(mesh, whole):
     kinds = {type(p.basis) for p in away.patches}
     assert kinds == {np.ndarray, type(None)}
     assert transform.solved_here()
+
+
+def test_bases_in_the_file_are_read_here_when_patches_go_to_another_executor(sampled):
+    """The file's descriptor means nothing to a cluster's worker: a reconstruction reads those bases itself."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    step = 1e-3
+    here = analysis.reconstruct(sampled, 1.0, step, outlier_factor=0)
+    sampled.cache.pop("positions", None)
+    # Spawned workers inherit no descriptor (a dask worker on another machine has none either).
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as executor, \
+            transform.patches_on(executor):
+        away = analysis.reconstruct(sampled, 1.0, step, outlier_factor=0)
+    sampled.cache.pop("positions", None)
+    assert np.array_equal(away, here)
