@@ -96,9 +96,13 @@ def face_samples(vertices, faces, count, seed=SAMPLING_SEED):
     True
     """
     V = np.asarray(vertices, dtype=np.float64)
-    face, bary = face_sample_coordinates(V, faces, count, seed)
-    T = V[np.asarray(faces)[face]]
-    return bary[:, :1] * T[:, 0] + bary[:, 1:2] * T[:, 1] + bary[:, 2:] * T[:, 2]
+    return within_faces(V, faces, *face_sample_coordinates(V, faces, count, seed))
+
+
+def within_faces(X, faces, face, bary):
+    """A per-vertex field ``X`` at the points of :func:`face_sample_coordinates`, linearly within each face."""
+    F = np.asarray(faces)[face]
+    return bary[:, :1] * X[F[:, 0]] + bary[:, 1:2] * X[F[:, 1]] + bary[:, 2:] * X[F[:, 2]]
 
 
 def face_sample_coordinates(vertices, faces, count, seed=SAMPLING_SEED):
@@ -403,28 +407,32 @@ def vertex_max(V_ref, V_test, faces, reference=None):
     V_test = np.asarray(V_test, dtype=np.float64)
     used = used_vertices(F, len(V_ref))
     moved = np.linalg.norm(V_test[used] - V_ref[used], axis=1)
-    order = np.argsort(-moved, kind="stable")
-    used, moved = used[order], moved[order]
     peak = 0.0
     # Each mesh's vertices against the other surface (the test's grid only if one is needed).
     for points, other in ((V_ref, lambda: FaceGeometry(V_test, F).grid), (V_test, lambda: ref.grid)):
-        if len(used) and moved[0] > peak:
+        if moved.max(initial=0.0) > peak:
             peak = _farthest_first_max(other().distances, points[used], moved, peak)
     return peak / ref.diag if ref.diag > 0 else float("nan")
 
 
 def _farthest_first_max(distances, points, bounds, peak=0.0):
-    """The largest of ``peak`` and the distances of ``points``, each at most its bound, ``bounds`` descending.
+    """The largest of ``peak`` and the distances of ``points``, each at most its bound.
 
-    The points are measured in doubling batches (:data:`VERTEX_MAX_BATCH`
-    first) until the next bound cannot beat the largest distance found: the
-    same maximum as measuring them all, in a few hundred queries where a few
-    points moved most.
+    The points with the largest bounds are measured first, in doubling
+    batches (:data:`VERTEX_MAX_BATCH` first), each batch picked by a
+    partition rather than a sort of them all, until no bound left can beat
+    the largest distance found: the same maximum as measuring them all, in a
+    few hundred queries where a few points moved most.
     """
-    start, batch = 0, VERTEX_MAX_BATCH
-    while start < len(points) and bounds[start] > peak:
-        peak = max(peak, float(distances(points[start : start + batch]).max(initial=0.0)))
-        start, batch = start + batch, 2 * batch
+    left, batch = np.flatnonzero(bounds > peak), VERTEX_MAX_BATCH
+    while len(left):
+        if len(left) > batch:
+            top = np.argpartition(bounds[left], len(left) - batch)[len(left) - batch:]
+            first, left = left[top], np.delete(left, top)
+        else:
+            first, left = left, left[:0]
+        peak = max(peak, float(distances(points[first]).max(initial=0.0)))
+        left, batch = left[bounds[left] > peak], 2 * batch
     return peak
 
 
@@ -559,27 +567,31 @@ def _split_near_far(V, F, point_sets, other, other_area, radius):
     return split
 
 
-def _exact_direction(V, F, point_sets, corner_bounds=None):
+def _exact_direction(V, F, point_sets, corner_groups=None, faces_in_max=True):
     """RMS, mean and max of the exact distances from ``(face samples, corners)`` to the mesh ``(V, F)``.
 
-    ``corner_bounds``, an upper bound of each corner's distance (its
-    displacement from its own image on ``(V, F)``, for meshes that share
-    their faces), lets the corners be searched as :func:`vertex_max` searches
-    vertices: the farthest-displaced first, until none left can beat the
-    largest distance found. The maximum is the same; on a 1M-vertex mesh two
-    million corner queries become a few thousand.
+    ``corner_groups``, for meshes that share their faces, stand for the
+    corners: pairs ``(reach, take)`` of a cheap upper bound of each corner's
+    distance and a function giving the corners at some indices with tighter
+    bounds (each corner's displacement from its own image on ``(V, F)``).
+    They are searched as :func:`vertex_max` searches vertices, the
+    farthest-displaced first, until none left can beat the largest distance
+    found; a corner whose reach cannot is never formed. The maximum is the
+    same; on a 1M-vertex mesh millions of corner queries become a few
+    thousand. ``faces_in_max``: whether the face samples count for the
+    maximum (not when a group holds the maximum's own face samples).
     """
     from ._distance import Grid
 
     grid = Grid(V, F)
     faces_, corners = point_sets
     d = grid.distances(faces_)
-    peak = float(d.max(initial=0.0))
-    if corner_bounds is None:
+    peak = float(d.max(initial=0.0)) if faces_in_max else 0.0
+    if corner_groups is None:
         peak = max(peak, float(grid.distances(corners).max(initial=0.0)))
-    else:
-        order = np.argsort(-corner_bounds, kind="stable")
-        peak = _farthest_first_max(grid.distances, corners[order], corner_bounds[order], peak)
+    for reach, take in corner_groups or ():
+        points, bounds = take(np.flatnonzero(reach > peak))
+        peak = _farthest_first_max(grid.distances, points, bounds, peak)
     return {"rms": float(np.sqrt(np.mean(d * d))), "mean": float(np.mean(d)), "max": peak, "face_distances": d}
 
 
@@ -600,7 +612,7 @@ def _direction_stats(near_stats, far, corner_stats=None, corner_far=None):
 
 
 def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
-                  seed=SAMPLING_SEED, engine="pymeshlab"):
+                  seed=SAMPLING_SEED, engine="pymeshlab", max_samplenum=None):
     """Two-sided surface distance between a reference and a test mesh.
 
     Parameters
@@ -626,6 +638,16 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         which skip pymeshlab's import and round trip (a few times faster on
         small meshes; rate control's fast path) but search every distance,
         so they are for meshes that line up.
+    max_samplenum : int, optional
+        Face and edge samples per direction for the maximum, when it should
+        be ``compare``'s while the RMS is measured on fewer (rate control's
+        verification: the RMS needs a few thousand samples for its confidence,
+        the sampled maximum keeps growing with the count). Default
+        ``samplenum``. More than ``samplenum`` needs the exact engine and
+        meshes that share their faces: the maximum's face samples are then
+        searched as the corners are, farthest-displaced first, so a million
+        of them cost a few thousand queries. The maximum is the same as
+        measuring ``max_samplenum`` samples in full.
 
     Returns
     -------
@@ -634,7 +656,7 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         ``mean_abs``, ``max_abs``: in the meshes' units; ``ref_to_test`` and
         ``test_to_ref``: absolute ``rms``, ``mean``, ``max`` of each direction;
         ``diag``: the reference's bounding-box diagonal; ``samples``: face
-        samples per direction; ``vertex_rms``: RMS of the per-vertex
+        samples per direction (``max_samples`` for the maximum); ``vertex_rms``: RMS of the per-vertex
         displacement over ``diag`` when both meshes have the same faces
         (same vertex correspondence), else None. Per-vertex displacement is
         not the surface error (it also counts motion along the surface).
@@ -658,6 +680,7 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
     if int(samplenum) < 1:
         raise ParameterError(f"samplenum must be positive, got {samplenum}")
     samplenum = int(samplenum)
+    max_samplenum = samplenum if max_samplenum is None else int(max_samplenum)
     diag = bbox_diagonal(V_ref)
     radius = max(min(SEARCH_RADIUS * max(diag, bbox_diagonal(V_test)),
                      SEARCH_EDGES * max(_median_edge(V_ref, F_ref), _median_edge(V_test, F_test))),
@@ -666,10 +689,13 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
     meshes = ((V_ref, F_ref), (V_test, F_test))
     # A decoded mesh and its original share their faces: their vertices and edges are found once.
     shared = len(V_ref) == len(V_test) and (F_ref is F_test or np.array_equal(F_ref, F_test))
+    if max_samplenum < samplenum or (max_samplenum > samplenum and not (with_max and shared and engine == "exact")):
+        raise ParameterError(f"max_samplenum ({max_samplenum}) other than samplenum ({samplenum}) needs "
+                             "more of them, with_max, meshes that share their faces and the exact engine")
     topology = {}
 
-    def sample_sets(V, F):
-        """One mesh's ``(face samples, corners)``, and each corner's distance bound when the faces are shared."""
+    def sample_sets(V, F, grouped=False):
+        """One mesh's ``(face samples, corners)``; with ``grouped`` and shared faces, its corners as groups by bound."""
         faces_ = face_samples(V, F, samplenum, seed)
         if not with_max:
             return (faces_, V[:0]), None
@@ -678,21 +704,33 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
 
             topology.update(used=used_vertices(F, len(V)), edges=mesh_edges(F))
         used = topology["used"]
-        on_edges = edge_sample_coordinates(V, F, samplenum, topology["edges"])
-        corners = np.concatenate([V[used], along_edges(V, *on_edges)])
-        if not shared:
-            return (faces_, corners), None
-        # A corner's image on the other mesh (same vertex, or same edge and parameter) lies on that
-        # surface, so its distance is at most how far the pair moved there.
+        E, edge, t = edge_sample_coordinates(V, F, max_samplenum, topology["edges"])
+        if not (shared and grouped):
+            return (faces_, np.concatenate([V[used], along_edges(V, E, edge, t)])), None
+        # A corner's image on the other mesh (same vertex, or same edge and parameter, or same face and
+        # barycentric coordinates) lies on that surface, so its distance is at most how far the pair moved
+        # there, and a point of an edge or a face moved at most as far as the farthest of its vertices.
         moved = topology.setdefault("moved", V_test - V_ref)
-        bound = np.linalg.norm(np.concatenate([moved[used], along_edges(moved, *on_edges)]), axis=1)
-        return (faces_, corners), bound
+        reach = topology.setdefault("reach", np.sqrt(np.einsum("ij,ij->i", moved, moved)))
+
+        def norms(X):
+            return np.sqrt(np.einsum("ij,ij->i", X, X))
+
+        groups = [(reach[used], lambda i: (V[used[i]], reach[used[i]])),
+                  (np.maximum(reach[E[:, 0]], reach[E[:, 1]])[edge],
+                   lambda i: (along_edges(V, E, edge[i], t[i]), norms(along_edges(moved, E, edge[i], t[i]))))]
+        if max_samplenum > samplenum:
+            face, bary = face_sample_coordinates(V, F, max_samplenum, seed)
+            groups.append((reach[F].max(axis=1)[face], lambda i: (
+                within_faces(V, F, face[i], bary[i]), norms(within_faces(moved, F, face[i], bary[i])))))
+        return (faces_, None), groups
 
     if engine == "exact":
         # One direction's samples at a time, each against the other surface (a 1M-vertex pair's samples and
         # grid are several hundred MB).
-        forward = _exact_direction(V_test, F_test, *sample_sets(V_ref, F_ref))
-        backward = _exact_direction(V_ref, F_ref, *sample_sets(V_test, F_test))
+        apart = max_samplenum > samplenum  # the maximum's face samples are corners
+        forward = _exact_direction(V_test, F_test, *sample_sets(V_ref, F_ref, True), faces_in_max=not apart)
+        backward = _exact_direction(V_ref, F_ref, *sample_sets(V_test, F_test, True), faces_in_max=not apart)
         far = sum(int(np.count_nonzero(d > radius)) for d in (forward.pop("face_distances"),
                                                                backward.pop("face_distances")))
     elif engine == "pymeshlab":
@@ -739,6 +777,7 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         "test_to_ref": backward,
         "diag": diag,
         "samples": samplenum,
+        "max_samples": max_samplenum,
         "vertex_rms": vertex_rms,
         "search_radius": radius * scale,
         "far_fraction": far / (2 * samplenum),

@@ -21,7 +21,8 @@ measures the real metric once, to verify:
   of the measured RMS for any sample count: it draws the fewest samples whose
   error is :data:`TARGET_RELATIVE_SE` (``compare`` draws 60,000, or one per
   vertex on bigger meshes), and the bound is kept with :data:`CONFIDENCE_Z`
-  of them to spare for ``compare``'s independent draw.
+  of them to spare for ``compare``'s independent draw. The max is measured on
+  ``compare``'s own samples, searched farthest-displaced first (:func:`_verify`).
   If the measurement disagrees with the estimate, the ratio between them
   recalibrates the estimate and the search runs again.
 * Sizes are exact: encoding an analysis takes a fraction of a second.
@@ -50,12 +51,6 @@ MAX_FLIPPED = 1e-3
 #: Draco's about 4; truncated spectra and coarse layers reach 14); it is
 #: chosen only when no candidate keeps within it.
 MAX_TO_RMS = 10.0
-#: A sampled maximum grows with the sample count, and the verifying
-#: measurement may draw fewer samples than ``compare`` does: a candidate whose
-#: max there is above this fraction of :data:`MAX_TO_RMS` times its RMS is
-#: measured again on ``compare``'s count before that rule judges it
-#: (cheburashka at 3e-4: 9.98 times on 32,827 samples, 10.4 on 60,000).
-MAX_TO_RMS_RECHECK = 0.8
 #: Up to this many vertices rate control searches every candidate side by
 #: side; above, plain x/y/z files are searched only when no layer qualifies.
 ALL_CANDIDATES_VERTICES = 20000
@@ -426,17 +421,35 @@ def _engine(mesh, X):
     return "exact" if moved <= reach * reach else "pymeshlab"
 
 
+def _verify(mesh, X, samplenum):
+    """The metric of decoded positions ``X`` of ``mesh``: the RMS on ``samplenum`` samples, the max on ``compare``'s.
+
+    A sampled maximum keeps growing with the sample count, so the max/RMS
+    rule (:data:`MAX_TO_RMS`) and the reported max are judged on
+    ``compare``'s count (cheburashka at 3e-4: 9.98 times its RMS on 32,827
+    samples, 10.4 on 60,000), which the exact engine searches
+    farthest-displaced first (:func:`metrics.surface_error`'s
+    ``max_samplenum``): on the 1M-vertex mesh a few thousand queries, not two
+    million. Where a vertex moved too far for it, pymeshlab measures
+    ``compare``'s count in full. With the vertex RMS.
+    """
+    from .metrics import surface_error, vertex_rms
+
+    engine, everything = _engine(mesh, X), _compare_samples(mesh)
+    samples = samplenum if engine == "exact" else everything
+    err = surface_error(mesh.vertices, mesh.faces, X, mesh.faces, samplenum=samples, with_max=True,
+                        engine=engine, max_samplenum=everything)
+    return {**err, "vertex_rms": vertex_rms(mesh.vertices, X)}
+
+
 def _measure(analysis, V, samplenum, reference=None):
-    """The metric of decoded positions ``V`` (with the vertex RMS and the flipped fraction).
+    """:func:`_verify` of an analysis's decoded positions ``V``, with the flipped fraction.
 
     ``reference``: :class:`metrics.FaceGeometry` of the analysis, when the caller has it.
     """
-    from .metrics import flipped_fraction, surface_error, vertex_rms
+    from .metrics import flipped_fraction
 
-    # Vertex and edge samples too, so the reported max is ``compare``'s.
-    err = surface_error(analysis.vertices, analysis.faces, V, analysis.faces, samplenum=samplenum,
-                        with_max=True, engine=_engine(analysis, V))
-    return {**err, "vertex_rms": vertex_rms(analysis.vertices, V),
+    return {**_verify(analysis, V, samplenum),
             "flipped": flipped_fraction(analysis.vertices, V, analysis.faces, reference=reference)}
 
 
@@ -574,16 +587,10 @@ def encode_for_error(analysis, max_error, kind="rms", keep=None, progress=None, 
         estimate = estimates[c](step)
         samples, rse = verification_samples(analysis, estimate)
         if kind == "rms":
-            peak = estimates[c].vertex_max(step)
-            if peak is not None and peak > MAX_TO_RMS_RECHECK * MAX_TO_RMS * ratio[c] * estimate["rms"]:
-                # The max/RMS rule will be judged on compare's count: draw that at once, not after.
-                samples, rse = verification_samples(analysis, estimate, _compare_samples(analysis))
             margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
         err = _measure(analysis, estimates[c].positions(step), samples, reference)
-        if kind == "rms" and samples < _compare_samples(analysis) and \
-                err["max"] > MAX_TO_RMS_RECHECK * MAX_TO_RMS * err["rms"]:
-            samples = _compare_samples(analysis)
-            err = _measure(analysis, estimates[c].positions(step), samples, reference)
+        if err["samples"] != samples:  # pymeshlab measured compare's count
+            samples, rse = verification_samples(analysis, estimate, err["samples"])
         measured = _metric_value(err, kind)
         flipped = c[1] is not None and err["flipped"] > MAX_FLIPPED
         spiky = kind == "rms" and err["max"] > MAX_TO_RMS * err["rms"]
@@ -1104,7 +1111,7 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
     RateControlResult or None
         With ``keep`` None (no coefficients) and ``step`` the grid step.
     """
-    from .metrics import FaceGeometry, surface_error, vertex_rms
+    from .metrics import FaceGeometry
 
     if kind not in ERROR_KINDS:
         raise ParameterError(f"unknown error kind {kind!r} (use {', '.join(ERROR_KINDS)})")
@@ -1139,9 +1146,9 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
         samples, rse = verification_samples(mesh, estimate(step))
         if kind == "rms":
             margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
-        X = predictive.positions(mesh, step)
-        err = {**surface_error(mesh.vertices, mesh.faces, X, mesh.faces, samplenum=samples, with_max=True,
-                               engine=_engine(mesh, X)), "vertex_rms": vertex_rms(mesh.vertices, X)}
+        err = _verify(mesh, predictive.positions(mesh, step), samples)
+        if err["samples"] != samples:
+            samples, rse = verification_samples(mesh, estimate(step), err["samples"])
         measured, predicted = err[metric], ratio * estimate(step)[metric]
         trials.append({"keep": None, "step": step, "bytes": len(blob), "estimate": estimate(step)[metric],
                        "predicted": predicted, "measured": measured, "samples": samples, "relative_se": rse})

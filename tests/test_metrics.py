@@ -378,3 +378,39 @@ def test_a_shared_reference_gives_the_same_estimates(spot):
     reference = metrics.FaceGeometry(V, F)
     assert metrics.displacement_error(V, W, F, reference=reference) == metrics.displacement_error(V, W, F)
     assert metrics.flipped_fraction(V, W, F, reference=reference) == metrics.flipped_fraction(V, W, F)
+
+
+def test_the_max_on_compares_count_beside_an_rms_on_fewer_is_the_full_measurements(spot):
+    """Rate control's verification: RMS on few samples, max on compare's, searched farthest-displaced first.
+
+    The maximum must be the full measurement's to the last bit (same samples,
+    exact distances; on the layer its max sits on an edge sample, the face
+    samples' own max 0.5 % under it), and the RMS that of the small draw.
+    """
+    from spectralc import detail
+    from spectralc.analysis import analyse
+
+    V, F = spot
+    a = analyse(V, F, keep_bases=True)
+    for X in (detail.reconstruct(a, detail.Layer(0.125, 4.0), 3e-4),
+              noisy(a.vertices, 3e-4 * metrics.bbox_diagonal(a.vertices), seed=3)):
+        full = metrics.surface_error(a.vertices, a.faces, X, a.faces, samplenum=60000, engine="exact")
+        few = metrics.surface_error(a.vertices, a.faces, X, a.faces, samplenum=4000, engine="exact")
+        split = metrics.surface_error(a.vertices, a.faces, X, a.faces, samplenum=4000, max_samplenum=60000,
+                                      engine="exact")
+        assert split["max"] == full["max"] and split["rms"] == few["rms"] and split["mean"] == few["mean"]
+        assert (split["samples"], split["max_samples"]) == (4000, 60000)
+        for direction in ("ref_to_test", "test_to_ref"):
+            assert split[direction]["max"] == full[direction]["max"]
+
+
+def test_a_max_on_more_samples_needs_shared_faces_and_the_exact_engine(spot):
+    V, F = spot
+    W = noisy(V, 1e-3)
+    for kwargs in ({"engine": "pymeshlab"}, {"engine": "exact", "with_max": False}):
+        with pytest.raises(ParameterError, match="max_samplenum"):
+            metrics.surface_error(V, F, W, F, samplenum=1000, max_samplenum=5000, **kwargs)
+    with pytest.raises(ParameterError, match="max_samplenum"):
+        metrics.surface_error(V, F, W[::-1], F[:, ::-1], samplenum=1000, max_samplenum=5000, engine="exact")
+    with pytest.raises(ParameterError, match="max_samplenum"):
+        metrics.surface_error(V, F, W, F, samplenum=5000, max_samplenum=1000, engine="exact")
