@@ -131,8 +131,7 @@ EARLY_PRUNE_SLACK = 0.15
 #: The vertex maximum is computed only for candidates whose closed-form
 #: max/RMS ratio (the largest normal displacement at a corner, within 6 % of
 #: the measured ratio near the default and up to 45 % above it at 1e-3) is above
-#: this fraction of :data:`MAX_TO_RMS`: below, neither the 10x rule nor its
-#: recheck can apply.
+#: this fraction of :data:`MAX_TO_RMS`: below, the 10x rule cannot apply.
 VERTEX_MAX_FROM = 0.55
 #: Two modes' first files (found on the estimate, before any measurement)
 #: "separate clearly" when one is more than this fraction larger: only the
