@@ -113,13 +113,21 @@ def face_sample_coordinates(vertices, faces, count, seed=SAMPLING_SEED):
     face : (count,) int array
     bary : (count, 3) float array
     """
+    return _draw_in_faces(_cumulative_areas(vertices, faces), count, seed)
+
+
+def _cumulative_areas(vertices, faces):
+    """Running sum of the faces' areas, from which :func:`_draw_in_faces` picks faces."""
     V, F = np.asarray(vertices, dtype=np.float64), np.asarray(faces)
     first = V[F[:, 0]]
-    areas = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - first, V[F[:, 2]] - first), axis=1)
+    return np.cumsum(0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - first, V[F[:, 2]] - first), axis=1))
+
+
+def _draw_in_faces(cumulative, count, seed):
+    """:func:`face_sample_coordinates` from the faces' :func:`_cumulative_areas` (a mesh drawn from twice sums once)."""
     rng = np.random.default_rng(seed)
-    cumulative = np.cumsum(areas)
     picked = np.searchsorted(cumulative, rng.random(count) * cumulative[-1], side="right")
-    picked = np.minimum(picked, len(F) - 1)
+    picked = np.minimum(picked, len(cumulative) - 1)
     # Square-root warping of two uniforms gives uniform barycentric coordinates.
     r1 = np.sqrt(rng.random(count))
     r2 = rng.random(count)
@@ -696,7 +704,8 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
 
     def sample_sets(V, F, grouped=False):
         """One mesh's ``(face samples, corners)``; with ``grouped`` and shared faces, its corners as groups by bound."""
-        faces_ = face_samples(V, F, samplenum, seed)
+        cumulative = _cumulative_areas(V, F)
+        faces_ = within_faces(V, F, *_draw_in_faces(cumulative, samplenum, seed))
         if not with_max:
             return (faces_, V[:0]), None
         if not topology or not shared:
@@ -720,7 +729,7 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
                   (np.maximum(reach[E[:, 0]], reach[E[:, 1]])[edge],
                    lambda i: (along_edges(V, E, edge[i], t[i]), norms(along_edges(moved, E, edge[i], t[i]))))]
         if max_samplenum > samplenum:
-            face, bary = face_sample_coordinates(V, F, max_samplenum, seed)
+            face, bary = _draw_in_faces(cumulative, max_samplenum, seed)
             groups.append((reach[F].max(axis=1)[face], lambda i: (
                 within_faces(V, F, face[i], bary[i]), norms(within_faces(moved, F, face[i], bary[i])))))
         return (faces_, None), groups

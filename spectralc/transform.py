@@ -413,7 +413,7 @@ def analyse_patch(kind, local_edges, X, R, keep_basis=False, reduced=False):
         t = eigenbasis.Tridiagonalisation(K)
         lam, Z = eigenbasis.tridiagonal_eigenpairs(t.d, t.e)
         C, seeds = _probe_seeds(lam, Z, scale, None, t.apply_transpose)
-        kept = _stored(lambda dtype: ReducedBasis(C.astype(dtype), ReducedBasis.pack_reflectors(t), t.tau),
+        kept = _stored(lambda dtype: ReducedBasis(rounded(C, dtype), ReducedBasis.pack_reflectors(t), t.tau),
                        keep_basis)
         return PatchAnalysis(eigenvalues=lam, coefficients=C.T @ t.apply_transpose(X),
                              probe_projection=C.T @ t.apply_transpose(R), seeds=seeds,
@@ -430,8 +430,33 @@ def analyse_patch(kind, local_edges, X, R, keep_basis=False, reduced=False):
         probe_projection=B.T @ R,
         seeds=seeds,
         cluster_bounds=eigenbasis.eigenvalue_clusters(lam, scale),
-        basis=_stored(lambda dtype: B if dtype == np.float64 else B.astype(dtype), keep_basis),
+        basis=_stored(lambda dtype: B if dtype == np.float64 else rounded(B, dtype), keep_basis),
     )
+
+
+#: Half float16's smallest subnormal: anything smaller in magnitude rounds to (signed) zero.
+_FLOAT16_ZERO = 2.0 ** -25
+
+
+def rounded(A, dtype):
+    """``A.astype(dtype)``, the same bits, faster for float16.
+
+    numpy converts a value that is subnormal in float16 on a slow path, and
+    a basis in tridiagonal coordinates is full of them (its eigenvectors
+    decay along the chain: 23 % of a 589-vertex patch's entries, 21 % so
+    small that they round to zero). Those are zeroed first, keeping their
+    sign: 3.0 ms instead of 5.5-7.7 ms for that patch.
+
+    Examples
+    --------
+    >>> A = np.array([1.0, -1e-9, 3e-6, 2.0 ** -25, -2.0 ** -24])
+    >>> rounded(A, np.float16).view(np.uint16).tolist() == A.astype(np.float16).view(np.uint16).tolist()
+    True
+    """
+    dtype = np.dtype(dtype)
+    if dtype != np.float16:
+        return A.astype(dtype)
+    return (A * (np.abs(A) >= _FLOAT16_ZERO)).astype(dtype)
 
 
 def _stored(rounded, keep_basis):

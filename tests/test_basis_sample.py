@@ -88,9 +88,12 @@ def test_pruned_corner_search_finds_the_same_maximum(whole):
     faces_ = metrics.face_samples(X, F, 2000)
     bounds = np.linalg.norm(X[used] - V[used], axis=1)
     everything = metrics._exact_direction(V, F, (faces_, corners))
-    pruned = metrics._exact_direction(V, F, (faces_, corners), bounds)
+    pruned = metrics._exact_direction(V, F, (faces_, None), [(bounds, lambda i: (corners[i], bounds[i]))])
     assert pruned["max"] == everything["max"] > 0
     assert pruned["rms"] == everything["rms"]
+    # A cheap reach (here twice the bound) only decides which corners are formed: the same maximum.
+    loose = metrics._exact_direction(V, F, (faces_, None), [(2 * bounds, lambda i: (corners[i], bounds[i]))])
+    assert loose["max"] == everything["max"]
 
 
 def test_patches_solved_on_another_executor_keep_no_file(mesh, whole):

@@ -303,3 +303,17 @@ def test_the_reduced_solve_is_refused_where_it_does_not_apply():
     for kind, keep in (("tutte", np.float16), ("kirchhoff", True), ("kirchhoff", np.float64)):
         with pytest.raises(InternalError):
             transform.analyse_patch(kind, e, X, R, keep, reduced=True)
+
+
+def test_rounding_a_basis_to_float16_gives_numpys_bits():
+    """The fast float16 rounding (tiny entries zeroed first) is ``astype``'s, sign of zero included."""
+    e, X, R = _one_patch((lambda m: (m.vertices, m.faces))(spectralc.read(SAMPLES / "spot.obj")))
+    K, _, _ = transform.patch_operator("kirchhoff", e, len(X))
+    t = eigenbasis.Tridiagonalisation(K)
+    _, Z = eigenbasis.tridiagonal_eigenpairs(t.d, t.e)
+    assert np.mean(np.abs(Z) < 2.0 ** -24) > 0.05  # the case it is for: many entries below float16's range
+    edges = np.array([0.0, 2.0 ** -25, -2.0 ** -25, 2.0 ** -24, np.nextafter(2.0 ** -25, 1), 6.1e-5, 65504.0])
+    for A in (Z, np.asfortranarray(Z), Z.T, edges):
+        ours = transform.rounded(A, np.float16)
+        assert ours.dtype == np.float16 and np.array_equal(ours.view(np.uint16), A.astype(np.float16).view(np.uint16))
+    assert transform.rounded(Z, np.float32).dtype == np.float32
