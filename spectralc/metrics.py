@@ -19,6 +19,7 @@ uniform point inside, edges sampled at even arc-length spacing.
 
 from __future__ import annotations
 
+import functools
 import threading
 
 import numpy as np
@@ -255,6 +256,11 @@ class FaceGeometry:
 
             self._grid = Grid(self.vertices, self.faces)
         return self._grid
+
+    @functools.cached_property
+    def median_edge(self):
+        """:func:`_median_edge` of the surface, computed on first use."""
+        return _median_edge(self.vertices, self.faces)
 
 
 def displacement_error(V_ref, V_test, faces, reference=None, test=None):
@@ -575,7 +581,7 @@ def _split_near_far(V, F, point_sets, other, other_area, radius):
     return split
 
 
-def _exact_direction(V, F, point_sets, corner_groups=None, faces_in_max=True):
+def _exact_direction(V, F, point_sets, corner_groups=None, faces_in_max=True, grid=None):
     """RMS, mean and max of the exact distances from ``(face samples, corners)`` to the mesh ``(V, F)``.
 
     ``corner_groups``, for meshes that share their faces, stand for the
@@ -588,10 +594,11 @@ def _exact_direction(V, F, point_sets, corner_groups=None, faces_in_max=True):
     same; on a 1M-vertex mesh millions of corner queries become a few
     thousand. ``faces_in_max``: whether the face samples count for the
     maximum (not when a group holds the maximum's own face samples).
+    ``grid``: the :class:`spectralc._distance.Grid` of ``(V, F)``, when the caller has it.
     """
     from ._distance import Grid
 
-    grid = Grid(V, F)
+    grid = Grid(V, F) if grid is None else grid
     faces_, corners = point_sets
     d = grid.distances(faces_)
     peak = float(d.max(initial=0.0)) if faces_in_max else 0.0
@@ -620,7 +627,7 @@ def _direction_stats(near_stats, far, corner_stats=None, corner_far=None):
 
 
 def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
-                  seed=SAMPLING_SEED, engine="pymeshlab", max_samplenum=None):
+                  seed=SAMPLING_SEED, engine="pymeshlab", max_samplenum=None, reference=None):
     """Two-sided surface distance between a reference and a test mesh.
 
     Parameters
@@ -656,6 +663,10 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         searched as the corners are, farthest-displaced first, so a million
         of them cost a few thousand queries. The maximum is the same as
         measuring ``max_samplenum`` samples in full.
+    reference : FaceGeometry, optional
+        ``FaceGeometry(V_ref, F_ref)``, when the caller compares several meshes
+        with one reference (rate control): its distance grid and median edge
+        are made once (a second each on a 1M-vertex mesh). The same figures.
 
     Returns
     -------
@@ -690,8 +701,11 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
     samplenum = int(samplenum)
     max_samplenum = samplenum if max_samplenum is None else int(max_samplenum)
     diag = bbox_diagonal(V_ref)
+    if reference is not None and (reference.vertices.shape != V_ref.shape or len(reference.faces) != len(F_ref)):
+        raise ParameterError("reference is not the FaceGeometry of V_ref, F_ref")
+    median_ref = reference.median_edge if reference is not None else _median_edge(V_ref, F_ref)
     radius = max(min(SEARCH_RADIUS * max(diag, bbox_diagonal(V_test)),
-                     SEARCH_EDGES * max(_median_edge(V_ref, F_ref), _median_edge(V_test, F_test))),
+                     SEARCH_EDGES * max(median_ref, _median_edge(V_test, F_test))),
                  np.finfo(float).tiny)
 
     meshes = ((V_ref, F_ref), (V_test, F_test))
@@ -739,7 +753,8 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         # grid are several hundred MB).
         apart = max_samplenum > samplenum  # the maximum's face samples are corners
         forward = _exact_direction(V_test, F_test, *sample_sets(V_ref, F_ref, True), faces_in_max=not apart)
-        backward = _exact_direction(V_ref, F_ref, *sample_sets(V_test, F_test, True), faces_in_max=not apart)
+        backward = _exact_direction(V_ref, F_ref, *sample_sets(V_test, F_test, True), faces_in_max=not apart,
+                                    grid=None if reference is None else reference.grid)
         far = sum(int(np.count_nonzero(d > radius)) for d in (forward.pop("face_distances"),
                                                                backward.pop("face_distances")))
     elif engine == "pymeshlab":

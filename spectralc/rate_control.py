@@ -420,7 +420,7 @@ def _engine(mesh, X):
     return "exact" if moved <= reach * reach else "pymeshlab"
 
 
-def _verify(mesh, X, samplenum):
+def _verify(mesh, X, samplenum, reference=None):
     """The metric of decoded positions ``X`` of ``mesh``: the RMS on ``samplenum`` samples, the max on ``compare``'s.
 
     A sampled maximum keeps growing with the sample count, so the max/RMS
@@ -430,14 +430,15 @@ def _verify(mesh, X, samplenum):
     farthest-displaced first (:func:`metrics.surface_error`'s
     ``max_samplenum``): on the 1M-vertex mesh a few thousand queries, not two
     million. Where a vertex moved too far for it, pymeshlab measures
-    ``compare``'s count in full. With the vertex RMS.
+    ``compare``'s count in full. With the vertex RMS. ``reference``:
+    :class:`metrics.FaceGeometry` of ``mesh``, when the caller has it.
     """
     from .metrics import surface_error, vertex_rms
 
     engine, everything = _engine(mesh, X), _compare_samples(mesh)
     samples = samplenum if engine == "exact" else everything
     err = surface_error(mesh.vertices, mesh.faces, X, mesh.faces, samplenum=samples, with_max=True,
-                        engine=engine, max_samplenum=everything)
+                        engine=engine, max_samplenum=everything, reference=reference if engine == "exact" else None)
     return {**err, "vertex_rms": vertex_rms(mesh.vertices, X)}
 
 
@@ -448,7 +449,7 @@ def _measure(analysis, V, samplenum, reference=None):
     """
     from .metrics import flipped_fraction
 
-    return {**_verify(analysis, V, samplenum),
+    return {**_verify(analysis, V, samplenum, reference),
             "flipped": flipped_fraction(analysis.vertices, V, analysis.faces, reference=reference)}
 
 
@@ -1145,7 +1146,7 @@ def encode_predictive_for_error(mesh, max_error, kind="rms", progress=None, beat
         samples, rse = verification_samples(mesh, estimate(step))
         if kind == "rms":
             margin = max(margin, CONFIDENCE_Z * np.sqrt(2.0) * rse)
-        err = _verify(mesh, predictive.positions(mesh, step), samples)
+        err = _verify(mesh, predictive.positions(mesh, step), samples, reference)
         if err["samples"] != samples:
             samples, rse = verification_samples(mesh, estimate(step), err["samples"])
         measured, predicted = err[metric], ratio * estimate(step)[metric]

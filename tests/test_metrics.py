@@ -414,3 +414,18 @@ def test_a_max_on_more_samples_needs_shared_faces_and_the_exact_engine(spot):
         metrics.surface_error(V, F, W[::-1], F[:, ::-1], samplenum=1000, max_samplenum=5000, engine="exact")
     with pytest.raises(ParameterError, match="max_samplenum"):
         metrics.surface_error(V, F, W, F, samplenum=5000, max_samplenum=1000, engine="exact")
+
+
+def test_a_reference_geometry_gives_the_same_figures_and_must_be_the_references(spot):
+    V, F = spot
+    W = noisy(V, 3e-4 * metrics.bbox_diagonal(V), seed=7)
+    reference = metrics.FaceGeometry(V, F)
+    plain = metrics.surface_error(V, F, W, F, samplenum=5000, max_samplenum=20000, engine="exact")
+    for _ in range(2):  # the second time with its grid and median edge already made
+        shared = metrics.surface_error(V, F, W, F, samplenum=5000, max_samplenum=20000, engine="exact",
+                                       reference=reference)
+        assert {k: shared[k] for k in ("rms", "mean", "max", "search_radius")} == \
+            {k: plain[k] for k in ("rms", "mean", "max", "search_radius")}
+    assert reference._grid is not None and "median_edge" in vars(reference)
+    with pytest.raises(ParameterError, match="reference"):
+        metrics.surface_error(V, F, W, F, engine="exact", reference=metrics.FaceGeometry(V, F[:-1]))

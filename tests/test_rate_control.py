@@ -130,6 +130,9 @@ def test_reported_max_is_compares_max(tmp_path):
     # Vertex, edge and face samples in both directions on each side: the
     # same quantity, up to the edge samples' placement (other vertex order).
     assert reported["max_rel"] == pytest.approx(compared["error"]["max_rel"], rel=0.01)
+    # The max on compare's own count; the RMS on the fewer samples its confidence needs.
+    assert reported["max_samples"] == compared["error"]["max_samples"] == compared["error"]["samples"] == 60000
+    assert reported["samples"] < reported["max_samples"]
     assert reported["rms_rel"] == pytest.approx(compared["error"]["rms_rel"], rel=0.015)
 
 

@@ -30,7 +30,8 @@ HEADER = ("schema", "command", "status")
 
 #: The keys of the surface-error object (``encode --metrics``/rate control, ``compare``).
 ERROR_KEYS = ("rms_rel", "mean_rel", "max_rel", "rms_abs", "mean_abs", "max_abs", "diagonal",
-              "a_to_b", "b_to_a", "vertex_rms_rel", "samples", "far_apart", "far_fraction", "search_radius_rel")
+              "a_to_b", "b_to_a", "vertex_rms_rel", "samples", "max_samples", "far_apart", "far_fraction",
+              "search_radius_rel")
 
 #: The keys of one direction of the surface error (absolute, in the meshes' units).
 DIRECTION_KEYS = ("rms_abs", "mean_abs", "max_abs")
@@ -97,7 +98,7 @@ def surface_error(err: dict | None) -> dict | None:
     out.update({f"{k}_abs": absolute(k) for k in ("rms", "mean", "max")})
     out.update(diagonal=diagonal, a_to_b=direction(err.get("ref_to_test")),
                b_to_a=direction(err.get("test_to_ref")), vertex_rms_rel=err.get("vertex_rms"),
-               samples=err.get("samples"), far_apart=err.get("far_apart"), far_fraction=err.get("far_fraction"),
+               samples=err.get("samples"), max_samples=err.get("max_samples", err.get("samples")), far_apart=err.get("far_apart"), far_fraction=err.get("far_fraction"),
                search_radius_rel=err.get("search_radius"))
     return out
 
