@@ -18,7 +18,6 @@ import numpy as np
 
 from . import bitstream, connectivity, detail, entropy, predictive, progressive, transform
 from .errors import ContainerError, ParameterError
-from .metrics import used_vertices
 
 
 @transform.with_one_blas_thread
@@ -101,7 +100,8 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
     # Every unreferenced vertex is a patch of its own, and every patch has a
     # byte in KEEP: this bounds the vertex count by the file's content before
     # the partitioner allocates for it.
-    unreferenced = n - used_vertices(faces, n).size  # a mask, not np.unique's sort: 1.3 s on a 1M-vertex file
+    # Counted, not np.unique's sort (1.3 s on a 1M-vertex file).
+    unreferenced = n - (np.count_nonzero(np.bincount(faces.ravel(), minlength=n)) if m else 0)
     if unreferenced > params.n_patches or params.n_patches > len(sections["KEEP"]):
         raise ContainerError("header vertex count is not backed by the file's content (corrupted?)")
     timings["connectivity"] = time.perf_counter() - t
