@@ -99,8 +99,7 @@ def decode(data, workers=None, timings=None, progress=None, partial=False, bands
         return _decode_predictive(sections, params, faces, complete, bands, report, timings, attributes)
     # Every unreferenced vertex is a patch of its own, and every patch has a
     # byte in KEEP: this bounds the vertex count by the file's content before
-    # the partitioner allocates for it.
-    # Counted, not np.unique's sort (1.3 s on a 1M-vertex file).
+    # the partitioner allocates for it. (Counted by bincount: np.unique's sort took 1.3 s on a 1M-vertex file.)
     unreferenced = n - (np.count_nonzero(np.bincount(faces.ravel(), minlength=n)) if m else 0)
     if unreferenced > params.n_patches or params.n_patches > len(sections["KEEP"]):
         raise ContainerError("header vertex count is not backed by the file's content (corrupted?)")

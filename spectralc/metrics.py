@@ -660,9 +660,10 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
         the sampled maximum keeps growing with the count). Default
         ``samplenum``. More than ``samplenum`` needs the exact engine and
         meshes that share their faces: the maximum's face samples are then
-        searched as the corners are, farthest-displaced first, so a million
-        of them cost a few thousand queries. The maximum is the same as
-        measuring ``max_samplenum`` samples in full.
+        searched as the corners are, farthest-displaced first (on
+        cheburashka at the default, 256 exact queries per direction instead
+        of 126,669). The maximum is the same as measuring
+        ``max_samplenum`` samples in full.
     reference : FaceGeometry, optional
         ``FaceGeometry(V_ref, F_ref)``, when the caller compares several meshes
         with one reference (rate control): its distance grid and median edge
@@ -712,8 +713,8 @@ def surface_error(V_ref, F_ref, V_test, F_test, samplenum=None, with_max=True,
     # A decoded mesh and its original share their faces: their vertices and edges are found once.
     shared = len(V_ref) == len(V_test) and (F_ref is F_test or np.array_equal(F_ref, F_test))
     if max_samplenum < samplenum or (max_samplenum > samplenum and not (with_max and shared and engine == "exact")):
-        raise ParameterError(f"max_samplenum ({max_samplenum}) other than samplenum ({samplenum}) needs "
-                             "more of them, with_max, meshes that share their faces and the exact engine")
+        raise ParameterError(f"max_samplenum ({max_samplenum}) must be at least samplenum ({samplenum}), and more "
+                             "needs with_max, the exact engine and meshes that share their faces")
     topology = {}
 
     def sample_sets(V, F, grouped=False):

@@ -428,8 +428,8 @@ def _verify(mesh, X, samplenum, reference=None):
     ``compare``'s count (cheburashka at 3e-4: 9.98 times its RMS on 32,827
     samples, 10.4 on 60,000), which the exact engine searches
     farthest-displaced first (:func:`metrics.surface_error`'s
-    ``max_samplenum``): on the 1M-vertex mesh a few thousand queries, not two
-    million. Where a vertex moved too far for it, pymeshlab measures
+    ``max_samplenum``): on cheburashka at the default, 256 exact queries per
+    direction instead of 126,669. Where a vertex moved too far for it, pymeshlab measures
     ``compare``'s count in full. With the vertex RMS. ``reference``:
     :class:`metrics.FaceGeometry` of ``mesh``, when the caller has it.
     """

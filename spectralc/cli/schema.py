@@ -98,7 +98,8 @@ def surface_error(err: dict | None) -> dict | None:
     out.update({f"{k}_abs": absolute(k) for k in ("rms", "mean", "max")})
     out.update(diagonal=diagonal, a_to_b=direction(err.get("ref_to_test")),
                b_to_a=direction(err.get("test_to_ref")), vertex_rms_rel=err.get("vertex_rms"),
-               samples=err.get("samples"), max_samples=err.get("max_samples", err.get("samples")), far_apart=err.get("far_apart"), far_fraction=err.get("far_fraction"),
+               samples=err.get("samples"), max_samples=err.get("max_samples", err.get("samples")),
+               far_apart=err.get("far_apart"), far_fraction=err.get("far_fraction"),
                search_radius_rel=err.get("search_radius"))
     return out
 
