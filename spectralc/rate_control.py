@@ -349,7 +349,7 @@ class _Estimate:
             X = self.positions(step) if self.sample is None else self._estimated_positions(step)
             plausible = estimate["max"] > VERTEX_MAX_FROM * MAX_TO_RMS * estimate["rms"]
             estimate["vertex_max"] = (vertex_max(a.vertices, X, a.faces, ref)
-                                      if plausible and _engine(a, X) == "exact" else None)
+                                      if plausible and _engine(a, X, ref) == "exact" else None)
         return estimate["vertex_max"]
 
     def positions(self, step):
@@ -404,18 +404,24 @@ def _sample_reference(sample, reference):
     return sample.cache["reference"]
 
 
-def _engine(mesh, X):
+def _engine(mesh, X, reference=None):
     """The metric engine that measures ``X`` against ``mesh``: "exact", unless a vertex moved too far.
 
-    Too far: more than :data:`EXACT_REACH_EDGES` median edge lengths (of
-    ``mesh``'s, remembered in its ``cache`` if it has one).
+    Too far: more than :data:`EXACT_REACH_EDGES` median edge lengths of
+    ``mesh``'s: those of ``reference`` (its :class:`metrics.FaceGeometry`,
+    which the verification then reuses) when given, else remembered in
+    ``mesh.cache`` if it has one.
     """
     from .metrics import _median_edge
 
-    cache = getattr(mesh, "cache", {})
-    if "median_edge" not in cache:
-        cache["median_edge"] = _median_edge(mesh.vertices, mesh.faces)
-    reach = EXACT_REACH_EDGES * cache["median_edge"]
+    if reference is not None:
+        edge = reference.median_edge
+    else:
+        cache = getattr(mesh, "cache", {})
+        if "median_edge" not in cache:
+            cache["median_edge"] = _median_edge(mesh.vertices, mesh.faces)
+        edge = cache["median_edge"]
+    reach = EXACT_REACH_EDGES * edge
     moved = np.einsum("ij,ij->i", X - mesh.vertices, X - mesh.vertices).max(initial=0.0)
     return "exact" if moved <= reach * reach else "pymeshlab"
 
@@ -435,7 +441,7 @@ def _verify(mesh, X, samplenum, reference=None):
     """
     from .metrics import surface_error, vertex_rms
 
-    engine, everything = _engine(mesh, X), _compare_samples(mesh)
+    engine, everything = _engine(mesh, X, reference), _compare_samples(mesh)
     samples = samplenum if engine == "exact" else everything
     err = surface_error(mesh.vertices, mesh.faces, X, mesh.faces, samplenum=samples, with_max=True,
                         engine=engine, max_samplenum=everything, reference=reference if engine == "exact" else None)

@@ -145,6 +145,20 @@ def test_fast_metric_engine_is_used_for_reconstructions_and_agrees(analysis):
         assert fast[key] == pytest.approx(ref[key], rel=1e-5)
 
 
+def test_the_verification_finds_the_originals_median_edge_once(analysis, monkeypatch):
+    """The engine's choice and the measurement's search radius share the reference's median edge."""
+    X = reconstruct(analysis, 1.0, 3e-4)
+    plain = rate_control._verify(analysis, X, 4000)
+    calls = []
+    median_edge = metrics._median_edge
+    monkeypatch.setattr(metrics, "_median_edge", lambda V, F: calls.append(len(V)) or median_edge(V, F))
+    monkeypatch.delitem(analysis.cache, "median_edge", raising=False)  # a first verification, as in an encode
+    shared = rate_control._verify(analysis, X, 4000, metrics.FaceGeometry(analysis.vertices, analysis.faces))
+    assert len(calls) == 2  # the original's once, the reconstruction's once
+    figures = ("rms", "max", "search_radius")
+    assert {k: shared[k] for k in figures} == {k: plain[k] for k in figures}
+
+
 def test_no_file_rate_control_keeps_has_a_max_over_ten_times_its_rms_by_compares_count():
     """The 10x rule judged on compare's sample count, not on the fewer samples the verification draws.
 
