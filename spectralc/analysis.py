@@ -196,9 +196,10 @@ def analyse(vertices, faces, patch_size=DEFAULT_PATCH_SIZE, laplacian="kirchhoff
         # rate control only reads rounded, once or twice (0.72x their solve's time).
         # Which ones is a function of the mesh alone, so the file does not depend on
         # where the patches are solved.
-        reduced = [dt is None and transform.reducible(laplacian) for dt in storage]
+        reducible = transform.reducible(laplacian)
+        reduced = [dt is None and reducible for dt in storage]
         if None in storage and transform.solved_here():
-            spill = transform.BasisFile([len(idx) for idx in members], transform.reducible(laplacian))
+            spill = transform.BasisFile([len(idx) for idx in members], reducible)
             storage = [spill.slot(i) if dt is None else dt for i, dt in enumerate(storage)]
     else:
         storage = [np.float64 if keep_bases else None] * len(members)

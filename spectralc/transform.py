@@ -245,10 +245,11 @@ class SpilledBasis:
 
     def write(self, B):
         """Store ``B`` (rounded); False if the disk refused it (the basis is then solved again when needed)."""
+        # Already rounded by whoever made them (then no copy is made here).
         if isinstance(B, ReducedBasis):
-            parts = (B.coordinates.astype(self.dtype), B.reflectors, B.tau)
+            parts = (np.asarray(B.coordinates, dtype=self.dtype), B.reflectors, B.tau)
         else:
-            parts = (B.astype(self.dtype),)
+            parts = (np.asarray(B, dtype=self.dtype),)
         data = b"".join(np.ascontiguousarray(a).tobytes() for a in parts)
         try:
             return os.pwrite(self.fd, data, self.offset) == len(data)
@@ -459,14 +460,13 @@ def rounded(A, dtype):
     return (A * (np.abs(A) >= _FLOAT16_ZERO)).astype(dtype)
 
 
-def _stored(rounded, keep_basis):
-    """The basis to keep for ``keep_basis``; ``rounded(dtype)`` makes it in a dtype."""
+def _stored(make, keep_basis):
+    """The basis to keep for ``keep_basis``; ``make(dtype)`` makes it in a dtype."""
     if keep_basis is None or keep_basis is False:
         return None
     if isinstance(keep_basis, SpilledBasis):
-        basis = rounded(keep_basis.dtype)
-        return keep_basis if keep_basis.write(basis) else None
-    return rounded(np.dtype(np.float64 if keep_basis is True else keep_basis))
+        return keep_basis if keep_basis.write(make(keep_basis.dtype)) else None
+    return make(np.dtype(np.float64 if keep_basis is True else keep_basis))
 
 
 def synthesise_patch(kind, local_edges, n, coefficients, seeds, lowest_pairs=False):
