@@ -335,9 +335,13 @@ def unpack_seeds(payload, n_patches):
 # --- CHCK ---------------------------------------------------------------------
 
 
-def checksum_probes(n):
-    """The ``(n, 3·CHECKSUM_PROBES)`` probe fields: column ``3j + a`` is probe ``j`` on axis ``a``."""
-    return probe_vectors(n, 3 * CHECKSUM_PROBES, CHECKSUM_SEED)
+def checksum_probes(n, count=CHECKSUM_PROBES):
+    """The ``(n, 3·count)`` probe fields: column ``3j + a`` is probe ``j`` on axis ``a``.
+
+    A probe's column does not depend on how many are made, so the first
+    ``count`` are those of all :data:`CHECKSUM_PROBES`.
+    """
+    return probe_vectors(n, 3 * count, CHECKSUM_SEED)
 
 
 def pack_checksum(sums):
@@ -355,7 +359,7 @@ def verify_checksum(payload, X, params):
 def check_probe_sums(expected, X, params):
     """:class:`ContainerError` unless ``X`` reproduces the first ``len(expected)`` checksum sums."""
     n, q = len(X), len(expected)
-    R = checksum_probes(n)[:, : 3 * q].reshape(n, q, 3)
+    R = checksum_probes(n, q).reshape(n, q, 3)
     got = np.einsum("nja,na->j", R, X)
     tol = CHECKSUM_RTOL * params.quantizer.diagonal * np.sqrt(3 * n + 1)
     if not np.all(np.abs(got - expected) <= tol):  # written so that a NaN fails too

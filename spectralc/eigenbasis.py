@@ -48,6 +48,8 @@ SHIFT_INVERT_MAX_PAIRS = 80
 #: The shift, below the spectrum, relative to the spectrum bound: ``σ = −1e-3 · scale``
 #: keeps ``K − σI`` positive definite (``λ₀ = 0``) and the lowest pairs far apart after inversion.
 SHIFT_INVERT_SHIFT = 1e-3
+#: At least this many Lanczos vectors beyond the pairs wanted (:func:`shift_invert_basis_size`).
+SHIFT_INVERT_EXTRA_VECTORS = 20
 #: Probe seed of the Lanczos start vector (fixed: the same start gives the same answer).
 SHIFT_INVERT_SEED = 3
 #: The inertia check counts the eigenvalues below the ``k``-th plus this times the
@@ -238,10 +240,13 @@ def lowest_sparse_eigenpairs(K, k, scale):
     K = sp.csc_matrix(K)
     eye = sp.identity(n, format="csc")
     sigma = -SHIFT_INVERT_SHIFT * scale
-    shifted = spla.splu((K - sigma * eye).tocsc(), permc_spec="MMD_AT_PLUS_A")
+    # K − σI is positive definite, so it needs no pivoting: SuperLU's symmetric mode with a
+    # diagonal pivot gives a factor whose solves (~150 per patch) cost 0.75x the pivoted one's.
+    shifted = spla.splu((K - sigma * eye).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                        options=dict(SymmetricMode=True))
     inverse = spla.LinearOperator((n, n), matvec=shifted.solve, dtype=np.float64)
     try:
-        lam, E = spla.eigsh(K, k=k, sigma=sigma, which="LM", OPinv=inverse, tol=0,
+        lam, E = spla.eigsh(K, k=k, sigma=sigma, which="LM", OPinv=inverse, tol=0, ncv=shift_invert_basis_size(k, n),
                             v0=probe_vectors(n, 1, SHIFT_INVERT_SEED)[:, 0])
     except spla.ArpackError:  # includes ArpackNoConvergence
         return None
@@ -258,6 +263,22 @@ def lowest_sparse_eigenpairs(K, k, scale):
     if not np.array_equal(factor.perm_r, factor.perm_c) or np.count_nonzero(pivots < 0) != k:
         return None
     return lam, E
+
+
+def shift_invert_basis_size(k, n):
+    """Lanczos vectors ARPACK keeps for ``k`` shift-inverted pairs of ``n``: ``k + max(20, k // 3)``.
+
+    ARPACK's default, ``2k + 1``, makes every restart reorthogonalise twice
+    as many vectors; on the 1M-vertex benchmark's 600-vertex patches wanting
+    40-80 pairs this basis took 0.8x the default's time for the same pairs
+    (eigenvalues within 7e-15, bench/RESULTS.md).
+
+    Examples
+    --------
+    >>> shift_invert_basis_size(60, 600), shift_invert_basis_size(5, 600), shift_invert_basis_size(5, 12)
+    (80, 25, 11)
+    """
+    return int(min(n - 1, k + max(SHIFT_INVERT_EXTRA_VECTORS, k // 3)))
 
 
 def lowest_pairs_patches(counts, sizes, limit=LOWEST_PAIRS_MAX_256THS):
@@ -383,10 +404,15 @@ def sparse_lowest_eigenpairs(L, k, M=None, sigma=None):
 
 def _splitmix64(x):
     """SplitMix64 finaliser on uint64 arrays: a fixed, platform-independent hash."""
-    x = (x + np.uint64(0x9E3779B97F4A7C15)).astype(np.uint64)
-    x = ((x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)).astype(np.uint64)
-    x = ((x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)).astype(np.uint64)
-    return x ^ (x >> np.uint64(31))
+    # In place after the first sum: uint64 arithmetic wraps, and one buffer instead of six
+    # halves the time of the 1M-vertex checksum probes.
+    x = np.asarray(x, dtype=np.uint64) + np.uint64(0x9E3779B97F4A7C15)
+    x ^= x >> np.uint64(30)
+    x *= np.uint64(0xBF58476D1CE4E5B9)
+    x ^= x >> np.uint64(27)
+    x *= np.uint64(0x94D049BB133111EB)
+    x ^= x >> np.uint64(31)
+    return x
 
 
 def probe_vectors(n, m, seed=0):
@@ -402,9 +428,14 @@ def probe_vectors(n, m, seed=0):
     with np.errstate(over="ignore"):
         j = np.arange(n, dtype=np.uint64)[:, None]
         c = np.arange(m, dtype=np.uint64)[None, :]
-        key = j * np.uint64(0x100000001B3) + c * np.uint64(0x1000193) + np.uint64(seed) * np.uint64(0x5851F42D4C957F2D)
+        # The column's and the seed's terms first: one (n, m) sum (uint64 addition wraps, so the order is free).
+        key = j * np.uint64(0x100000001B3) + (c * np.uint64(0x1000193) + np.uint64(seed) * np.uint64(0x5851F42D4C957F2D))
         h = _splitmix64(key)
-    return (h >> np.uint64(11)).astype(np.float64) * (2.0 / 2.0**53) - 1.0
+    h >>= np.uint64(11)
+    out = h.astype(np.float64)
+    out *= 2.0 / 2.0**53
+    out -= 1.0
+    return out
 
 
 def eigenvalue_clusters(lam, scale, rtol=CLUSTER_RTOL):

@@ -60,18 +60,26 @@ def edges(faces, return_counts=False):
     >>> edges(np.array([[0, 1, 2], [0, 2, 3]]), return_counts=True)[1].tolist()
     [1, 2, 1, 1, 1]
     """
-    F = np.asarray(faces, dtype=np.int64)
-    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    E = np.sort(E, axis=1)
-    E = E[E[:, 0] != E[:, 1]]
-    if len(E) == 0:
-        E = E.reshape(0, 2)
+    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    # Each face side as (smaller, larger) end: minimum and maximum of two columns, not a row sort
+    # (np.sort(axis=1) of 6M two-element rows took 0.24 s of 0.43 on the 1M-vertex mesh).
+    a, b = F.T.reshape(-1), F[:, [1, 2, 0]].T.reshape(-1)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    proper = lo != hi
+    if not proper.all():
+        lo, hi = lo[proper], hi[proper]
+    if len(lo) == 0:
+        E = np.zeros((0, 2), dtype=np.int64)
         return (E, np.zeros(0, dtype=np.int64)) if return_counts else E
     # One int64 key per edge: sorting keys is several times faster than np.unique(axis=0).
     n = int(F.max()) + 1
-    key = np.sort(E[:, 0] * n + E[:, 1])
-    first = np.concatenate([[True], key[1:] != key[:-1]])
-    unique = np.stack([key[first] // n, key[first] % n], axis=1)
+    key = lo * n
+    key += hi
+    key.sort()
+    first = np.empty(len(key), dtype=bool)
+    first[0] = True
+    np.not_equal(key[1:], key[:-1], out=first[1:])
+    unique = np.stack(np.divmod(key[first], n), axis=1)
     if not return_counts:
         return unique
     return unique, np.diff(np.append(np.flatnonzero(first), len(key)))

@@ -224,3 +224,11 @@ def test_a_malformed_compact_parm_is_refused():
                 b"\xff" * 6):
         with pytest.raises(ContainerError):
             bitstream.unpack_params(bad, 4)
+
+
+def test_the_first_checksum_probes_are_those_of_the_whole_set():
+    """The decoder of a progressive file checks one probe sum and makes only its three columns."""
+    full = bitstream.checksum_probes(1000)
+    assert full.shape == (1000, 3 * bitstream.CHECKSUM_PROBES)
+    for count in range(1, bitstream.CHECKSUM_PROBES + 1):
+        assert np.array_equal(bitstream.checksum_probes(1000, count), full[:, : 3 * count])
