@@ -1,5 +1,7 @@
 """The container's version rules and version 4's compact framing and PARM, on real encodes."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
@@ -232,3 +234,24 @@ def test_the_first_checksum_probes_are_those_of_the_whole_set():
     assert full.shape == (1000, 3 * bitstream.CHECKSUM_PROBES)
     for count in range(1, bitstream.CHECKSUM_PROBES + 1):
         assert np.array_equal(bitstream.checksum_probes(1000, count), full[:, : 3 * count])
+
+
+def test_a_vertex_count_the_file_cannot_back_is_refused_before_the_partition(blob, monkeypatch):
+    """A header and connectivity claiming many unreferenced vertices, with no patch (KEEP byte) for them."""
+    from spectralc import connectivity, partition
+
+    version, sections, _ = bitstream.read_sections(blob)
+    params = bitstream.unpack_params(sections["PARM"], version)
+    faces, n = connectivity.decode(sections["CONN"])
+    extra = 50_000  # each would be a patch of its own: 50,000 patches the file has no byte for
+    conn, _ = connectivity.encode(faces, n + extra)
+    claimed = dataclasses.replace(params, n_vertices=n + extra)
+    forged = bitstream.assemble({**sections, "CONN": conn, "PARM": bitstream.pack_params(claimed, version)}, version)
+    assert connectivity.decode(container.unpack(forged)["CONN"])[1] == n + extra  # the two counts agree
+
+    def partitioned(*args, **kwargs):
+        raise AssertionError("the decoder partitioned a vertex count the file does not back")
+
+    monkeypatch.setattr(partition, "partition", partitioned)
+    with pytest.raises(ContainerError, match="vertex count is not backed"):
+        spectralc.decode(forged)
