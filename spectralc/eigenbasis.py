@@ -240,8 +240,8 @@ def lowest_sparse_eigenpairs(K, k, scale):
     K = sp.csc_matrix(K)
     eye = sp.identity(n, format="csc")
     sigma = -SHIFT_INVERT_SHIFT * scale
-    # K − σI is positive definite, so it needs no pivoting: SuperLU's symmetric mode with a
-    # diagonal pivot gives a factor whose solves (~150 per patch) cost 0.75x the pivoted one's.
+    # K − σI is positive definite, so it needs no pivoting: SuperLU's symmetric mode with a diagonal
+    # pivot gives a factor whose ~150 solves per patch cost about 0.8x the pivoted one's.
     shifted = spla.splu((K - sigma * eye).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                         options=dict(SymmetricMode=True))
     inverse = spla.LinearOperator((n, n), matvec=shifted.solve, dtype=np.float64)
@@ -404,8 +404,8 @@ def sparse_lowest_eigenpairs(L, k, M=None, sigma=None):
 
 def _splitmix64(x):
     """SplitMix64 finaliser on uint64 arrays: a fixed, platform-independent hash."""
-    # In place after the first sum: uint64 arithmetic wraps, and one buffer instead of six
-    # halves the time of the 1M-vertex checksum probes.
+    # In place after the first sum (uint64 arithmetic wraps): one buffer instead of six, which took
+    # the 1M-vertex checksum probes from 0.09 to 0.06 s.
     x = np.asarray(x, dtype=np.uint64) + np.uint64(0x9E3779B97F4A7C15)
     x ^= x >> np.uint64(30)
     x *= np.uint64(0xBF58476D1CE4E5B9)

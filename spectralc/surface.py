@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .laplacian import edges as mesh_edges
+
 
 def area_weighted_normals(vertices, faces):
     """Per vertex, the sum of its faces' ``(P1 − P0) × (P2 − P0)`` (twice each face's area times its unit normal).
@@ -41,21 +43,6 @@ def area_weighted_normals(vertices, faces):
         for axis in range(3):
             N[:, axis] += np.bincount(F[:, corner], cross[:, axis], minlength=n)
     return N
-
-
-def unique_edges(faces, n_vertices):
-    """The edges of ``faces`` once each, as ``(e, 2)`` vertex pairs (smaller index first, sorted).
-
-    Examples
-    --------
-    >>> unique_edges(np.array([[0, 1, 2], [2, 1, 3]]), 4).tolist()
-    [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]]
-    """
-    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-    key = np.unique(E[:, 0] * max(int(n_vertices), 1) + E[:, 1])
-    return np.stack([key // max(int(n_vertices), 1), key % max(int(n_vertices), 1)], axis=1)
-
 
 
 class VertexDeviation:
@@ -90,7 +77,7 @@ class VertexDeviation:
 
         self.reference = np.ascontiguousarray(reference, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-        self.edges = unique_edges(self.faces, len(self.reference))
+        self.edges = mesh_edges(self.faces)  # a degenerate side's midpoint is its vertex, sampled already
         self.grid = Grid(self.reference, self.faces)
         ref, F, (a, b) = self.reference, self.faces, self.edges.T
         # The reference's samples, the same every call (and the same doubles as the test's, made alike).
@@ -119,12 +106,13 @@ class VertexDeviation:
 
 
 def _sample_faces(faces, edges, n_vertices):
-    """A face holding each vertex (-1: none), each edge of ``unique_edges(faces, n_vertices)``, and each face."""
+    """A face holding each vertex (-1: none), each edge of ``laplacian.edges(faces)``, and each face."""
     n = max(int(n_vertices), 1)
     owner = np.repeat(np.arange(len(faces), dtype=np.int64), 3)
     at_vertex = np.full(int(n_vertices), -1, dtype=np.int64)
     at_vertex[faces.ravel()] = owner
     sides = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    proper = sides[:, 0] != sides[:, 1]  # the edges leave out degenerate sides
     at_edge = np.empty(len(edges), dtype=np.int64)
-    at_edge[np.searchsorted(edges[:, 0] * n + edges[:, 1], sides[:, 0] * n + sides[:, 1])] = owner
+    at_edge[np.searchsorted(edges[:, 0] * n + edges[:, 1], sides[proper, 0] * n + sides[proper, 1])] = owner[proper]
     return at_vertex, at_edge, np.arange(len(faces), dtype=np.int64)

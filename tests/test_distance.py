@@ -14,7 +14,8 @@ import pytest
 import spectralc
 from spectralc import _distance, metrics
 from spectralc._distance import Grid, point_triangle_sqdist
-from spectralc.surface import VertexDeviation, unique_edges
+from spectralc.laplacian import edges as mesh_edges
+from spectralc.surface import VertexDeviation
 
 import meshgen
 from test_kernels import SAMPLES
@@ -94,8 +95,8 @@ def test_a_hint_count_that_does_not_match_the_points_is_an_error():
 
 
 def _deviation_by_brute_force(reference, faces, test):
-    """:class:`VertexDeviation`'s definition, every distance by brute force."""
-    E = unique_edges(faces, len(reference))
+    """:class:`VertexDeviation`'s definition, every distance by brute force, at every face side's midpoint."""
+    E = np.unique(np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)  # degenerate sides too
     dist = []
     for ours, theirs in ((test, reference), (reference, test)):
         samples = (ours, 0.5 * (ours[E[:, 0]] + ours[E[:, 1]]), ours[faces].mean(axis=1))
@@ -108,10 +109,15 @@ def _deviation_by_brute_force(reference, faces, test):
     return at_vertices
 
 
+@pytest.mark.parametrize("degenerate", [False, True])
 @pytest.mark.parametrize("in_numpy", [False, True])
-def test_vertex_deviation_is_its_definition_by_brute_force(in_numpy, monkeypatch, two_threads):
+def test_vertex_deviation_is_its_definition_by_brute_force(in_numpy, degenerate, monkeypatch, two_threads):
     # A vertex no face uses (no hint), a displaced copy and a far one (hints far from the answer).
     V, F = meshgen.with_isolated_vertices(*meshgen.torus(14, 8), count=2)
+    if degenerate:  # sides (i, i) have no edge of their own: their midpoint is a vertex, measured as one
+        last = int(F.max())  # (last, last) sorts after every edge: no edge slot to point a hint at
+        F = np.concatenate([F, [[0, 0, 1], [5, 9, 9], [7, 7, 7], [last, last, last - 1]]])
+        assert len(mesh_edges(F)) < len(np.unique(np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0))
     monkeypatch.setattr(_distance, "NUMPY_FACES", len(F) if in_numpy else 0)
     monkeypatch.setattr(_distance._kernels, "compiled", lambda: not in_numpy)
     deviation = VertexDeviation(V, F)
