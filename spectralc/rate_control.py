@@ -404,24 +404,14 @@ def _sample_reference(sample, reference):
     return sample.cache["reference"]
 
 
-def _engine(mesh, X, reference=None):
+def _engine(mesh, X, reference):
     """The metric engine that measures ``X`` against ``mesh``: "exact", unless a vertex moved too far.
 
     Too far: more than :data:`EXACT_REACH_EDGES` median edge lengths of
-    ``mesh``'s: those of ``reference`` (its :class:`metrics.FaceGeometry`,
-    which the verification then reuses) when given, else remembered in
-    ``mesh.cache`` if it has one.
+    ``mesh``'s, those of ``reference`` (its :class:`metrics.FaceGeometry`,
+    which the verification then reuses).
     """
-    from .metrics import _median_edge
-
-    if reference is not None:
-        edge = reference.median_edge
-    else:
-        cache = getattr(mesh, "cache", {})
-        if "median_edge" not in cache:
-            cache["median_edge"] = _median_edge(mesh.vertices, mesh.faces)
-        edge = cache["median_edge"]
-    reach = EXACT_REACH_EDGES * edge
+    reach = EXACT_REACH_EDGES * reference.median_edge
     moved = np.einsum("ij,ij->i", X - mesh.vertices, X - mesh.vertices).max(initial=0.0)
     return "exact" if moved <= reach * reach else "pymeshlab"
 
@@ -437,14 +427,15 @@ def _verify(mesh, X, samplenum, reference=None):
     ``max_samplenum``): on cheburashka at the default, 256 exact queries per
     direction instead of 126,669. Where a vertex moved too far for it, pymeshlab measures
     ``compare``'s count in full. With the vertex RMS. ``reference``:
-    :class:`metrics.FaceGeometry` of ``mesh``, when the caller has it.
+    :class:`metrics.FaceGeometry` of ``mesh``, made here when the caller has none.
     """
-    from .metrics import surface_error, vertex_rms
+    from .metrics import FaceGeometry, surface_error, vertex_rms
 
+    reference = FaceGeometry(mesh.vertices, mesh.faces) if reference is None else reference
     engine, everything = _engine(mesh, X, reference), _compare_samples(mesh)
     samples = samplenum if engine == "exact" else everything
     err = surface_error(mesh.vertices, mesh.faces, X, mesh.faces, samplenum=samples, with_max=True,
-                        engine=engine, max_samplenum=everything, reference=reference if engine == "exact" else None)
+                        engine=engine, max_samplenum=everything, reference=reference)
     return {**err, "vertex_rms": vertex_rms(mesh.vertices, X)}
 
 
@@ -861,8 +852,9 @@ def _fit_size(analysis, max_bytes, keep, progress, kind):
         step = float(np.exp(guess))
     hi, blob_hi = fits
     predicted = INITIAL_RATIO[kind] * ParsevalError(analysis, keep)(hi)
-    samples, rse = verification_samples(analysis, _Estimate(analysis, (keep, None), kind)(hi))
-    err = _measure(analysis, reconstruct(analysis, keep, hi), samples)
+    estimate = _Estimate(analysis, (keep, None), kind)
+    samples, rse = verification_samples(analysis, estimate(hi))
+    err = _measure(analysis, reconstruct(analysis, keep, hi), samples, estimate.reference)
     trial = {"keep": keep, "step": hi, "bytes": len(blob_hi), "measured": _metric_value(err, kind),
              "predicted": predicted, "samples": samples, "relative_se": rse}
     return RateControlResult(blob_hi, hi, keep, err, predicted, [trial])

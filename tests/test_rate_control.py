@@ -138,7 +138,7 @@ def test_reported_max_is_compares_max(tmp_path):
 
 def test_fast_metric_engine_is_used_for_reconstructions_and_agrees(analysis):
     X = reconstruct(analysis, 1.0, 1e-3)
-    assert rate_control._engine(analysis, X) == "exact"
+    assert rate_control._engine(analysis, X, metrics.FaceGeometry(analysis.vertices, analysis.faces)) == "exact"
     fast = surface_error(analysis.vertices, analysis.faces, X, analysis.faces, engine="exact")
     ref = surface_error(analysis.vertices, analysis.faces, X, analysis.faces)
     for key in ("rms", "mean", "max"):
@@ -152,7 +152,6 @@ def test_the_verification_finds_the_originals_median_edge_once(analysis, monkeyp
     calls = []
     median_edge = metrics._median_edge
     monkeypatch.setattr(metrics, "_median_edge", lambda V, F: calls.append(len(V)) or median_edge(V, F))
-    monkeypatch.delitem(analysis.cache, "median_edge", raising=False)  # a first verification, as in an encode
     shared = rate_control._verify(analysis, X, 4000, metrics.FaceGeometry(analysis.vertices, analysis.faces))
     assert len(calls) == 2  # the original's once, the reconstruction's once
     figures = ("rms", "max", "search_radius")
