@@ -18,6 +18,7 @@ import numpy as np
 # scipy is imported inside the functions that use it, so that importing the codec
 # (``spectralc encode --help``, ``info``) does not cost scipy's ~0.2 s.
 
+from . import _band
 from .errors import ContainerError, InternalError, ParameterError
 
 # Eigenvalues closer than this (relative to the largest in the patch) are one
@@ -197,19 +198,21 @@ def lowest_tridiagonal_eigenpairs(d, e, k):
 def lowest_sparse_eigenpairs(K, k, scale):
     """The lowest ``k`` eigenpairs of a sparse symmetric positive semi-definite matrix, or None.
 
-    Shift-invert Lanczos (ARPACK, ``eigsh``) on a sparse LU of ``K − σI``
-    with ``σ = −`` :data:`SHIFT_INVERT_SHIFT` ``· scale``, started from a fixed
+    Shift-invert Lanczos (ARPACK, ``eigsh``) on a band Cholesky of ``K − σI``
+    (reverse Cuthill–McKee order, :func:`_band.lower_band`) with
+    ``σ = −`` :data:`SHIFT_INVERT_SHIFT` ``· scale``, started from a fixed
     probe vector (so the result is deterministic), to machine precision.
     Lanczos may miss an eigenvalue (a start vector without a component in
     its eigenspace, a multiple eigenvalue), so the answer is checked by
-    Sylvester's law of inertia: an LDLᵀ of ``K − μI`` (SuperLU without
-    pivoting, symmetric ordering) just above the ``k``-th eigenvalue must
+    Sylvester's law of inertia: the band LDLᵀ of ``K − μI`` without pivoting
+    (:func:`_band.negative_pivots`) just above the ``k``-th eigenvalue must
     have exactly ``k`` negative pivots. When it has not, or ARPACK does not
     converge, the answer is None and the caller solves densely.
 
     On the 1M-vertex benchmark's 600-vertex patches keeping ~10 % it took
-    0.7x the time of ``dsytrd`` + MRRR (bench/RESULTS.md); its vectors differ
-    from MRRR's by round-off, as MRRR's differ from divide and conquer's.
+    0.7x the time of ``dsytrd`` + MRRR with SuperLU's factors, less in the
+    band form (bench/RESULTS.md); its vectors differ from MRRR's by
+    round-off, as MRRR's differ from divide and conquer's.
 
     Parameters
     ----------
@@ -231,36 +234,36 @@ def lowest_sparse_eigenpairs(K, k, scale):
     >>> np.round(lam, 12).tolist()[0], E.shape
     (0.0, (10, 3))
     """
-    import scipy.sparse as sp
     import scipy.sparse.linalg as spla
+    from scipy.linalg import lapack
 
     n, k = K.shape[0], int(k)
     if not 1 <= k < n - 1:
         raise InternalError(f"asked for {k} of {n} eigenpairs by shift-invert")
-    K = sp.csc_matrix(K)
-    eye = sp.identity(n, format="csc")
+    # In the band form (reverse Cuthill-McKee) LAPACK's band Cholesky factors and solves, about a
+    # seventh of SuperLU's factor time and half its solve time on 600-vertex patches (:mod:`_band`).
+    perm, band = _band.lower_band(K)
     sigma = -SHIFT_INVERT_SHIFT * scale
-    # K − σI is positive definite, so it needs no pivoting: SuperLU's symmetric mode with a diagonal
-    # pivot gives a factor whose ~150 solves per patch cost about 0.8x the pivoted one's.
-    shifted = spla.splu((K - sigma * eye).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                        options=dict(SymmetricMode=True))
-    inverse = spla.LinearOperator((n, n), matvec=shifted.solve, dtype=np.float64)
+    shifted = band.copy(order="F")
+    shifted[0] -= sigma
+    factor, info = lapack.dpbtrf(shifted, lower=1)
+    if info != 0:  # not positive definite: not a Laplacian's K − σI
+        return None
+    inverse = spla.LinearOperator((n, n), matvec=lambda x: lapack.dpbtrs(factor, x, lower=1)[0], dtype=np.float64)
     try:
-        lam, E = spla.eigsh(K, k=k, sigma=sigma, which="LM", OPinv=inverse, tol=0, ncv=shift_invert_basis_size(k, n),
-                            v0=probe_vectors(n, 1, SHIFT_INVERT_SEED)[:, 0])
+        # In shift-invert mode ARPACK applies OPinv only (K gives the shape): it runs in the band order.
+        lam, Y = spla.eigsh(K, k=k, sigma=sigma, which="LM", OPinv=inverse, tol=0,
+                            ncv=shift_invert_basis_size(k, n), v0=probe_vectors(n, 1, SHIFT_INVERT_SEED)[perm, 0])
     except spla.ArpackError:  # includes ArpackNoConvergence
         return None
     order = np.argsort(lam)
-    lam, E = lam[order], E[:, order]
+    lam = lam[order]
+    E = np.empty((n, k))
+    E[perm] = Y[:, order]
     # Exactly k eigenvalues below mu, or some were missed (or mu met the next one: solve densely).
     mu = lam[-1] + INERTIA_MARGIN * scale
-    try:
-        factor = spla.splu((K - mu * eye).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                           options=dict(SymmetricMode=True))
-    except RuntimeError:  # exactly singular: mu is an eigenvalue
-        return None
-    pivots = factor.U.diagonal()
-    if not np.array_equal(factor.perm_r, factor.perm_c) or np.count_nonzero(pivots < 0) != k:
+    band[0] -= mu
+    if _band.negative_pivots(band) != k:
         return None
     return lam, E
 

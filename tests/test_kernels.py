@@ -272,3 +272,32 @@ def test_a_small_mesh_is_coded_without_numba_and_decoded_without_the_solvers_it_
     # auto (the default) tries both modes; its file decodes as the mode it chose
     decoded = ("[]", solvers) if mode == "auto" else (solvers,)
     assert loaded("decode", str(spc), "-o", str(tmp_path / "out.ply"), "-q") in decoded
+
+
+def test_the_numpy_band_pivots_are_the_loops():
+    import scipy.sparse as sp
+
+    from spectralc import _band, laplacian
+
+    import meshgen
+
+    rng = np.random.default_rng(5)
+    cases = []
+    for V, F in [meshgen.grid(9, 7), meshgen.sphere(1), meshgen.components()]:
+        K, _ = laplacian.graph_operator_pair("kirchhoff", laplacian.edges(F), len(V))
+        _, band = _band.lower_band(sp.csr_matrix(K))
+        lam = np.linalg.eigvalsh(K.toarray())
+        cases += [(band, mu) for mu in (-0.1, float(np.median(lam)) + 1e-3, float(lam[-1]) + 1.0)]
+    for _ in range(30):  # random band matrices, diagonal rows from 1 to 6
+        n, b = int(rng.integers(1, 25)), int(rng.integers(0, 6))
+        cases.append((np.asfortranarray(rng.standard_normal((b + 1, n))), 0.0))
+    for band, mu in cases:
+        loops, vectorised = band.copy(order="F"), band.copy(order="F")
+        loops[0] -= mu
+        vectorised[0] -= mu
+        count = _band.negative_pivots.py_func(loops)
+        assert _band._negative_pivots_numpy(vectorised) == count
+        if count >= 0:  # a zero pivot stops each at its own point
+            b, n = band.shape[0] - 1, band.shape[1]
+            inside = np.arange(b + 1)[:, None] < n - np.arange(n)[None, :]
+            assert np.array_equal(loops[inside], vectorised[inside])
