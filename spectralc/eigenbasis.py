@@ -51,6 +51,10 @@ SHIFT_INVERT_MAX_PAIRS = 80
 SHIFT_INVERT_SHIFT = 1e-3
 #: At least this many Lanczos vectors beyond the pairs wanted (:func:`shift_invert_basis_size`).
 SHIFT_INVERT_EXTRA_VECTORS = 20
+#: The shift-invert route takes a patch whose band (reverse Cuthill–McKee, :func:`_band.lower_band`) is at
+#: most this fraction of its vertices wide; a wider one solves like a dense matrix, which the dense route does
+#: as fast (a 602-vertex capped cylinder with a 591-wide band: 66 ms by band factors, 33 by SuperLU's).
+SHIFT_INVERT_MAX_BAND = 0.25
 #: Probe seed of the Lanczos start vector (fixed: the same start gives the same answer).
 SHIFT_INVERT_SEED = 3
 #: The inertia check counts the eigenvalues below the ``k``-th plus this times the
@@ -207,7 +211,8 @@ def lowest_sparse_eigenpairs(K, k, scale):
     Sylvester's law of inertia: the band LDLᵀ of ``K − μI`` without pivoting
     (:func:`_band.negative_pivots`) just above the ``k``-th eigenvalue must
     have exactly ``k`` negative pivots. When it has not, or ARPACK does not
-    converge, the answer is None and the caller solves densely.
+    converge, or the band is wider than :data:`SHIFT_INVERT_MAX_BAND` of the
+    matrix, the answer is None and the caller solves densely.
 
     On the 1M-vertex benchmark's 600-vertex patches keeping ~10 % it took
     0.7x the time of ``dsytrd`` + MRRR with SuperLU's factors, less in the
@@ -243,6 +248,8 @@ def lowest_sparse_eigenpairs(K, k, scale):
     # In the band form (reverse Cuthill-McKee) LAPACK's band Cholesky factors and solves, about a
     # seventh of SuperLU's factor time and half its solve time on 600-vertex patches (:mod:`_band`).
     perm, band = _band.lower_band(K)
+    if band.shape[0] - 1 > SHIFT_INVERT_MAX_BAND * n:
+        return None
     sigma = -SHIFT_INVERT_SHIFT * scale
     shifted = band.copy(order="F")
     shifted[0] -= sigma

@@ -66,3 +66,37 @@ def test_a_zero_pivot_is_reported_not_counted():
     assert _band.negative_pivots(band) == -1
     nan = np.array([[1.0, np.nan], [0.0, 0.0]], order="F")
     assert _band.negative_pivots(nan) == -1
+
+
+def capped_cylinder(ring, rows):
+    """A tube of ``rows`` rings of ``ring`` vertices, each end closed by a fan around one hub (a CAD-like cap)."""
+    idx = lambda r, i: r * ring + i % ring
+    F = [[idx(r, i), idx(r + 1, i), idx(r + 1, i + 1)] for r in range(rows - 1) for i in range(ring)]
+    F += [[idx(r, i), idx(r + 1, i + 1), idx(r, i + 1)] for r in range(rows - 1) for i in range(ring)]
+    F += [[rows * ring + 1, idx(0, i + 1), idx(0, i)] for i in range(ring)]
+    F += [[rows * ring, idx(rows - 1, i), idx(rows - 1, i + 1)] for i in range(ring)]
+    return np.array(F)
+
+
+def test_a_band_too_wide_to_pay_is_left_to_the_dense_route(monkeypatch):
+    import scipy.sparse.linalg as spla
+
+    from spectralc import eigenbasis, transform
+
+    F = capped_cylinder(300, 2)  # two hubs of valence 300: no ordering narrows the band
+    E, n = laplacian.edges(F), int(F.max()) + 1
+    K = _patch_laplacian(np.zeros((n, 3)), F)
+    _, band = _band.lower_band(K)
+    assert band.shape[0] - 1 > eigenbasis.SHIFT_INVERT_MAX_BAND * n
+
+    def no_lanczos(*args, **kwargs):
+        raise AssertionError("a wide band went to shift-invert Lanczos")
+
+    monkeypatch.setattr(spla, "eigsh", no_lanczos)
+    assert eigenbasis.lowest_sparse_eigenpairs(K, 30, 4.0 * 301) is None
+    dense, _, scale = transform.patch_operator("kirchhoff", E, n)
+    bounds = eigenbasis.eigenvalue_clusters(np.linalg.eigvalsh(dense), scale)
+    k = int(bounds[bounds <= 10][-1])  # the symmetric tube's eigenvalues come in pairs: k must end a cluster
+    X, _ = transform.synthesise_patch("kirchhoff", E, n, np.ones((k, 3)), {}, lowest_pairs=True)
+    X0, _ = transform.synthesise_patch("kirchhoff", E, n, np.ones((k, 3)), {}, lowest_pairs=False)
+    assert np.abs(X - X0).max() < 1e-11
