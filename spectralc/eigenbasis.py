@@ -245,9 +245,7 @@ def lowest_sparse_eigenpairs(K, k, scale):
     n, k = K.shape[0], int(k)
     if not 1 <= k < n - 1:
         raise InternalError(f"asked for {k} of {n} eigenpairs by shift-invert")
-    # In the band form (reverse Cuthill-McKee) LAPACK's band Cholesky factors and solves, about a
-    # seventh of SuperLU's factor time and half its solve time on 600-vertex patches (:mod:`_band`).
-    perm, band = _band.lower_band(K)
+    perm, band = _band.lower_band(K)  # why the band form: :mod:`_band`
     if band.shape[0] - 1 > SHIFT_INVERT_MAX_BAND * n:
         return None
     sigma = -SHIFT_INVERT_SHIFT * scale
