@@ -9,15 +9,14 @@ from spectralc import _band, laplacian
 import meshgen
 
 
-def _patch_laplacian(V, F):
-    K, _ = laplacian.graph_operator_pair("kirchhoff", laplacian.edges(F), len(V))
-    return sp.csr_matrix(K)
+def _graph_laplacian(V, F):
+    return laplacian.kirchhoff_laplacian(F, len(V))
 
 
 MATRICES = {
-    "grid": _patch_laplacian(*meshgen.grid(20, 15)),
-    "sphere": _patch_laplacian(*meshgen.sphere(2)),  # closed: no ordering gives a narrow band
-    "components": _patch_laplacian(*meshgen.components()),
+    "grid": _graph_laplacian(*meshgen.grid(20, 15)),
+    "sphere": _graph_laplacian(*meshgen.sphere(2)),  # closed: no ordering gives a narrow band
+    "components": _graph_laplacian(*meshgen.components()),
 }
 
 
@@ -85,7 +84,7 @@ def test_a_band_too_wide_to_pay_is_left_to_the_dense_route(monkeypatch):
 
     F = capped_cylinder(300, 2)  # two hubs of valence 300: no ordering narrows the band
     E, n = laplacian.edges(F), int(F.max()) + 1
-    K = _patch_laplacian(np.zeros((n, 3)), F)
+    K = laplacian.kirchhoff_laplacian(F, n)
     _, band = _band.lower_band(K)
     assert band.shape[0] - 1 > eigenbasis.SHIFT_INVERT_MAX_BAND * n
 

@@ -275,8 +275,6 @@ def test_a_small_mesh_is_coded_without_numba_and_decoded_without_the_solvers_it_
 
 
 def test_the_numpy_band_pivots_are_the_loops():
-    import scipy.sparse as sp
-
     from spectralc import _band, laplacian
 
     import meshgen
@@ -284,8 +282,8 @@ def test_the_numpy_band_pivots_are_the_loops():
     rng = np.random.default_rng(5)
     cases = []
     for V, F in [meshgen.grid(9, 7), meshgen.sphere(1), meshgen.components()]:
-        K, _ = laplacian.graph_operator_pair("kirchhoff", laplacian.edges(F), len(V))
-        _, band = _band.lower_band(sp.csr_matrix(K))
+        K = laplacian.kirchhoff_laplacian(F, len(V))
+        _, band = _band.lower_band(K)
         lam = np.linalg.eigvalsh(K.toarray())
         cases += [(band, mu) for mu in (-0.1, float(np.median(lam)) + 1e-3, float(lam[-1]) + 1.0)]
     for _ in range(30):  # random band matrices, diagonal rows from 1 to 6
